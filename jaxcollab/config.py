@@ -1,0 +1,70 @@
+"""Static structure of the controller: changing any field recompiles."""
+
+import dataclasses
+
+CONSTRAINTS = ("singularity", "manipulability", "distance", "angular")
+
+# The constraint set C of each of the paper's experiments (SPEC §10).
+PAPER_CONSTRAINTS = {
+    "singularity": ("singularity",),
+    "manipulability": ("manipulability",),
+    "distance": ("distance",),
+    "angular": ("angular",),
+    "operator": CONSTRAINTS,
+}
+
+
+class InvalidConfig(ValueError):
+    """A controller configuration that names an unknown option."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerConfig:
+    """Structure of the controller (hashable; pass it as a static argument).
+
+    Attributes:
+        constraints: the set C of Eq. (22), any subset of ``CONSTRAINTS``, in order.
+        merge: ``"product"`` (the paper's Eq. 22) or ``"min"``.
+        axis_distance: Algorithm 1 per-axis distance, ``"paper"`` (|dp_i|) or
+            ``"ray"`` (|dp|^2 / |dp_i|, continuous; for gradient tuning).
+        ts: controller sample time Ts [s].
+        deactivation: run the virtual arm and Eq. (21); off gives a = a_r.
+        compensate_base_rotation: subtract w_z ẑ × r from the base's linear command
+            so the base pivots about the TCP (extension, SPEC §3).
+        limit_velocities: scale joint and base commands uniformly to their limits.
+    """
+
+    constraints: tuple[str, ...] = CONSTRAINTS
+    merge: str = "product"
+    axis_distance: str = "paper"
+    ts: float = 1e-3
+    deactivation: bool = True
+    compensate_base_rotation: bool = False
+    limit_velocities: bool = True
+
+    def __post_init__(self):
+        object.__setattr__(self, "constraints", tuple(self.constraints))
+        unknown = [c for c in self.constraints if c not in CONSTRAINTS]
+        if unknown or len(set(self.constraints)) != len(self.constraints):
+            raise InvalidConfig(
+                f"constraints must be distinct names from {CONSTRAINTS}, "
+                f"got {self.constraints}"
+            )
+        if self.merge not in ("product", "min"):
+            raise InvalidConfig(f"merge must be 'product' or 'min', got {self.merge!r}")
+        if self.axis_distance not in ("paper", "ray"):
+            raise InvalidConfig(
+                f"axis_distance must be 'paper' or 'ray', got {self.axis_distance!r}"
+            )
+        if not self.ts > 0:
+            raise InvalidConfig(f"ts must be > 0 [s], got {self.ts}")
+
+    @classmethod
+    def paper(cls, experiment="operator", **options):
+        """The constraint set of one of the paper's experiments (SPEC §10)."""
+        if experiment not in PAPER_CONSTRAINTS:
+            raise InvalidConfig(
+                f"unknown experiment {experiment!r}; expected one of "
+                f"{sorted(PAPER_CONSTRAINTS)}"
+            )
+        return cls(constraints=PAPER_CONSTRAINTS[experiment], **options)

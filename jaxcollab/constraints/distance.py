@@ -1,0 +1,56 @@
+"""Distance to objects, Algorithm 1 and Eq. (16)."""
+
+import jax
+import jax.numpy as jnp
+
+from jaxcollab import geometry
+from jaxcollab.interpolation import quintic
+from jaxcollab.params import DistanceParams
+
+
+def to_base(objects, R_world_base, p_world_base):
+    """Express world-attached objects in B (base-attached ones are returned as is)."""
+    R_base_world = R_world_base.T
+    p_base_world = -R_base_world @ p_world_base
+    return tuple(
+        o.transformed(R_base_world, p_base_world, frame="base") if o.frame == "world" else o
+        for o in objects
+    )
+
+
+def contacts(objects, p_base_tcp, radius) -> geometry.Contact:
+    """Closest points between the TCP sphere and each object, stacked on axis 0."""
+    dtype = p_base_tcp.dtype
+    if not objects:
+        z = jnp.zeros((0, 3), dtype)
+        return geometry.Contact(p_obj=z, p_sphere=z, distance=jnp.zeros(0, dtype), normal=z)
+    each = [geometry.closest_points(o, p_base_tcp, radius) for o in objects]
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *each)
+
+
+def axis_values(p: DistanceParams, c: geometry.Contact, mode="paper"):
+    r"""Per-axis ``d_i^k`` of Algorithm 1 for every object: (n, 3).
+
+    ``paper``: ``f(|Δp_i|, d_min, d_th, 0, 1)``, 1 where ``|Δp_i| <= axis_tol``.
+    ``ray``: ``f(|Δp|²/|Δp_i|, ...)``, the distance to the object along axis ``i``;
+    continuous, it tends to 1 as the axis turns perpendicular to the object.
+    A touching or penetrating sphere (distance <= 0) constrains fully (0) every axis
+    its normal touches (``|n_i| > axis_tol``). Comparisons pass no gradient to
+    ``axis_tol``.
+    """
+    dp = c.p_obj - c.p_sphere
+    adp = jnp.abs(dp)
+    free = adp <= p.axis_tol
+    if mode == "paper":
+        dist = adp
+    else:
+        dist = jnp.sum(dp * dp, axis=-1, keepdims=True) / jnp.where(free, 1, adp)
+    d = jnp.where(free, 1, quintic(dist, p.d_min, p.d_th, 0, 1))
+    touched = jnp.where(jnp.abs(c.normal) > p.axis_tol, 0, 1).astype(d.dtype)
+    return jnp.where(c.distance[:, None] <= 0, touched, d)
+
+
+def values(d_axes):
+    """``a_d,v_i = prod_k d_i^k`` on the linear directions, 1 on the angular, Eq. (16)."""
+    a = jnp.prod(d_axes, axis=0)
+    return jnp.concatenate([a, jnp.ones(3, a.dtype)])

@@ -1,0 +1,154 @@
+"""The comanipulation controller: one sample of Secs. II-III, equation by equation."""
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxcollab import damping, deactivation, dls, geometry, kinematics, redundancy
+from jaxcollab.config import ControllerConfig
+from jaxcollab.constraints import angular, distance, manipulability, merge, singularity
+from jaxcollab.params import ControllerParams, validate
+from jaxcollab.robot import Robot
+from jaxcollab.types import ControllerInputs, ControllerOutputs, ControllerState, Diagnostics
+
+
+class _Measures(NamedTuple):
+    sigma: jax.Array
+    lambda2: jax.Array
+    s: jax.Array
+    mu: jax.Array
+    beta: jax.Array
+    m: jax.Array
+    contacts: geometry.Contact
+    d_axes: jax.Array
+    dtheta: jax.Array
+
+
+def constraint_values(robot, params, q, kin, objects, R_ref, config):
+    """Every constraint's measure and its (k, 6) values at one arm configuration."""
+    sigma = dls.singular_values(kin.J)
+    lambda2 = dls.damping_factor(params.dls, sigma[-1])  # Eq. (9)
+    s = singularity.measure(params.dls, lambda2)  # Eq. (11)
+    mu = manipulability.yoshikawa(sigma)  # Eq. (12)
+    beta = manipulability.joint_limit_penalty(q, robot.q_lo, robot.q_hi, robot.limited)
+    m = manipulability.measure(params.manipulability, mu, beta)  # Eqs. (13)-(14)
+    contacts = distance.contacts(objects, kin.p, params.distance.radius)
+    d_axes = distance.axis_values(params.distance, contacts, config.axis_distance)  # Alg. 1
+    dtheta = angular.deviation(kin.R, R_ref)  # Eq. (17)
+    values = {
+        "singularity": lambda: singularity.values(s),  # Eq. (11)
+        "manipulability": lambda: manipulability.values(params.manipulability, m),  # (15)
+        "distance": lambda: distance.values(d_axes),  # Eq. (16)
+        "angular": lambda: angular.values(params.angular, dtheta),  # Eq. (17)
+    }
+    a = [values[c]() for c in config.constraints]
+    a = jnp.stack(a) if a else jnp.zeros((0, 6), kin.p.dtype)
+    return a, _Measures(sigma, lambda2, s, mu, beta, m, contacts, d_axes, dtheta)
+
+
+def init(
+    robot: Robot,
+    params: ControllerParams,
+    q0,
+    config: ControllerConfig = ControllerConfig(),
+    *,
+    R_ref=None,
+) -> ControllerState:
+    """Validate on the host and make the first state.
+
+    Args:
+        robot: from :func:`jaxcollab.load_robot`.
+        params: validated here (raises :class:`jaxcollab.InvalidParams`).
+        q0: arm joints at start; the TCP orientation there is θ* unless ``R_ref``.
+        config: the controller's structure.
+        R_ref: reference orientation of the TCP in B (3, 3), Eq. (17).
+    """
+    validate(params)
+    q0 = np.asarray(q0, dtype=float)
+    if q0.shape != (robot.nj,) or not np.all(np.isfinite(q0)):
+        raise ValueError(
+            f"q0 must be {robot.nj} finite joint positions {robot.joint_names}, got {q0}"
+        )
+    dtype = jnp.asarray(params.dls.eps).dtype
+    if R_ref is None:
+        R_ref = kinematics.tcp_pose(robot, jnp.asarray(q0))[1]
+    R_ref = np.asarray(R_ref, dtype=float)
+    if R_ref.shape != (3, 3) or not np.allclose(R_ref @ R_ref.T, np.eye(3), atol=1e-6):
+        raise ValueError(f"R_ref must be a 3x3 rotation matrix, got {R_ref}")
+    return ControllerState(
+        step=jnp.zeros((), jnp.int32),
+        R_ref=jnp.asarray(R_ref, dtype),
+        deactivation=deactivation.init(len(config.constraints), dtype),
+    )
+
+
+@functools.partial(jax.jit, static_argnames="config")
+def step(
+    robot: Robot,
+    params: ControllerParams,
+    state: ControllerState,
+    inputs: ControllerInputs,
+    config: ControllerConfig = ControllerConfig(),
+) -> tuple[ControllerState, ControllerOutputs]:
+    """One controller sample: wrench and references in, joint and base commands out.
+
+    Pure and jitted (``config`` is static). A non-finite input gives zero commands,
+    ``ok = False`` and an unchanged deactivation state.
+    """
+    dtype = inputs.q.dtype
+    t = state.step.astype(dtype) * config.ts
+    ok = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in inputs]))
+    # Sanitize first, so nothing downstream ever sees a NaN (values or gradients).
+    q = jnp.where(ok, inputs.q, jnp.asarray(robot.q_home, dtype))
+    h_ext, xdot_ref_tool, xdot_ref_base, q_base = (
+        jnp.where(ok, x, 0) for x in inputs[1:]
+    )
+
+    kin = kinematics.forward(robot, q)  # Eqs. (19)-(20)
+    xdot = damping.tcp_twist(params.damping, kin.R, h_ext, xdot_ref_tool, xdot_ref_base)
+    p_world_base, R_world_base = kinematics.base_pose(robot, q_base)
+    objects = distance.to_base(robot.objects, R_world_base, p_world_base)
+    a_real, meas = constraint_values(robot, params, q, kin, objects, state.R_ref, config)
+    T = dls.operator(kin.J, meas.lambda2)  # Eqs. (8)-(9)
+
+    if config.deactivation:
+        q_v = deactivation.virtual_joints(q, T(xdot), config.ts)  # Eq. (18)
+        kin_v = kinematics.forward(robot, q_v)  # Eqs. (19)-(20)
+        a_virt, _ = constraint_values(robot, params, q_v, kin_v, objects, state.R_ref, config)
+        deact, a_each, ramping = deactivation.update(  # Eq. (21)
+            params.deactivation, state.deactivation, a_real, a_virt, t
+        )
+    else:
+        q_v, a_virt, a_each, deact = q, a_real, a_real, state.deactivation
+        ramping = jnp.zeros(a_real.shape, bool)
+
+    a = redundancy.selection(merge(a_each, config.merge))  # Eqs. (22), (6)
+    xdot_arm, xdot_base = redundancy.split(  # Eqs. (3)-(4)
+        a, xdot, kin.p, compensate_base_rotation=config.compensate_base_rotation
+    )
+    qdot = T(xdot_arm)  # Eq. (7)
+    qdot_scale = base_scale = jnp.ones((), dtype)
+    if config.limit_velocities:
+        qdot, qdot_scale = redundancy.scale_to_limits(qdot, jnp.asarray(robot.qdot_max, dtype))
+        xdot_base, base_scale = redundancy.scale_to_limits(
+            xdot_base, jnp.asarray(robot.base_vel_max, dtype)
+        )
+
+    deact = jax.tree.map(lambda new, old: jnp.where(ok, new, old), deact, state.deactivation)
+    c = meas.contacts
+    diag = Diagnostics(
+        t=t, xdot=xdot, xdot_arm=xdot_arm, p_tcp=kin.p, sigma=meas.sigma,
+        sigma_m=meas.sigma[-1], lambda2=meas.lambda2, s=meas.s, mu=meas.mu,
+        beta=meas.beta, m=meas.m, p_obj=c.p_obj, p_sphere=c.p_sphere,
+        distance=c.distance, d_axes=meas.d_axes, dtheta=meas.dtheta, a_real=a_real,
+        a_virt=a_virt, a_each=a_each, ramping=ramping, t_start=deact.t_start,
+        t_end=deact.t_end, q_virtual=q_v, qdot_scale=qdot_scale, base_scale=base_scale,
+    )
+    out = ControllerOutputs(
+        qdot=jnp.where(ok, qdot, 0), xdot_base=jnp.where(ok, xdot_base, 0), a=a, ok=ok,
+        diag=diag,
+    )
+    return ControllerState(state.step + 1, state.R_ref, deact), out

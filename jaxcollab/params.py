@@ -1,0 +1,234 @@
+"""Tunable controller parameters: pytrees of array leaves (vmap-able, differentiable).
+
+Anything that changes the program (which constraints, options) lives in
+:class:`jaxcollab.ControllerConfig` instead.
+"""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+class InvalidParams(ValueError):
+    """Parameters that break the paper's assumptions (raised on the host)."""
+
+
+def _pytree(cls):
+    cls = dataclasses.dataclass(frozen=True)(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    return jax.tree_util.register_dataclass(cls, data_fields=names, meta_fields=[])
+
+
+@_pytree
+class DampingParams:
+    """Damping control, Eq. (1)."""
+
+    B: jax.Array  # (6,) diagonal of B [N s/m x3, N m s/rad x3], > 0
+
+
+@_pytree
+class DlsParams:
+    """Adaptive damped least squares, Eqs. (8)-(9)."""
+
+    eps: jax.Array  # ε: sigma_m below which damping starts [-]
+    lambda_max: jax.Array  # λ̄: damping reached at sigma_m = 0 [-]
+
+
+@_pytree
+class ManipulabilityParams:
+    """Manipulability constraint, Eqs. (13)-(15)."""
+
+    m_min: jax.Array  # manipulability where the arm stops (a = 0)
+    m_th: jax.Array  # manipulability where the base starts taking over (a = 1)
+    alpha: jax.Array  # weight of the joint-limit penalty beta(q), in [0, 1]
+
+
+@_pytree
+class DistanceParams:
+    """Distance-to-objects constraint, Algorithm 1 and Eq. (16)."""
+
+    d_min: jax.Array  # distance where the axis locks (a = 0) [m], > 0
+    d_th: jax.Array  # distance where the base starts taking over (a = 1) [m]
+    radius: jax.Array  # radius of the virtual sphere around the TCP [m]
+    axis_tol: jax.Array  # |dp_i| <= axis_tol counts as "axis unconstrained" [m]
+
+
+@_pytree
+class AngularParams:
+    """Angular-deviation constraint, Eq. (17)."""
+
+    dtheta_th: jax.Array  # deviation where the base starts taking over (a = 1) [rad]
+    dtheta_max: jax.Array  # deviation where the arm stops rotating (a = 0) [rad]
+
+
+@_pytree
+class DeactivationParams:
+    """Constraint deactivation, Eq. (21)."""
+
+    T_deact: jax.Array  # duration t_end - t_start of the ramp back to 1 [s]
+
+
+# Values shared by every preset: Sec. IV-C, plus what the paper leaves open.
+_BASE = dict(
+    B=(50.0, 50.0, 50.0, 5.0, 5.0, 5.0),  # not given in the paper: 10 N -> 0.2 m/s
+    eps=0.1,
+    lambda_max=0.1,
+    m_min=0.02,
+    m_th=0.04,
+    alpha=0.2,
+    d_min=0.001,
+    d_th=0.05,
+    radius=0.15,  # Sec. IV-A3
+    axis_tol=1e-9,
+    dtheta_th=0.5,
+    dtheta_max=1.0,
+    T_deact=2.0,
+)
+
+# Sec. IV-A experiments that override the Sec. IV-C values (SPEC §10).
+PRESETS = {
+    "singularity": dict(eps=0.1, lambda_max=0.1),
+    "manipulability": dict(m_th=0.06, m_min=0.03, alpha=0.2),
+    "distance": dict(radius=0.15, d_th=0.05, d_min=0.001),
+    "angular": dict(dtheta_th=0.5, dtheta_max=1.0),
+    "operator": {},
+}
+
+_GROUPS = {
+    "damping": DampingParams,
+    "dls": DlsParams,
+    "manipulability": ManipulabilityParams,
+    "distance": DistanceParams,
+    "angular": AngularParams,
+    "deactivation": DeactivationParams,
+}
+_GROUP_OF = {f.name: g for g, c in _GROUPS.items() for f in dataclasses.fields(c)}
+
+
+@_pytree
+class ControllerParams:
+    """Every tunable number of the controller, grouped by the paper's concepts."""
+
+    damping: DampingParams
+    dls: DlsParams
+    manipulability: ManipulabilityParams
+    distance: DistanceParams
+    angular: AngularParams
+    deactivation: DeactivationParams
+
+    @classmethod
+    def paper(cls, experiment="operator", *, dtype=None, **overrides):
+        """Parameters of one of the paper's experiments (SPEC §10), validated.
+
+        Args:
+            experiment: one of ``singularity``, ``manipulability``, ``distance``,
+                ``angular`` (Sec. IV-A) or ``operator`` (Sec. IV-C).
+            dtype: float dtype of the leaves (default: JAX's default float).
+            **overrides: any leaf by name, e.g. ``m_th=0.05``.
+        """
+        if experiment not in PRESETS:
+            raise InvalidParams(
+                f"unknown experiment {experiment!r}; expected one of {sorted(PRESETS)}"
+            )
+        values = {**_BASE, **PRESETS[experiment]}
+        unknown = set(overrides) - set(values)
+        if unknown:
+            raise InvalidParams(
+                f"unknown parameter(s) {sorted(unknown)}; expected some of {sorted(values)}"
+            )
+        values.update(overrides)
+        groups = {g: {} for g in _GROUPS}
+        for name, v in values.items():
+            groups[_GROUP_OF[name]][name] = jnp.asarray(v, dtype)
+        return validate(cls(**{g: _GROUPS[g](**kw) for g, kw in groups.items()}))
+
+    def replace(self, **leaves):
+        """Return a copy with leaves replaced by name, e.g. ``p.replace(m_th=0.05)``.
+
+        Not validated (it runs under ``jit``/``vmap``); call :func:`validate` on the host.
+        """
+        unknown = set(leaves) - set(_GROUP_OF)
+        if unknown:
+            raise InvalidParams(
+                f"unknown parameter(s) {sorted(unknown)}; expected some of {sorted(_GROUP_OF)}"
+            )
+        new = {}
+        for name, v in leaves.items():
+            g = _GROUP_OF[name]
+            new.setdefault(g, {})[name] = v
+        return dataclasses.replace(
+            self,
+            **{g: dataclasses.replace(getattr(self, g), **kw) for g, kw in new.items()},
+        )
+
+    def flat(self):
+        """The leaves as a ``{name: array}`` dict (names as in :meth:`replace`)."""
+        return {
+            f.name: getattr(getattr(self, g), f.name)
+            for g, c in _GROUPS.items()
+            for f in dataclasses.fields(c)
+        }
+
+
+def validate(params: ControllerParams) -> ControllerParams:
+    """Check shapes and the orderings the paper assumes; raise :class:`InvalidParams`.
+
+    Runs on the host with concrete values (batched parameters are checked elementwise).
+    Returns ``params`` unchanged so it can wrap a constructor.
+    """
+    flat = {}
+    for name, v in params.flat().items():
+        if isinstance(v, jax.core.Tracer):
+            raise InvalidParams("validate() needs concrete values; call it outside jit/vmap")
+        flat[name] = np.asarray(v)
+    B = flat.pop("B")
+    batch = np.shape(flat["eps"])
+    for name, v in flat.items():
+        if v.shape != batch:
+            raise InvalidParams(
+                f"{name} has shape {v.shape}; every scalar parameter must share the shape "
+                f"{batch} (eps's)"
+            )
+    if B.shape != batch + (6,):
+        raise InvalidParams(f"B has shape {B.shape}; expected {batch + (6,)}")
+    for name, v in {"B": B, **flat}.items():
+        if not np.all(np.isfinite(v)):
+            raise InvalidParams(f"{name} must be finite, got {v}")
+
+    def require(ok, message):
+        if not np.all(ok):
+            raise InvalidParams(message)
+
+    f = flat
+    require(B > 0, f"damping B must be > 0 in every direction (Eq. 1), got {B}")
+    require(f["eps"] > 0, f"eps must be > 0 (Eq. 9), got {f['eps']}")
+    require(f["lambda_max"] > 0, f"lambda_max must be > 0 (Eq. 9), got {f['lambda_max']}")
+    require(
+        f["m_min"] < f["m_th"],
+        f"m_min ({f['m_min']}) must be < m_th ({f['m_th']}) (Eq. 15: x- < x+)",
+    )
+    require(f["m_min"] >= 0, f"m_min must be >= 0, got {f['m_min']}")
+    require(
+        (f["alpha"] >= 0) & (f["alpha"] <= 1),
+        f"alpha must be in [0, 1] (Eq. 14), got {f['alpha']}",
+    )
+    require(
+        f["d_min"] > 0,
+        f"d_min must be > 0 so that |dp_i| = 0 means 'unconstrained' (Alg. 1), got {f['d_min']}",
+    )
+    require(
+        f["d_min"] < f["d_th"],
+        f"d_min ({f['d_min']}) must be < d_th ({f['d_th']}) (Eq. 16: x- < x+)",
+    )
+    require(f["radius"] >= 0, f"radius must be >= 0, got {f['radius']}")
+    require(f["axis_tol"] >= 0, f"axis_tol must be >= 0, got {f['axis_tol']}")
+    require(f["dtheta_th"] >= 0, f"dtheta_th must be >= 0, got {f['dtheta_th']}")
+    require(
+        f["dtheta_th"] < f["dtheta_max"],
+        f"dtheta_th ({f['dtheta_th']}) must be < dtheta_max ({f['dtheta_max']}) "
+        "(Eq. 17: x- < x+)",
+    )
+    require(f["T_deact"] > 0, f"T_deact must be > 0 (Eq. 21), got {f['T_deact']}")
+    return params

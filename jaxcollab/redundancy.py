@@ -1,0 +1,46 @@
+"""Whole-body split of the twist between arm and base, Eqs. (3)-(6)."""
+
+import jax.numpy as jnp
+
+SHARED = (0, 1, 5)  # vx, vy, wz: the directions the planar base can produce, Eq. (6)
+
+
+def selection(a_merged):
+    """Diagonal of ``A`` (Eq. 6): the merged values on vx, vy, wz, 1 elsewhere."""
+    mask = jnp.zeros(6, bool).at[jnp.array(SHARED)].set(True)
+    return jnp.where(mask, a_merged, 1)
+
+
+def split(a, xdot, p_base_tcp, *, compensate_base_rotation=False):
+    """Arm and base shares of ``xdot``, Eqs. (3)-(4).
+
+    Args:
+        a: diagonal of ``A`` (6,).
+        xdot: TCP twist in B (6,).
+        p_base_tcp: TCP position in B [m], for the base-rotation compensation.
+        compensate_base_rotation: subtract ``wz ẑ × r`` from the base's linear
+            command, so base rotation does not move the TCP (SPEC §3 extension).
+
+    Returns:
+        ``(xdot_arm (6,), xdot_base (3,))`` with ``xdot_base = (vx, vy, wz)`` the
+        base's body-frame twist.
+    """
+    xdot_arm = a * xdot
+    base = ((1 - a) * xdot)[jnp.array(SHARED)]
+    if compensate_base_rotation:
+        wz = base[2]
+        base = base + jnp.stack([wz * p_base_tcp[1], -wz * p_base_tcp[0], jnp.zeros_like(wz)])
+    return xdot_arm, base
+
+
+def scale_to_limits(v, v_max):
+    """Scale ``v`` uniformly (direction kept) so that ``|v_i| <= v_max_i``.
+
+    Returns:
+        ``(scaled v, scale)`` with ``scale`` in (0, 1]; 1 when within limits.
+    """
+    av = jnp.abs(v)
+    moving = av > 0
+    ratio = jnp.where(moving, v_max / jnp.where(moving, av, 1), jnp.inf)
+    scale = jnp.minimum(1, jnp.min(ratio, initial=jnp.inf))
+    return v * scale, scale

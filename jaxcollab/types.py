@@ -1,0 +1,76 @@
+"""What the controller carries between samples, reads each sample and returns."""
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxcollab.deactivation import DeactivationState
+
+
+class ControllerState(NamedTuple):
+    """Carried between samples (``init`` makes it, ``step`` returns the next)."""
+
+    step: jax.Array  # () int32 samples since init; t = step * Ts
+    R_ref: jax.Array  # (3, 3) reference orientation θ* of the TCP in B, Eq. (17)
+    deactivation: DeactivationState  # (k, 6) ramps of Eq. (21)
+
+
+class ControllerInputs(NamedTuple):
+    """Measurements and references of one sample."""
+
+    q: jax.Array  # (nj,) arm joint positions [rad or m]
+    h_ext: jax.Array  # (6,) operator wrench at the TCP, tool frame [N, N m], Eq. (1)
+    xdot_ref_tool: jax.Array  # (6,) reference twist, tool frame [m/s, rad/s], Eq. (1)
+    xdot_ref_base: jax.Array  # (6,) reference twist, base frame (SPEC §2)
+    q_base: jax.Array  # (nb,) base joints (x, y, yaw): places world objects in B
+
+    @classmethod
+    def create(cls, q, *, h_ext=None, xdot_ref_tool=None, xdot_ref_base=None, q_base=None,
+               nb=3):
+        """Inputs with zeros for everything not given (dtype follows ``q``)."""
+        q = jnp.asarray(q)
+        dtype = jnp.result_type(q, float)
+        z = lambda x, n: jnp.zeros(n, dtype) if x is None else jnp.asarray(x, dtype)
+        return cls(jnp.asarray(q, dtype), z(h_ext, 6), z(xdot_ref_tool, 6),
+                   z(xdot_ref_base, 6), z(q_base, nb))
+
+
+class Diagnostics(NamedTuple):
+    """Every intermediate the paper plots, for analysis (n objects, k constraints)."""
+
+    t: jax.Array  # () time of this sample [s]
+    xdot: jax.Array  # (6,) TCP twist in B, Eq. (2)
+    xdot_arm: jax.Array  # (6,) arm share, Eq. (3)
+    p_tcp: jax.Array  # (3,) TCP position in B [m]
+    sigma: jax.Array  # (min(6, nj),) singular values of J
+    sigma_m: jax.Array  # () smallest singular value, Eq. (9)
+    lambda2: jax.Array  # () damping λ², Eq. (9)
+    s: jax.Array  # () singularity measure, Eq. (11)
+    mu: jax.Array  # () Yoshikawa manipulability, Eq. (12)
+    beta: jax.Array  # () joint-limit penalty, Eq. (13)
+    m: jax.Array  # () weighted manipulability, Eq. (14)
+    p_obj: jax.Array  # (n, 3) closest point on each object, in B [m]
+    p_sphere: jax.Array  # (n, 3) closest point on the TCP sphere, in B [m]
+    distance: jax.Array  # (n,) signed sphere-object distance [m]
+    d_axes: jax.Array  # (n, 3) per-axis d_i^k of Algorithm 1
+    dtheta: jax.Array  # (3,) angular deviation, Eq. (17) [rad]
+    a_real: jax.Array  # (k, 6) constraint values of the real arm
+    a_virt: jax.Array  # (k, 6) constraint values of the virtual arm, Eqs. (18)-(20)
+    a_each: jax.Array  # (k, 6) values after deactivation, Eq. (21)
+    ramping: jax.Array  # (k, 6) bool: deactivation ramp running
+    t_start: jax.Array  # (k, 6) ramp start times [s]
+    t_end: jax.Array  # (k, 6) ramp end times [s]
+    q_virtual: jax.Array  # (nj,) virtual arm joints, Eq. (18)
+    qdot_scale: jax.Array  # () joint velocity-limit scaling in (0, 1]
+    base_scale: jax.Array  # () base velocity-limit scaling in (0, 1]
+
+
+class ControllerOutputs(NamedTuple):
+    """Commands of one sample."""
+
+    qdot: jax.Array  # (nj,) arm joint velocities, Eq. (7) [rad/s or m/s]
+    xdot_base: jax.Array  # (3,) base twist (vx, vy, wz) in B, Eqs. (4), (6)
+    a: jax.Array  # (6,) diagonal of A, Eqs. (6), (22)
+    ok: jax.Array  # () bool: inputs were finite (else all commands are zero)
+    diag: Diagnostics
