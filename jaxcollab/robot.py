@@ -97,6 +97,7 @@ _SPHERE, _BOX, _CAPSULE, _PLANE = (int(mujoco.mjtGeom.mjGEOM_SPHERE),
                                    int(mujoco.mjtGeom.mjGEOM_CAPSULE),
                                    int(mujoco.mjtGeom.mjGEOM_PLANE))
 _SUPPORTED = {_SPHERE, _BOX, _CAPSULE, _PLANE}
+_GEOM_NAMES = {int(t): t.name[len("mjGEOM_"):].lower() for t in mujoco.mjtGeom.__members__.values()}
 
 
 def _name(m, obj, i):
@@ -358,7 +359,7 @@ def load_robot(
                 raise InvalidModel(f"no geom named {n!r}; available geoms: {geoms}")
             if int(m.geom_type[g]) not in _SUPPORTED:
                 raise InvalidModel(
-                    f"geom {n!r} is a {mujoco.mjtGeom(m.geom_type[g]).name}; constraint "
+                    f"geom {n!r} is a {_GEOM_NAMES.get(int(m.geom_type[g]), 'geom of another type')}; constraint "
                     "objects must be spheres, boxes, capsules or planes"
                 )
             gids.append(g)

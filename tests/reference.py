@@ -191,7 +191,7 @@ class ReferenceController:
             R_ref = self._kinematics(q0, (0.0, 0.0, 0.0))[1]
         self.R_ref = np.asarray(R_ref, dtype=float)
         k = len(self.constraints)
-        self.t = 0.0
+        self.n = 0  # samples so far: t = n * ts, as an integer count (no drift)
         self.t_start, self.t_end, self.a_start = np.zeros((k, 6)), np.zeros((k, 6)), np.ones((k, 6))
 
     def _velocity_limit(self, joint):
@@ -280,8 +280,8 @@ class ReferenceController:
         return np.array(rows, dtype=float).reshape(len(self.constraints), 6), info
 
     def step(self, q, h_ext=None, xdot_ref_tool=None, xdot_ref_base=None, base_pose=(0.0, 0.0, 0.0)):
-        P, t = self.p, self.t
-        self.t = t + self.ts  # t advances even on a rejected sample
+        P, t = self.p, self.n * self.ts
+        self.n += 1  # t advances even on a rejected sample
         q = np.asarray(q, dtype=float)
         h_ext = np.zeros(6) if h_ext is None else np.asarray(h_ext, dtype=float)
         xdot_ref_tool = np.zeros(6) if xdot_ref_tool is None else np.asarray(xdot_ref_tool, dtype=float)

@@ -17,6 +17,10 @@ ATOL = 1e-9 if X64 else 1e-5
 KINDS = ["sphere", "box", "halfspace", "capsule"]
 SEEDS = range(25)
 closest = jax.jit(geo.closest_points)
+grad_distance = jax.jit(jax.grad(lambda *a: geo.closest_points(*a).distance, argnums=(0, 1, 2)))
+jacobian = jax.jit(jax.jacrev(geo.closest_points, argnums=(0, 1, 2)))
+vmap_centers = jax.jit(jax.vmap(geo.closest_points, in_axes=(None, 0, None)))
+vmap_objects = jax.jit(jax.vmap(geo.closest_points, in_axes=(0, None, None)))
 
 
 def rotation(rng, z=None):
@@ -118,9 +122,11 @@ def test_matches_coal_in_penetration(kind, seed):
     rng = np.random.default_rng(seed)
     obj, shape, T = make(kind, rng)
     r = rng.uniform(0.05, 0.2)
+    # Center outside with overlap (d > -r) or inside (d < -r), at least 2 cm off a
+    # sphere's/capsule's core, where the direction is ill-conditioned (float32).
+    depth = 0.3 if kind in ("box", "halfspace") else float(obj.radius) - 0.02
     for _ in range(8):
-        # Center outside with overlap (d > -r) or inside up to 0.3 m deep (d < -r).
-        c = center_at(shape, T, r, rng.uniform(-r - 0.3, 0), rng)
+        c = center_at(shape, T, r, rng.uniform(-r - depth, 0), rng)
         want = coal_query(shape, T, c, r)
         got = closest(obj, jnp.asarray(c, DT), jnp.asarray(r, DT))
         if want[0] < -1e-6:
@@ -190,12 +196,6 @@ def test_dtype_follows_inputs():
 # 3. Gradients --------------------------------------------------------------------------
 
 
-def distance_fn(obj, c, r):
-    """Distance as a function of one flat vector of every leaf, center and radius."""
-    flat, unravel = ravel_pytree((obj, jnp.asarray(c, DT), jnp.asarray(r, DT)))
-    return jax.jit(lambda x: geo.closest_points(*unravel(x)).distance), flat
-
-
 @pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("seed", SEEDS)
 def test_gradient_matches_finite_differences(kind, seed):
@@ -205,11 +205,12 @@ def test_gradient_matches_finite_differences(kind, seed):
     obj, shape, T = make(kind, rng)
     r = rng.uniform(0.01, 0.2)
     for d in (-0.04, 0.03, 0.7):  # center inside (for d < -r), overlapping, separated
-        c = center_at(shape, T, r, d, rng)
-        f, x = distance_fn(obj, c, r)
+        args = (obj, jnp.asarray(center_at(shape, T, r, d, rng)), jnp.asarray(r))
+        x, unravel = ravel_pytree(args)  # every object leaf, the center and the radius
+        f = lambda x: closest(*unravel(x)).distance
         h = 1e-6
         fd = [(f(x + h * e) - f(x - h * e)) / (2 * h) for e in np.eye(x.size)]
-        np.testing.assert_allclose(jax.grad(f)(x), fd, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(ravel_pytree(grad_distance(*args))[0], fd, rtol=1e-5, atol=1e-6)
 
 
 def degenerate_cases():
@@ -221,7 +222,7 @@ def degenerate_cases():
     box = geo.Box(a([0.0, 0.0, 0.0]), a(np.eye(3)), a([0.5, 1.0, 1.5]))
     rbox = geo.Box(a([0.1, -0.2, 0.3]), a(rotation(np.random.default_rng(0))), a([0.5, 1.0, 1.5]))
     plane = geo.HalfSpace(a([0.0, 0.0, 1.0]), a(0.25))
-    return [
+    cases = [
         ("sphere_center", s, s.center), ("sphere_surface", s, a([0.6, 0.2, 0.3])),
         ("capsule_axis", cap, a([0.0, 0.0, 0.5])), ("capsule_end", cap, cap.p0),
         ("capsule_x_axis", cap_x, a([0.5, 0.0, 0.0])), ("capsule_surface", cap, a([0.2, 0.0, 0.5])),
@@ -233,18 +234,19 @@ def degenerate_cases():
         ("rbox_corner", rbox, rbox.center + rbox.R @ rbox.half_size),
         ("plane_surface", plane, a([0.3, 0.2, 0.25])),
     ]
+    return [pytest.param(obj, c, id=name) for name, obj, c in cases]
 
 
-@pytest.mark.parametrize("name,obj,c", degenerate_cases(), ids=lambda v: v if isinstance(v, str) else "")
-def test_degenerate_points_finite(name, obj, c):
+@pytest.mark.parametrize("obj,c", degenerate_cases())
+def test_degenerate_points_finite(obj, c):
     r = jnp.asarray(0.1, DT)
+    finite = lambda v: np.testing.assert_array_equal(np.isfinite(v), True)
     got = closest(obj, c, r)
-    jax.tree_util.tree_map(lambda v: np.testing.assert_array_equal(np.isfinite(v), True), got)
+    jax.tree_util.tree_map(finite, got)
     np.testing.assert_allclose(np.linalg.norm(got.normal), 1, atol=ATOL)
     np.testing.assert_allclose(got.p_obj - got.p_sphere, got.distance * got.normal, atol=ATOL)
     np.testing.assert_allclose(got.distance, ref_sdf(obj, np.asarray(c, float)) - 0.1, atol=ATOL)
-    jac = jax.jit(jax.jacrev(geo.closest_points, argnums=(0, 1, 2)))(obj, c, r)
-    jax.tree_util.tree_map(lambda v: np.testing.assert_array_equal(np.isfinite(v), True), jac)
+    jax.tree_util.tree_map(finite, jacobian(obj, c, r))  # every output wrt every input
 
 
 def test_degenerate_directions():
@@ -270,12 +272,12 @@ def test_vmap_matches_loop(kind, seed):
     obj, _, _ = make(kind, rng)
     centers = jnp.asarray(rng.uniform(-2, 2, (16, 3)), DT)
     r = jnp.asarray(0.1, DT)
-    batched = jax.jit(jax.vmap(geo.closest_points, in_axes=(None, 0, None)))(obj, centers, r)
+    batched = vmap_centers(obj, centers, r)
     for i, c in enumerate(centers):
         jax.tree_util.tree_map(lambda b, x: np.testing.assert_allclose(b[i], x, atol=ATOL), batched, closest(obj, c, r))
     # Batch of objects too (leaves stacked), one center.
     objs = [make(kind, rng)[0] for _ in range(4)]
     stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *objs)
-    batched = jax.jit(jax.vmap(geo.closest_points, in_axes=(0, None, None)))(stacked, centers[0], r)
+    batched = vmap_objects(stacked, centers[0], r)
     for i, o in enumerate(objs):
         jax.tree_util.tree_map(lambda b, x: np.testing.assert_allclose(b[i], x, atol=ATOL), batched, closest(o, centers[0], r))

@@ -1,0 +1,68 @@
+"""Shared test helpers: tolerances by dtype, compile counting, small inline models."""
+
+import contextlib
+import logging
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+MODELS = Path(__file__).resolve().parent.parent / "models"
+X64 = jax.config.jax_enable_x64
+DTYPE = jnp.float64 if X64 else jnp.float32
+
+
+def tol(x=None, *, f64=1e-10, f32=2e-5):
+    """Tolerances: float64 vs a float64 reference is round-off only; float32 ~1e-7 x
+    conditioning of the computation."""
+    dtype = DTYPE if x is None else jnp.asarray(x).dtype
+    t = f64 if dtype == jnp.float64 else f32
+    return dict(rtol=t, atol=t)
+
+
+@contextlib.contextmanager
+def count_compilations():
+    """Count XLA compilations inside the block (adapted from optax's test utils)."""
+    counter = {"n": 0}
+
+    class Handler(logging.Handler):
+        def emit(self, record):
+            if "Finished XLA compilation" in record.getMessage():
+                counter["n"] += 1
+
+    logger = logging.getLogger("jax._src.dispatch")
+    handler = Handler()
+    logger.addHandler(handler)
+    old = logger.level
+    logger.setLevel(logging.DEBUG)
+    with jax.log_compiles(True):
+        try:
+            yield counter
+        finally:
+            logger.removeHandler(handler)
+            logger.setLevel(old)
+
+
+L1, L2 = 0.5, 0.4
+
+# A planar 2R arm on no base: closed-form kinematics and manipulability.
+PLANAR_2R = f"""
+<mujoco>
+  <compiler angle="radian"/>
+  <worldbody>
+    <body name="link1">
+      <joint name="q1" axis="0 0 1" range="-3 3"/>
+      <geom type="capsule" fromto="0 0 0 {L1} 0 0" size="0.02"/>
+      <body name="link2" pos="{L1} 0 0">
+        <joint name="q2" axis="0 0 1" range="-3 3"/>
+        <geom type="capsule" fromto="0 0 0 {L2} 0 0" size="0.02"/>
+        <site name="tcp" pos="{L2} 0 0"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator>
+    <velocity joint="q1" kv="10" ctrlrange="-2 2"/>
+    <velocity joint="q2" kv="10" ctrlrange="-3 3"/>
+  </actuator>
+</mujoco>
+"""

@@ -1,0 +1,80 @@
+"""Parameter presets, replacement and host-side validation (messages verbatim)."""
+
+import re
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxcollab as jc
+
+
+@pytest.mark.parametrize("experiment", ["singularity", "manipulability", "distance", "angular", "operator"])
+def test_presets_are_valid_pytrees(experiment):
+    p = jc.ControllerParams.paper(experiment)
+    leaves = jax.tree.leaves(p)
+    assert len(leaves) == 13 and all(isinstance(x, jax.Array) for x in leaves)
+    assert jc.ControllerConfig.paper(experiment).constraints
+
+
+def test_paper_values():
+    p = jc.ControllerParams.paper("manipulability")
+    assert float(p.manipulability.m_th) == 0.06 and float(p.manipulability.m_min) == 0.03
+    p = jc.ControllerParams.paper("operator")
+    assert float(p.manipulability.m_th) == 0.04 and float(p.deactivation.T_deact) == 2.0
+    assert jc.ControllerConfig.paper("operator").constraints == jc.CONSTRAINTS
+
+
+def test_replace_and_flat():
+    p = jc.ControllerParams.paper().replace(m_th=0.05, eps=0.2)
+    assert float(p.manipulability.m_th) == 0.05 and float(p.dls.eps) == 0.2
+    assert set(p.flat()) == {"B", "eps", "lambda_max", "m_min", "m_th", "alpha", "d_min",
+                             "d_th", "radius", "axis_tol", "dtheta_th", "dtheta_max", "T_deact"}
+    with pytest.raises(jc.InvalidParams, match=re.escape("unknown parameter(s) ['m_thr']")):
+        p.replace(m_thr=1.0)
+
+
+@pytest.mark.parametrize(
+    "overrides,message",
+    [
+        (dict(m_min=0.05, m_th=0.04), "m_min (0.05) must be < m_th (0.04) (Eq. 15: x- < x+)"),
+        (dict(d_min=0.0), "d_min must be > 0 so that |dp_i| = 0 means 'unconstrained' (Alg. 1), got 0.0"),
+        (dict(d_min=0.06), "d_min (0.06) must be < d_th (0.05) (Eq. 16: x- < x+)"),
+        (dict(eps=-0.1), "eps must be > 0 (Eq. 9), got -0.1"),
+        (dict(lambda_max=0.0), "lambda_max must be > 0 (Eq. 9), got 0.0"),
+        (dict(B=(1.0, 1.0, 1.0, 0.0, 1.0, 1.0)), "damping B must be > 0 in every direction (Eq. 1), got [1. 1. 1. 0. 1. 1.]"),
+        (dict(alpha=1.5), "alpha must be in [0, 1] (Eq. 14), got 1.5"),
+        (dict(dtheta_th=1.0), "dtheta_th (1.0) must be < dtheta_max (1.0) (Eq. 17: x- < x+)"),
+        (dict(T_deact=0.0), "T_deact must be > 0 (Eq. 21), got 0.0"),
+        (dict(B=(1.0, 2.0)), "B has shape (2,); expected (6,)"),
+        (dict(eps=float("nan")), "eps must be finite, got nan"),
+    ],
+)
+def test_validation_messages(overrides, message):
+    with pytest.raises(jc.InvalidParams, match=re.escape(message)):
+        jc.ControllerParams.paper("operator", **overrides)
+
+
+def test_unknown_names():
+    with pytest.raises(jc.InvalidParams, match=re.escape("unknown experiment 'fig9'")):
+        jc.ControllerParams.paper("fig9")
+    with pytest.raises(jc.InvalidConfig, match=re.escape("constraints must be distinct names")):
+        jc.ControllerConfig(constraints=("singularity", "joint_limits"))
+    with pytest.raises(jc.InvalidConfig, match=re.escape("merge must be 'product' or 'min', got 'max'")):
+        jc.ControllerConfig(merge="max")
+
+
+def test_batched_validation_and_shapes():
+    p = jc.ControllerParams.paper()
+    batched = jax.vmap(lambda e: p.replace(eps=e))(jnp.linspace(0.05, 0.2, 4))
+    jc.validate(batched)  # broadcast leaves: fine
+    bad = jax.vmap(lambda e: p.replace(m_th=e))(jnp.asarray([0.05, 0.01]))
+    with pytest.raises(jc.InvalidParams, match="must be < m_th"):
+        jc.validate(bad)
+    mixed = p.replace(eps=jnp.ones(3) * 0.1)
+    with pytest.raises(jc.InvalidParams, match=re.escape("eps has shape (3,)") + "|" + "must share"):
+        jc.validate(mixed)
+    with pytest.raises(jc.InvalidParams, match="validate\\(\\) needs concrete values"):
+        jax.jit(jc.validate)(p)
+    assert np.asarray(batched.dls.eps).shape == (4,)
