@@ -126,7 +126,10 @@ def _contact(center: Vec3, radius: Scalar, p_obj: Vec3, dist: Scalar, normal: Ve
 def _rounded_point(
     center: Vec3, core: Vec3, core_radius: Scalar, fallback: Vec3
 ) -> tuple[Vec3, Scalar, Vec3]:
-    """Closest surface point of the ball ``|x - core| <= core_radius`` to ``center``."""
+    """Closest surface point of the ball ``|x - core| <= core_radius`` to ``center``.
+
+    Returns the point, the signed distance of ``center`` and the inward normal.
+    """
     normal = _unit(core - center, fallback)
     dist = safe_norm(core - center) - core_radius
     return core - core_radius * normal, dist, normal

@@ -1,0 +1,100 @@
+"""Command line: ``jaxcollab demo`` runs a short closed-loop demo on the bundled robot."""
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+MODELS = Path(__file__).resolve().parent.parent / "models"
+
+
+def _demo(args):
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    import jaxcollab as jc
+
+    robot = jc.load_robot(args.model)
+    config = jc.ControllerConfig.paper("operator")
+    params = jc.ControllerParams.paper("operator")
+    n = int(args.duration / config.ts)
+    t = np.arange(n) * config.ts
+    # Sec. IV-A's profile: extend along +x of the base (into the arm's singularity and
+    # low manipulability), then retract; deactivation hands the motion back to the arm.
+    v = np.where(t < args.duration / 2, 1.0, -1.0) * np.clip(np.minimum(t, np.abs(t - args.duration / 2)) / 0.5, 0, 1)
+    twists = np.zeros((n, 6))
+    twists[:, 0] = args.speed * v
+    q0 = jnp.asarray(robot.q_home)
+    state = jc.init(robot, params, q0, config)
+
+    @jax.jit
+    def run(state, q0, twists):
+        def tick(carry, twist):
+            state, q = carry
+            inputs = jc.ControllerInputs.create(q, xdot_ref_base=twist)
+            state, out = jc.step(robot, params, state, inputs, config)
+            return (state, q + out.qdot * config.ts), out  # kinematic plant
+
+        return jax.lax.scan(tick, (state, q0), twists)[1]
+
+    start = time.perf_counter()
+    out = jax.block_until_ready(run(state, q0, jnp.asarray(twists)))
+    wall = time.perf_counter() - start
+    d = out.diag
+    print(f"jaxcollab demo: {n} samples of {config.ts * 1e3:g} ms on {robot.nj}-joint arm "
+          f"'{args.model.name}', constraints {config.constraints}, {wall:.2f} s (with compile)")
+    print(f"{'t [s]':>6} {'sigma_m':>8} {'m':>7} {'a_vx':>6} {'vx':>7} {'v_arm_x':>8} {'v_base_x':>9}")
+    for i in range(0, n, max(1, n // 24)):
+        print(f"{t[i]:6.2f} {float(d.sigma_m[i]):8.4f} {float(d.m[i]):7.4f} {float(out.a[i, 0]):6.3f} "
+              f"{float(d.xdot[i, 0]):7.3f} {float(d.xdot_arm[i, 0]):8.3f} {float(out.xdot_base[i, 0]):9.3f}")
+    moving = np.abs(np.asarray(out.xdot_base[:, 0])) > 1e-9
+    if moving.any():
+        print(f"base starts at t = {t[moving.argmax()]:.3f} s (a constraint activated); "
+              f"largest base speed {np.abs(np.asarray(out.xdot_base[:, 0])).max():.3f} m/s")
+    if args.out:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        args.out.mkdir(parents=True, exist_ok=True)
+        fig, ax = plt.subplots(3, 1, sharex=True, figsize=(7, 7))
+        ax[0].plot(t, d.sigma_m, label="sigma_m")
+        ax[0].plot(t, d.m, label="m")
+        ax[0].axhline(float(params.dls.eps), ls="--", c="C0", lw=0.8, label="eps")
+        ax[0].axhline(float(params.manipulability.m_th), ls="--", c="C1", lw=0.8, label="m_th")
+        ax[0].legend(loc="upper right")
+        for k, c in enumerate(config.constraints):
+            ax[1].plot(t, d.a_each[:, k, 0], label=f"a_{c[:4]},vx")
+        ax[1].plot(t, out.a[:, 0], "k", lw=1.5, label="a_vx (merged)")
+        ax[1].set_ylim(-0.05, 1.05)
+        ax[1].legend(loc="lower left", fontsize=8)
+        ax[2].plot(t, d.xdot[:, 0], label="vx")
+        ax[2].plot(t, d.xdot_arm[:, 0], label="v_arm,x")
+        ax[2].plot(t, out.xdot_base[:, 0], label="v_base,x")
+        ax[2].set_xlabel("time [s]")
+        ax[2].set_ylabel("m/s")
+        ax[2].legend(loc="lower left")
+        fig.tight_layout()
+        fig.savefig(args.out / "demo.png", dpi=100)
+        print(f"wrote {args.out / 'demo.png'}")
+    return 0
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog="jaxcollab", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    demo = sub.add_parser("demo", help="closed-loop demo of the controller (kinematic plant)")
+    demo.add_argument("--model", type=Path, default=MODELS / "mobile_lwr4.xml")
+    demo.add_argument("--duration", type=float, default=16.0, help="[s]")
+    demo.add_argument("--speed", type=float, default=0.1, help="reference speed along +x [m/s]")
+    demo.add_argument("--out", type=Path, default=Path("results"), help="folder for demo.png")
+    args = parser.parse_args(argv)
+    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+    return {"demo": _demo}[args.command](args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,68 @@
+"""Closed-loop test scenarios shared by the controller tests (kinematic plant)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from helpers import DTYPE
+
+import jaxcollab as jc
+from reference import ReferenceController
+
+
+def object_dicts(robot):
+    """The robot's constraint objects in the reference controller's format."""
+    out = []
+    for o in robot.objects:
+        d = {k: np.asarray(v, float) for k, v in vars(o).items() if k != "frame"}
+        kind = {jc.geometry.Sphere: "sphere", jc.geometry.Box: "box",
+                jc.geometry.HalfSpace: "halfspace", jc.geometry.Capsule: "capsule"}[type(o)]
+        out.append({"type": kind, "frame": o.frame, **d})
+    return out
+
+
+def reference_for(mjcf, robot, params, config, q0):
+    flat = {k: np.asarray(v, float) for k, v in params.flat().items()}
+    axis_tol = float(flat.pop("axis_tol"))
+    return ReferenceController(
+        mjcf, params=flat, constraints=config.constraints, tcp_site=robot.tcp_site,
+        arm_joints=list(robot.joint_names), base_joints=robot.base_joint_names,
+        merge=config.merge, axis_distance=config.axis_distance, axis_tol=axis_tol,
+        ts=config.ts, compensate_base_rotation=config.compensate_base_rotation,
+        limit_velocities=config.limit_velocities, deactivation=config.deactivation,
+        objects=object_dicts(robot), q0=q0,
+    )
+
+
+def rollout(robot, params, config, q0, twists, q_base=None):
+    """Run ``step`` with q integrated from its own commands (a kinematic plant).
+
+    ``twists`` (n, 6) are base-frame reference twists. Returns the inputs fed at
+    each sample and the stacked outputs.
+    """
+    state = jc.init(robot, params, q0, config)
+    q_base = jnp.zeros(robot.base.n, DTYPE) if q_base is None else jnp.asarray(q_base, DTYPE)
+
+    def tick(carry, twist):
+        state, q = carry
+        inputs = jc.ControllerInputs.create(q, xdot_ref_base=twist, q_base=q_base, nb=robot.base.n)
+        state, out = jc.step(robot, params, state, inputs, config)
+        return (state, q + out.qdot * config.ts), (inputs, out)
+
+    _, (inputs, outs) = jax.lax.scan(tick, (state, jnp.asarray(q0, DTYPE)),
+                                     jnp.asarray(twists, DTYPE))
+    return inputs, outs
+
+
+def out_at(tree, i):
+    return jax.tree.map(lambda x: np.asarray(x[i], float), tree)
+
+
+def extend_then_retract(n, v, t_reverse, axis=0, ts=1e-3):
+    """The paper's Sec. IV-A profile: ramp up to ``v`` along ``axis``, reverse later."""
+    t = np.arange(n) * ts
+    ramp = np.clip(t / 0.5, 0, 1)
+    sign = np.where(t < t_reverse, 1.0, -1.0)
+    ramp = np.where(t < t_reverse, ramp, np.clip((t - t_reverse) / 0.5, 0, 1))
+    twists = np.zeros((n, 6))
+    twists[:, axis] = v * sign * ramp
+    return twists

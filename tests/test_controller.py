@@ -1,0 +1,193 @@
+"""The full controller step against the NumPy float64 reference, and its contracts."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from helpers import DTYPE, MODELS, X64, count_compilations, tol
+from scenarios import extend_then_retract, out_at, reference_for, rollout
+
+import jaxcollab as jc
+from jaxcollab import geometry
+
+LWR = MODELS / "mobile_lwr4.xml"
+UR = MODELS / "ur_offset6.xml"
+
+
+@pytest.fixture(scope="module")
+def lwr():
+    """The reference robot with extra world- and base-attached objects of every kind."""
+    robot = jc.load_robot(LWR)
+    extra = [
+        geometry.HalfSpace(normal=np.array([1.0, 0, 0]), offset=np.array(1.6), frame="world"),
+        geometry.Sphere(center=np.array([1.0, 0.5, 1.6]), radius=np.array(0.1), frame="world"),
+        geometry.Capsule(p0=np.array([0.6, -0.5, 0.0]), p1=np.array([0.9, -0.4, 1.0]),
+                         radius=np.array(0.05), frame="base"),
+    ]
+    return robot.with_objects(robot.objects + tuple(extra),
+                              robot.object_names + ("wall", "ball", "post"))
+
+
+def params_for(kind="operator", **kw):
+    return jc.ControllerParams.paper(kind, dtype=DTYPE, **kw)
+
+
+CASES = {
+    "paper": (jc.ControllerConfig(ts=5e-3), 0),
+    "min_ray_compensated": (
+        jc.ControllerConfig(ts=5e-3, merge="min", axis_distance="ray",
+                            compensate_base_rotation=True), 1),
+    "no_deactivation_no_limits": (
+        jc.ControllerConfig(ts=5e-3, deactivation=False, limit_velocities=False), 2),
+}
+
+
+@pytest.mark.skipif(not X64, reason="trajectory comparison in float64; float32 is compared per sample below")
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_rollout_matches_reference(lwr, case):
+    """Drive the arm into its constraints and back; every sample equals the reference."""
+    config, axis = CASES[case]
+    # Thresholds wide enough that every constraint activates in a short run.
+    params = params_for(eps=0.3, m_th=0.09, m_min=0.05, d_th=0.25, dtheta_th=0.2,
+                        dtheta_max=0.6, T_deact=0.3)
+    n = 400
+    twists = extend_then_retract(n, 0.6, 1.0, axis=axis, ts=config.ts)
+    twists[:, 5] = 0.8 * np.sign(twists[:, axis])  # yaw too, for the angular constraint
+    q0 = np.asarray(lwr.q_home)
+    q_base = np.array([0.3, -0.2, 0.4])
+    inputs, outs = rollout(lwr, params, config, q0, twists, q_base=q_base)
+    ref = reference_for(LWR, lwr, params, config, q0)
+    ref.objects = [o for o in ref.objects]  # same objects, same order
+    seen = set()
+    for i in range(n):
+        want = ref.step(np.asarray(inputs.q[i]), xdot_ref_base=twists[i], base_pose=q_base)
+        got = out_at(outs, i)
+        for key in ("qdot", "xdot_base", "a"):
+            np.testing.assert_allclose(getattr(got, key), want[key], rtol=1e-7, atol=1e-8,
+                                       err_msg=f"{key} at sample {i}")
+        d = got.diag
+        for key in ("sigma_m", "lambda2", "mu", "beta", "m", "distance", "dtheta", "a_real",
+                    "a_virt", "a_each", "t_end", "qdot_scale", "base_scale"):
+            np.testing.assert_allclose(getattr(d, key), want[key], rtol=1e-7, atol=1e-8,
+                                       err_msg=f"{key} at sample {i}")
+        seen |= {c for c, row in zip(config.constraints, want["a_real"]) if row.min() < 0.999}
+        if np.any(d.ramping):
+            seen.add("ramp")
+    expected = set(config.constraints) | ({"ramp"} if config.deactivation else set())
+    assert seen == expected, f"scenario must exercise every constraint: saw {seen}"
+
+
+@pytest.mark.parametrize("model", ["lwr", "ur"])
+def test_single_samples_match_reference(lwr, model):
+    """Random configurations and wrenches, one sample each, in the test dtype."""
+    robot, path = (lwr, LWR) if model == "lwr" else (jc.load_robot(UR), UR)
+    config = jc.ControllerConfig()
+    params = params_for(eps=0.3, m_th=0.12, d_th=0.3)
+    rng = np.random.default_rng(1)
+    lo, hi = np.asarray(robot.q_lo), np.asarray(robot.q_hi)
+    for _ in range(30):
+        q = rng.uniform(lo + 0.2, hi - 0.2)
+        h = rng.normal(0, 10, 6)
+        qb = rng.uniform(-1, 1, 3)
+        state = jc.init(robot, params, robot.q_home, config)
+        inputs = jc.ControllerInputs.create(jnp.asarray(q, DTYPE), h_ext=h, q_base=qb)
+        _, out = jc.step(robot, params, state, inputs, config)
+        ref = reference_for(path, robot, params, config, np.asarray(robot.q_home))
+        want = ref.step(q, h_ext=h, base_pose=qb)
+        scale = 1 + np.abs(want["qdot"]).max()
+        np.testing.assert_allclose(out.qdot, want["qdot"], **tol(f64=1e-8, f32=2e-3 * scale))
+        np.testing.assert_allclose(out.xdot_base, want["xdot_base"], **tol(f64=1e-8, f32=2e-3))
+        np.testing.assert_allclose(out.a, want["a"], **tol(f64=1e-8, f32=2e-3))
+
+
+def test_non_finite_input_gives_zero_commands(lwr):
+    config = jc.ControllerConfig()
+    params = params_for()
+    state = jc.init(lwr, params, lwr.q_home, config)
+    good = jc.ControllerInputs.create(jnp.asarray(lwr.q_home, DTYPE), h_ext=[5.0, 0, 0, 0, 0, 0])
+    for bad in (good._replace(q=good.q.at[2].set(jnp.nan)),
+                good._replace(h_ext=good.h_ext.at[0].set(jnp.inf)),
+                good._replace(xdot_ref_tool=good.xdot_ref_tool.at[5].set(jnp.nan)),
+                good._replace(q_base=good.q_base.at[1].set(-jnp.inf))):
+        s1, out = jc.step(lwr, params, state, bad, config)
+        assert not bool(out.ok)
+        assert np.all(np.asarray(out.qdot) == 0) and np.all(np.asarray(out.xdot_base) == 0)
+        assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(out))
+        for a, b in zip(jax.tree.leaves(s1.deactivation), jax.tree.leaves(state.deactivation)):
+            np.testing.assert_array_equal(a, b)
+        # The state stays usable: the next good sample commands what it would have.
+        _, after = jc.step(lwr, params, s1, good, config)
+        _, direct = jc.step(lwr, params, state, good, config)
+        np.testing.assert_allclose(after.qdot, direct.qdot, **tol())
+        assert bool(after.ok) and np.abs(np.asarray(after.qdot)).max() > 0
+
+
+def test_a_in_unit_interval_and_base_still_far_from_constraints(lwr):
+    config = jc.ControllerConfig()
+    inputs, outs = rollout(lwr, params_for(), config, lwr.q_home,
+                           extend_then_retract(300, 0.05, 0.15, axis=1))
+    a = np.asarray(outs.a)
+    assert np.all((a >= 0) & (a <= 1))
+    assert np.all(a == 1) and np.all(np.asarray(outs.xdot_base) == 0), "local work: base still"
+
+
+def test_velocity_limits_scale_uniformly(lwr):
+    config = jc.ControllerConfig()
+    params = params_for()
+    state = jc.init(lwr, params, lwr.q_home, config)
+    fast = jc.ControllerInputs.create(jnp.asarray(lwr.q_home, DTYPE), xdot_ref_base=[3.0, 0, 2, 0, 0, 0])
+    _, out = jc.step(lwr, params, state, fast, jc.ControllerConfig(limit_velocities=False))
+    _, lim = jc.step(lwr, params, state, fast, config)
+    s = float(lim.diag.qdot_scale)
+    assert 0 < s < 1
+    np.testing.assert_allclose(lim.qdot, s * np.asarray(out.qdot), **tol(f32=1e-4))
+    assert np.all(np.abs(np.asarray(lim.qdot)) <= np.asarray(lwr.qdot_max) * (1 + 1e-5))
+
+
+def test_base_rotation_compensation_keeps_tcp_twist(lwr):
+    """With compensation the TCP's world twist is xdot: arm share + base share (rigid)."""
+    config = jc.ControllerConfig(constraints=("angular",), compensate_base_rotation=True)
+    params = params_for(dtheta_th=0.0, dtheta_max=0.4)
+    R_ref = np.asarray(jc.spatial.rot_z(jnp.asarray(0.2)))  # deviation 0.2 rad: a_wz = 0.5
+    state = jc.init(lwr, params, lwr.q_home, config, R_ref=R_ref @ np.asarray(jc.tcp_pose(lwr, jnp.asarray(lwr.q_home))[1]))
+    xdot_ref = jnp.asarray([0.05, -0.02, 0.0, 0.0, 0.0, 0.3], DTYPE)
+    inputs = jc.ControllerInputs.create(jnp.asarray(lwr.q_home, DTYPE), xdot_ref_base=xdot_ref)
+    _, out = jc.step(lwr, params, state, inputs, config)
+    a_wz = float(out.a[5])
+    assert 0.05 < a_wz < 0.95
+    J = jc.tcp_jacobian(lwr, inputs.q)
+    v_arm = np.asarray(J @ out.qdot)
+    vx, vy, wz = np.asarray(out.xdot_base)
+    r = np.asarray(out.diag.p_tcp)
+    v_base = np.array([vx - wz * r[1], vy + wz * r[0], 0, 0, 0, wz])
+    np.testing.assert_allclose(v_arm + v_base, xdot_ref, **tol(f64=1e-9, f32=1e-4))
+
+
+def test_vmap_over_params_equals_loop(lwr):
+    config = jc.ControllerConfig()
+    base = params_for(eps=0.3, m_th=0.12)
+    m_th = jnp.linspace(0.09, 0.15, 4, dtype=DTYPE)
+    batch = jax.vmap(lambda v: base.replace(m_th=v))(m_th)
+    state = jc.init(lwr, base, lwr.q_home, config)
+    inputs = jc.ControllerInputs.create(jnp.asarray(lwr.q_home, DTYPE) + 0.3, h_ext=[10.0, 5, 0, 0, 0, 1])
+    _, outs = jax.vmap(jc.step, in_axes=(None, 0, None, None, None))(lwr, batch, state, inputs, config)
+    for i in range(4):
+        _, one = jc.step(lwr, base.replace(m_th=m_th[i]), state, inputs, config)
+        for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(out_at(outs, i))):
+            np.testing.assert_allclose(a, b, **tol(f64=1e-12, f32=1e-5))
+    assert len(set(np.round(np.asarray(outs.a[:, 0]), 6))) > 1, "m_th must matter here"
+
+
+def test_new_parameter_values_do_not_recompile(lwr):
+    config = jc.ControllerConfig()
+    p = params_for()
+    state = jc.init(lwr, p, lwr.q_home, config)
+    inputs = jc.ControllerInputs.create(jnp.asarray(lwr.q_home, DTYPE))
+    jax.block_until_ready(jc.step(lwr, p, state, inputs, config))
+    with count_compilations() as n:
+        for v in (0.05, 0.07):
+            jax.block_until_ready(jc.step(lwr, p.replace(m_th=jnp.asarray(v, DTYPE)), state, inputs, config))
+    assert n["n"] == 0
+    with count_compilations() as n:  # the counter works: a new structure compiles
+        jc.step(lwr, p, state, inputs, jc.ControllerConfig(merge="min"))
+    assert n["n"] >= 1

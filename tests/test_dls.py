@@ -1,0 +1,51 @@
+"""Adaptive damped least squares, Eqs. (7)-(9), against the reference and its axioms."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from helpers import DTYPE, tol
+
+import reference
+from jaxcollab import dls
+from jaxcollab.params import DlsParams
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_damping_factor_matches_reference(seed):
+    rng = np.random.default_rng(seed)
+    p = DlsParams(eps=jnp.asarray(rng.uniform(0.05, 0.2), DTYPE), lambda_max=jnp.asarray(0.1, DTYPE))
+    s = rng.uniform(0.0, 0.3, size=32)
+    got = jax.vmap(dls.damping_factor, in_axes=(None, 0))(p, jnp.asarray(s, DTYPE))
+    want = [reference.damping_factor(si, float(p.eps), float(p.lambda_max)) for si in s]
+    np.testing.assert_allclose(got, want, **tol(got, f32=1e-6))
+
+
+@pytest.mark.parametrize("nj", [2, 6, 7])
+@pytest.mark.parametrize("seed", range(5))
+def test_operator_is_pseudo_inverse_when_undamped(nj, seed):
+    rng = np.random.default_rng(seed)
+    U, _, Vt = np.linalg.svd(rng.normal(size=(6, nj)), full_matrices=False)
+    J = U @ np.diag(rng.uniform(0.3, 2.0, min(6, nj))) @ Vt  # condition number <= ~7
+    v = np.random.default_rng(seed + 100).normal(size=6)
+    got = dls.operator(jnp.asarray(J, DTYPE), jnp.asarray(0.0, DTYPE))(jnp.asarray(v, DTYPE))
+    np.testing.assert_allclose(got, np.linalg.pinv(J) @ v, **tol(f64=1e-9, f32=2e-4))
+
+
+@pytest.mark.parametrize("nj", [2, 7])
+def test_damped_operator_matches_reference_and_is_bounded(nj):
+    rng = np.random.default_rng(nj)
+    J = rng.normal(size=(6, nj))
+    J[:, -1] = J[:, 0] * 1.0001  # nearly singular
+    lam2 = 0.01
+    T = jax.vmap(dls.operator(jnp.asarray(J, DTYPE), jnp.asarray(lam2, DTYPE)), in_axes=1,
+                 out_axes=1)(jnp.eye(6, dtype=DTYPE))
+    want = np.stack([reference.dls(J, lam2, e) for e in np.eye(6)], axis=1)
+    np.testing.assert_allclose(T, want, **tol(f64=1e-9, f32=1e-3))
+    assert np.linalg.norm(np.asarray(T, float), 2) <= 1 / (2 * np.sqrt(lam2)) + 1e-6
+
+
+def test_singular_values_gradient_finite_at_repeated_values():
+    J = jnp.zeros((6, 7), DTYPE).at[:6, :6].set(jnp.eye(6, dtype=DTYPE))  # all sigma = 1
+    g = jax.grad(lambda J: jnp.prod(dls.singular_values(J)) + dls.singular_values(J)[-1])(J)
+    assert np.all(np.isfinite(g))

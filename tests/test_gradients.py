@@ -1,0 +1,99 @@
+"""Gradients of the controller with respect to every parameter: finite differences
+where the rules are smooth, and finite (never NaN) at the degenerate points."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from helpers import DTYPE, MODELS, X64
+
+import jaxcollab as jc
+
+CONFIG = jc.ControllerConfig(ts=1e-2)
+N = 12  # samples of the short closed-loop rollout
+
+
+@pytest.fixture(scope="module")
+def lwr():
+    return jc.load_robot(MODELS / "mobile_lwr4.xml")
+
+
+def rollout_loss(params, robot, state, q0, h_ext, twist, config=CONFIG):
+    """A scalar of everything the controller commands over a short kinematic rollout."""
+    w = jnp.linspace(0.5, 1.5, robot.nj, dtype=q0.dtype)
+
+    def tick(carry, _):
+        state, q = carry
+        inputs = jc.ControllerInputs.create(q, h_ext=h_ext, xdot_ref_base=twist)
+        state, out = jc.step(robot, params, state, inputs, config)
+        loss = jnp.sum(w * out.qdot) + jnp.sum(out.xdot_base) + jnp.sum(out.a)
+        return (state, q + out.qdot * config.ts), loss
+
+    _, losses = jax.lax.scan(tick, (state, q0), None, length=N)
+    return jnp.sum(losses)
+
+
+def in_band_params(robot, q):
+    """Thresholds placed so that every constraint is inside its transition band at q."""
+    p = jc.ControllerParams.paper(dtype=DTYPE)
+    state = jc.init(robot, p, q)
+    _, out = jc.step(robot, p, state, jc.ControllerInputs.create(jnp.asarray(q, DTYPE)))
+    d = out.diag
+    dp = np.abs(np.asarray(d.p_obj[0] - d.p_sphere[0]))
+    return jc.ControllerParams.paper(
+        dtype=DTYPE, eps=1.5 * float(d.sigma_m), lambda_max=0.2, m_min=0.6 * float(d.m),
+        m_th=1.5 * float(d.m), alpha=0.4, d_min=0.5 * dp.max(), d_th=1.5 * dp.max(),
+        radius=0.15, dtheta_th=0.05, dtheta_max=0.5, T_deact=0.05,
+        B=(40.0, 50.0, 60.0, 4.0, 5.0, 6.0),
+    )
+
+
+@pytest.mark.skipif(not X64, reason="finite differences need float64")
+def test_rollout_gradients_match_finite_differences(lwr):
+    q0 = jnp.asarray(lwr.q_home, DTYPE)
+    params = in_band_params(lwr, q0)
+    R_ref = np.asarray(jc.spatial.rot_z(jnp.asarray(0.2)) @ jc.tcp_pose(lwr, q0)[1])
+    state = jc.init(lwr, params, q0, CONFIG, R_ref=R_ref)
+    h_ext = jnp.asarray([8.0, -3.0, 2.0, 0.5, -0.2, 0.3])
+    twist = jnp.asarray([0.1, 0.0, 0.0, 0.0, 0.0, 0.2])  # away from the base box: ramps run
+    f = jax.jit(lambda p: rollout_loss(p, lwr, state, q0, h_ext, twist))
+    grads = jax.grad(f)(params).flat()
+    # A ramp of Eq. (21) must run for T_deact to matter.
+    for name, value in params.flat().items():
+        g = np.asarray(grads[name])
+        if name == "axis_tol":  # enters only through comparisons: no gradient by design
+            assert np.all(g == 0)
+            continue
+        value = np.asarray(value)
+        fd = np.zeros_like(value)
+        for idx in np.ndindex(value.shape):
+            h = 1e-6 * max(1.0, abs(value[idx]))
+            up, dn = value.copy(), value.copy()
+            up[idx] += h
+            dn[idx] -= h
+            fd[idx] = (f(params.replace(**{name: jnp.asarray(up)}))
+                       - f(params.replace(**{name: jnp.asarray(dn)}))) / (2 * h)
+        assert np.any(fd != 0), f"{name}: the scenario must exercise it"
+        np.testing.assert_allclose(g, fd, rtol=1e-4, atol=1e-6, err_msg=name)
+
+
+@pytest.mark.parametrize("where", ["singular", "touching", "identity_rotation"])
+def test_gradients_finite_at_degenerate_points(lwr, where):
+    params = jc.ControllerParams.paper(dtype=DTYPE)
+    q = np.asarray(lwr.q_home)
+    R_ref = None
+    robot = lwr
+    if where == "singular":
+        q = np.zeros(lwr.nj)  # arm stretched straight: sigma_m = 0, repeated values
+    elif where == "touching":
+        # A sphere object placed so the TCP sphere touches it exactly.
+        p_tcp = np.asarray(jc.tcp_pose(lwr, jnp.asarray(q))[0])
+        ball = jc.geometry.Sphere(center=p_tcp + np.array([0.25, 0, 0]), radius=np.array(0.1))
+        robot = lwr.with_objects((ball,))
+    state = jc.init(robot, params, q, R_ref=R_ref)
+    q0 = jnp.asarray(q, DTYPE)
+    zero = jnp.zeros(6, DTYPE)
+    for config in (jc.ControllerConfig(), jc.ControllerConfig(axis_distance="ray")):
+        g = jax.grad(rollout_loss)(params, robot, state, q0, zero, zero, config)
+        for name, v in g.flat().items():
+            assert np.all(np.isfinite(np.asarray(v))), f"{name} at {where}"
