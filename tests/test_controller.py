@@ -16,8 +16,14 @@ UR = MODELS / "ur_offset6.xml"
 
 @pytest.fixture(scope="module")
 def lwr():
-    """The reference robot with extra world- and base-attached objects of every kind."""
-    robot = jc.load_robot(LWR)
+    """The bundled robot: its one constraint object is the base's body box."""
+    return jc.load_robot(LWR)
+
+
+@pytest.fixture(scope="module")
+def lwr_objects(lwr):
+    """The robot with extra world- and base-attached objects of every kind."""
+    robot = lwr
     extra = [
         geometry.HalfSpace(normal=np.array([1.0, 0, 0]), offset=np.array(1.6), frame="world"),
         geometry.Sphere(center=np.array([1.0, 0.5, 1.6]), radius=np.array(0.1), frame="world"),
@@ -44,7 +50,7 @@ CASES = {
 
 @pytest.mark.skipif(not X64, reason="trajectory comparison in float64; float32 is compared per sample below")
 @pytest.mark.parametrize("case", sorted(CASES))
-def test_rollout_matches_reference(lwr, case):
+def test_rollout_matches_reference(lwr_objects, case):
     """Drive the arm into its constraints and back; every sample equals the reference."""
     config, axis = CASES[case]
     # Thresholds wide enough that every constraint activates in a short run.
@@ -53,11 +59,11 @@ def test_rollout_matches_reference(lwr, case):
     n = 400
     twists = extend_then_retract(n, 0.6, 1.0, axis=axis, ts=config.ts)
     twists[:, 5] = 0.8 * np.sign(twists[:, axis])  # yaw too, for the angular constraint
-    q0 = np.asarray(lwr.q_home)
+    q0 = np.asarray(lwr_objects.q_home)
     q_base = np.array([0.3, -0.2, 0.4])
+    lwr = lwr_objects
     inputs, outs = rollout(lwr, params, config, q0, twists, q_base=q_base)
     ref = reference_for(LWR, lwr, params, config, q0)
-    ref.objects = [o for o in ref.objects]  # same objects, same order
     seen = set()
     for i in range(n):
         want = ref.step(np.asarray(inputs.q[i]), xdot_ref_base=twists[i], base_pose=q_base)
@@ -66,8 +72,10 @@ def test_rollout_matches_reference(lwr, case):
             np.testing.assert_allclose(getattr(got, key), want[key], rtol=1e-7, atol=1e-8,
                                        err_msg=f"{key} at sample {i}")
         d = got.diag
-        for key in ("sigma_m", "lambda2", "mu", "beta", "m", "distance", "dtheta", "a_real",
-                    "a_virt", "a_each", "t_end", "qdot_scale", "base_scale"):
+        keys = ["sigma_m", "lambda2", "mu", "beta", "m", "distance", "dtheta", "a_real",
+                "a_each", "t_end", "qdot_scale", "base_scale"]
+        keys += ["a_virt", "q_virtual"] if config.deactivation else []  # else no virtual arm
+        for key in keys:
             np.testing.assert_allclose(getattr(d, key), want[key], rtol=1e-7, atol=1e-8,
                                        err_msg=f"{key} at sample {i}")
         seen |= {c for c, row in zip(config.constraints, want["a_real"]) if row.min() < 0.999}
@@ -78,9 +86,9 @@ def test_rollout_matches_reference(lwr, case):
 
 
 @pytest.mark.parametrize("model", ["lwr", "ur"])
-def test_single_samples_match_reference(lwr, model):
+def test_single_samples_match_reference(lwr_objects, model):
     """Random configurations and wrenches, one sample each, in the test dtype."""
-    robot, path = (lwr, LWR) if model == "lwr" else (jc.load_robot(UR), UR)
+    robot, path = (lwr_objects, LWR) if model == "lwr" else (jc.load_robot(UR), UR)
     config = jc.ControllerConfig()
     params = params_for(eps=0.3, m_th=0.12, d_th=0.3)
     rng = np.random.default_rng(1)

@@ -43,7 +43,7 @@ def in_band_params(robot, q):
     return jc.ControllerParams.paper(
         dtype=DTYPE, eps=1.5 * float(d.sigma_m), lambda_max=0.2, m_min=0.6 * float(d.m),
         m_th=1.5 * float(d.m), alpha=0.4, d_min=0.5 * dp.max(), d_th=1.5 * dp.max(),
-        radius=0.15, dtheta_th=0.05, dtheta_max=0.5, T_deact=0.05,
+        radius=0.15, dtheta_th=0.05, dtheta_max=0.5, T_deact=0.055,  # t_end off the sample grid
         B=(40.0, 50.0, 60.0, 4.0, 5.0, 6.0),
     )
 
