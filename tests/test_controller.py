@@ -199,3 +199,63 @@ def test_new_parameter_values_do_not_recompile(lwr):
     with count_compilations() as n:  # the counter works: a new structure compiles
         jc.step(lwr, p, state, inputs, jc.ControllerConfig(merge="min"))
     assert n["n"] >= 1
+
+
+def profile(n, ts, *segments):
+    """Base-frame x-velocity reference: ``segments`` of (start time [s], speed [m/s]),
+    each reached by a 0.5 s linear ramp."""
+    t = np.arange(n) * ts
+    v = np.zeros(n)
+    for t0, speed in segments:
+        prev = v.copy()
+        w = np.clip((t - t0) / 0.5, 0, 1)
+        v = np.where(t >= t0, prev[np.searchsorted(t, t0)] * (1 - w) + speed * w, prev)
+    twists = np.zeros((n, 6))
+    twists[:, 0] = v
+    return t, twists
+
+
+# Manipulability falls monotonically along this path. (The LWR4's sigma_m has a local
+# minimum along +x near eps, where the virtual arm already triggers while extending.)
+@pytest.mark.parametrize("experiment", ["manipulability"])
+def test_deactivation_frees_a_locked_direction(lwr, experiment):
+    """Drive into the constraint, reverse: a ramps back to 1 within T_deact (Eq. 21)."""
+    config = jc.ControllerConfig.paper(experiment)
+    params = params_for(experiment)
+    T = float(params.deactivation.T_deact)
+    t, twists = profile(12000, config.ts, (0.0, 0.1), (6.0, -0.1))
+    _, outs = rollout(lwr, params, config, lwr.q_home, twists)
+    a, base = np.asarray(outs.a[:, 0]), np.abs(np.asarray(outs.xdot_base)).max(axis=1)
+    ramping = np.asarray(outs.diag.ramping[:, 0, 0])
+    assert np.all((a >= 0) & (a <= 1))
+    active = np.flatnonzero(a < 1)
+    assert active.size and t[active[0]] < 6.0, "the constraint activates while extending"
+    assert np.all(base[: active[0]] < 1e-9), "the base is still until then"
+    assert a[t < 6.0].min() < 0.7 and base[t < 6.0].max() > 0.03, "the base takes over"
+    start = np.flatnonzero(ramping & (t >= 6.0))[0]
+    assert t[start] < 6.6, "reversing the reference triggers the deactivation"
+    end = start + int(round(T / config.ts))
+    assert np.all(ramping[start:end]), "the ramp runs for T_deact"
+    assert np.all(np.diff(a[start:end]) >= -1e-12), "the ramp rises monotonically"
+    assert a[end - 1] > 0.999, "a is back to 1 within T_deact"
+    # Eq. (21) then returns a_r, which may still sit just inside the band; it re-triggers.
+    after = a[end + 2:]
+    assert after.min() > 0.95 and np.all(np.diff(after) >= -1e-12)
+    assert np.all(a[-1000:] == 1) and np.all(base[-1000:] < 1e-9), "arm only, base at rest"
+
+
+def test_reversing_again_cancels_the_ramp(lwr):
+    config = jc.ControllerConfig.paper("manipulability")
+    params = params_for("manipulability")
+    t, twists = profile(9000, config.ts, (0.0, 0.1), (6.0, -0.1), (6.8, 0.1))
+    _, outs = rollout(lwr, params, config, lwr.q_home, twists)
+    ramping = np.asarray(outs.diag.ramping[:, 0, 0])
+    d = outs.diag
+    on = np.flatnonzero(ramping & (t >= 6.0))
+    assert on.size and t[on[0]] < 6.8, "the ramp started after the first reversal"
+    # Once the reference points into the constraint again, the virtual arm is worse off
+    # than the real one: the ramp is cancelled and a follows the real value.
+    later = (t > 7.1) & (t < 8.0)
+    assert not np.any(ramping[later])
+    np.testing.assert_array_equal(np.asarray(d.a_each[later, 0, 0]), np.asarray(d.a_real[later, 0, 0]))
+    assert np.all(np.asarray(d.t_end[later, 0, 0]) == 0)
