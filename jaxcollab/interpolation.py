@@ -20,4 +20,6 @@ def quintic(c, x_lo, x_hi, y_lo, y_hi):
     Finite for any finite ``c``; infinite ``c`` saturates.
     """
     t = jnp.clip((c - x_lo) / (x_hi - x_lo), 0, 1)
-    return y_lo + (y_hi - y_lo) * (t**3 * (10 + t * (6 * t - 15)))
+    y = y_lo + (y_hi - y_lo) * (t**3 * (10 + t * (6 * t - 15)))
+    # Round-off can overshoot the ends by an ulp (float32); the bounds are a contract.
+    return jnp.clip(y, jnp.minimum(y_lo, y_hi), jnp.maximum(y_lo, y_hi))

@@ -236,11 +236,12 @@ def test_deactivation_frees_a_locked_direction(lwr, experiment):
     assert t[start] < 6.6, "reversing the reference triggers the deactivation"
     end = start + int(round(T / config.ts))
     assert np.all(ramping[start:end]), "the ramp runs for T_deact"
-    assert np.all(np.diff(a[start:end]) >= -1e-12), "the ramp rises monotonically"
+    ulp = 1e-12 if X64 else 1e-6
+    assert np.all(np.diff(a[start:end]) >= -ulp), "the ramp rises monotonically"
     assert a[end - 1] > 0.999, "a is back to 1 within T_deact"
     # Eq. (21) then returns a_r, which may still sit just inside the band; it re-triggers.
     after = a[end + 2:]
-    assert after.min() > 0.95 and np.all(np.diff(after) >= -1e-12)
+    assert after.min() > 0.95 and np.all(np.diff(after) >= -ulp)
     assert np.all(a[-1000:] == 1) and np.all(base[-1000:] < 1e-9), "arm only, base at rest"
 
 
