@@ -99,10 +99,11 @@ def step(
     ``ok = False`` and an unchanged deactivation state.
     """
     dtype = inputs.q.dtype
+    robot = robot.astype(dtype)  # numbers from the MJCF are float64: follow the inputs
     t = state.step.astype(dtype) * config.ts
     ok = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in inputs]))
     # Sanitize first, so nothing downstream ever sees a NaN (values or gradients).
-    q = jnp.where(ok, inputs.q, jnp.asarray(robot.q_home, dtype))
+    q = jnp.where(ok, inputs.q, robot.q_home)
     h_ext, xdot_ref_tool, xdot_ref_base, q_base = (
         jnp.where(ok, x, 0) for x in inputs[1:]
     )
@@ -132,9 +133,9 @@ def step(
     qdot = T(xdot_arm)  # Eq. (7)
     qdot_scale = base_scale = jnp.ones((), dtype)
     if config.limit_velocities:
-        qdot, qdot_scale = redundancy.scale_to_limits(qdot, jnp.asarray(robot.qdot_max, dtype))
+        qdot, qdot_scale = redundancy.scale_to_limits(qdot, robot.qdot_max)
         xdot_base, base_scale = redundancy.scale_to_limits(
-            xdot_base, jnp.asarray(robot.base_vel_max, dtype)
+            xdot_base, robot.base_vel_max
         )
 
     deact = jax.tree.map(lambda new, old: jnp.where(ok, new, old), deact, state.deactivation)

@@ -203,32 +203,32 @@ def validate(params: ControllerParams) -> ControllerParams:
 
     f = flat
     require(B > 0, f"damping B must be > 0 in every direction (Eq. 1), got {B}")
-    require(f["eps"] > 0, f"eps must be > 0 (Eq. 9), got {f['eps']}")
-    require(f["lambda_max"] > 0, f"lambda_max must be > 0 (Eq. 9), got {f['lambda_max']}")
+    require(f["eps"] > 0, f"eps must be > 0 (Eq. 9), got {f['eps']!s}")
+    require(f["lambda_max"] > 0, f"lambda_max must be > 0 (Eq. 9), got {f['lambda_max']!s}")
     require(
         f["m_min"] < f["m_th"],
-        f"m_min ({f['m_min']}) must be < m_th ({f['m_th']}) (Eq. 15: x- < x+)",
+        f"m_min ({f['m_min']!s}) must be < m_th ({f['m_th']!s}) (Eq. 15: x- < x+)",
     )
-    require(f["m_min"] >= 0, f"m_min must be >= 0, got {f['m_min']}")
+    require(f["m_min"] >= 0, f"m_min must be >= 0, got {f['m_min']!s}")
     require(
         (f["alpha"] >= 0) & (f["alpha"] <= 1),
-        f"alpha must be in [0, 1] (Eq. 14), got {f['alpha']}",
+        f"alpha must be in [0, 1] (Eq. 14), got {f['alpha']!s}",
     )
     require(
         f["d_min"] > 0,
-        f"d_min must be > 0 so that |dp_i| = 0 means 'unconstrained' (Alg. 1), got {f['d_min']}",
+        f"d_min must be > 0 so that |dp_i| = 0 means 'unconstrained' (Alg. 1), got {f['d_min']!s}",
     )
     require(
         f["d_min"] < f["d_th"],
-        f"d_min ({f['d_min']}) must be < d_th ({f['d_th']}) (Eq. 16: x- < x+)",
+        f"d_min ({f['d_min']!s}) must be < d_th ({f['d_th']!s}) (Eq. 16: x- < x+)",
     )
-    require(f["radius"] >= 0, f"radius must be >= 0, got {f['radius']}")
-    require(f["axis_tol"] >= 0, f"axis_tol must be >= 0, got {f['axis_tol']}")
-    require(f["dtheta_th"] >= 0, f"dtheta_th must be >= 0, got {f['dtheta_th']}")
+    require(f["radius"] >= 0, f"radius must be >= 0, got {f['radius']!s}")
+    require(f["axis_tol"] >= 0, f"axis_tol must be >= 0, got {f['axis_tol']!s}")
+    require(f["dtheta_th"] >= 0, f"dtheta_th must be >= 0, got {f['dtheta_th']!s}")
     require(
         f["dtheta_th"] < f["dtheta_max"],
-        f"dtheta_th ({f['dtheta_th']}) must be < dtheta_max ({f['dtheta_max']}) "
+        f"dtheta_th ({f['dtheta_th']!s}) must be < dtheta_max ({f['dtheta_max']!s}) "
         "(Eq. 17: x- < x+)",
     )
-    require(f["T_deact"] > 0, f"T_deact must be > 0 (Eq. 21), got {f['T_deact']}")
+    require(f["T_deact"] > 0, f"T_deact must be > 0 (Eq. 21), got {f['T_deact']!s}")
     return params

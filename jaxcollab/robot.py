@@ -5,6 +5,7 @@ import os
 from collections.abc import Sequence
 
 import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 
@@ -67,6 +68,11 @@ class Robot:
     @property
     def nj(self):
         return self.arm.n
+
+    def astype(self, dtype):
+        """A copy whose float leaves have ``dtype`` (the controller computes in it)."""
+        cast = lambda x: jnp.asarray(x, dtype) if jnp.issubdtype(jnp.result_type(x), jnp.floating) else x
+        return jax.tree.map(cast, self)
 
     def with_objects(self, objects, names=None):
         """A copy whose constraint objects are ``objects`` (primitives of ``geometry``)."""
@@ -378,7 +384,7 @@ def load_robot(
             )
         objects.append(_geom_object(m, d, g, R_base_world, p_base_world, frame))
 
-    return Robot(
+    robot = Robot(
         arm=arm,
         base=base,
         q_lo=q_lo,
@@ -393,3 +399,5 @@ def load_robot(
         object_names=tuple(geoms[g] for g in gids),
         tcp_site=tcp_site,
     )
+    # On the device once, so a jitted call does not copy NumPy arrays every time.
+    return jax.tree.map(jnp.asarray, robot)

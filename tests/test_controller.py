@@ -260,3 +260,14 @@ def test_reversing_again_cancels_the_ramp(lwr):
     assert not np.any(ramping[later])
     np.testing.assert_array_equal(np.asarray(d.a_each[later, 0, 0]), np.asarray(d.a_real[later, 0, 0]))
     assert np.all(np.asarray(d.t_end[later, 0, 0]) == 0)
+
+
+@pytest.mark.skipif(not X64, reason="mixing dtypes needs x64 enabled")
+def test_dtype_follows_the_inputs(lwr):
+    """float32 params and inputs compute in float32 even with x64 on (MJCF data is f64)."""
+    p = jc.ControllerParams.paper(dtype=jnp.float32)
+    state = jc.init(lwr, p, lwr.q_home)
+    inputs = jc.ControllerInputs.create(jnp.asarray(lwr.q_home, jnp.float32), h_ext=[1.0, 0, 0, 0, 0, 0])
+    new_state, out = jc.step(lwr, p, state, inputs)
+    floats = [x for x in jax.tree.leaves((new_state, out)) if jnp.issubdtype(x.dtype, jnp.floating)]
+    assert floats and all(x.dtype == jnp.float32 for x in floats)

@@ -20,9 +20,9 @@ def test_presets_are_valid_pytrees(experiment):
 
 def test_paper_values():
     p = jc.ControllerParams.paper("manipulability")
-    assert float(p.manipulability.m_th) == 0.06 and float(p.manipulability.m_min) == 0.03
+    assert np.isclose(p.manipulability.m_th, 0.06) and np.isclose(p.manipulability.m_min, 0.03)
     p = jc.ControllerParams.paper("operator")
-    assert float(p.manipulability.m_th) == 0.04 and float(p.deactivation.T_deact) == 2.0
+    assert np.isclose(p.manipulability.m_th, 0.04) and np.isclose(p.deactivation.T_deact, 2.0)
     assert jc.ControllerConfig.paper("operator").constraints == jc.CONSTRAINTS
 
 
