@@ -271,3 +271,30 @@ def test_dtype_follows_the_inputs(lwr):
     new_state, out = jc.step(lwr, p, state, inputs)
     floats = [x for x in jax.tree.leaves((new_state, out)) if jnp.issubdtype(x.dtype, jnp.floating)]
     assert floats and all(x.dtype == jnp.float32 for x in floats)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_values_in_unit_interval_and_commands_finite(lwr_objects, seed):
+    """Random valid parameters, configurations (limits included) and wrenches."""
+    rng = np.random.default_rng(seed)
+    robot = lwr_objects
+    config = jc.ControllerConfig(axis_distance=("paper", "ray", "paper")[seed],
+                                 merge=("product", "min", "product")[seed])
+    lo, hi = np.asarray(robot.q_lo), np.asarray(robot.q_hi)
+    for _ in range(20):
+        m_min, d_min, th = rng.uniform(0, 0.1), rng.uniform(1e-3, 0.1), rng.uniform(0, 1)
+        params = params_for(eps=rng.uniform(0.01, 0.5), lambda_max=rng.uniform(0.01, 0.5),
+                            m_min=m_min, m_th=m_min + rng.uniform(1e-3, 0.1), alpha=rng.uniform(0, 1),
+                            d_min=d_min, d_th=d_min + rng.uniform(1e-3, 0.3), dtheta_th=th,
+                            dtheta_max=th + rng.uniform(1e-3, 1), T_deact=rng.uniform(0.01, 3))
+        q = np.where(rng.uniform(size=robot.nj) < 0.2, hi, rng.uniform(lo, hi))
+        state = jc.init(robot, params, rng.uniform(lo, hi), config)
+        inputs = jc.ControllerInputs.create(jnp.asarray(q, DTYPE), h_ext=rng.normal(0, 300, 6),
+                                            xdot_ref_tool=rng.normal(0, 1, 6), q_base=rng.normal(0, 1, 3))
+        for _ in range(2):  # the second sample sees the first one's ramps
+            state, out = jc.step(robot, params, state, inputs, config)
+            for v in (out.a, out.diag.a_real, out.diag.a_virt, out.diag.a_each):
+                v = np.asarray(v)
+                assert np.all((v >= 0) & (v <= 1)), v
+            assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(out))
+            assert np.all(np.abs(np.asarray(out.qdot)) <= np.asarray(robot.qdot_max) * (1 + 1e-5))
