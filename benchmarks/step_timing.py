@@ -79,19 +79,47 @@ def main():
             return s, q + out.qdot * config.ts
 
         scan = per_scan_step(body, (state, q0), args.scan)
-        rows.append(dict(what="step", dtype=name, median_us=float(np.median(t)),
-                         p99_us=float(np.percentile(t, 99)), scan_us=scan))
+        rows.append(
+            dict(
+                what="step",
+                dtype=name,
+                median_us=float(np.median(t)),
+                p99_us=float(np.percentile(t, 99)),
+                scan_us=scan,
+            )
+        )
 
         fk = jax.jit(jc.kinematics.forward)
         t = per_call(fk, (robot, q0), args.calls)
-        scan = per_scan_step(lambda q: q + 1e-6 * jnp.sum(jc.kinematics.forward(robot, q).J, 0), q0, args.scan)
-        rows.append(dict(what="kinematics (jaxcollab)", dtype=name, median_us=float(np.median(t)),
-                         p99_us=float(np.percentile(t, 99)), scan_us=scan))
+        scan = per_scan_step(
+            lambda q: q + 1e-6 * jnp.sum(jc.kinematics.forward(robot, q).J, 0), q0, args.scan
+        )
+        rows.append(
+            dict(
+                what="kinematics (jaxcollab)",
+                dtype=name,
+                median_us=float(np.median(t)),
+                p99_us=float(np.percentile(t, 99)),
+                scan_us=scan,
+            )
+        )
 
-        mx = jax.tree.map(lambda x: x.astype(dtype) if hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jnp.floating) else x,
-                          mjx.put_model(m))
-        dx = jax.tree.map(lambda x: x.astype(dtype) if hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jnp.floating) else x,
-                          mjx.make_data(mx))
+        mx = jax.tree.map(
+            lambda x: (
+                x.astype(dtype)
+                if hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jnp.floating)
+                else x
+            ),
+            mjx.put_model(m),
+        )
+        dx = jax.tree.map(
+            lambda x: (
+                x.astype(dtype)
+                if hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jnp.floating)
+                else x
+            ),
+            mjx.make_data(mx),
+        )
 
         def mjx_jac(qpos):
             d = mjx.com_pos(mx, mjx.kinematics(mx, dx.replace(qpos=qpos)))
@@ -101,15 +129,26 @@ def main():
         qpos = dx.qpos
         f = jax.jit(mjx_jac)
         t = per_call(f, (qpos,), args.calls)
-        scan = per_scan_step(lambda q: (q + 1e-6 * jnp.sum(mjx_jac(q), 1)).astype(q.dtype), qpos, args.scan // 10)
-        rows.append(dict(what="kinematics (mjx)", dtype=name, median_us=float(np.median(t)),
-                         p99_us=float(np.percentile(t, 99)), scan_us=scan))
+        scan = per_scan_step(
+            lambda q: (q + 1e-6 * jnp.sum(mjx_jac(q), 1)).astype(q.dtype), qpos, args.scan // 10
+        )
+        rows.append(
+            dict(
+                what="kinematics (mjx)",
+                dtype=name,
+                median_us=float(np.median(t)),
+                p99_us=float(np.percentile(t, 99)),
+                scan_us=scan,
+            )
+        )
 
     machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}"
     print(f"# {machine}; XLA_FLAGS={os.environ.get('XLA_FLAGS')}")
     print(f"{'what':<24} {'dtype':<8} {'median [µs]':>12} {'p99 [µs]':>10} {'in scan [µs]':>13}")
     for r in rows:
-        print(f"{r['what']:<24} {r['dtype']:<8} {r['median_us']:12.1f} {r['p99_us']:10.1f} {r['scan_us']:13.2f}")
+        print(
+            f"{r['what']:<24} {r['dtype']:<8} {r['median_us']:12.1f} {r['p99_us']:10.1f} {r['scan_us']:13.2f}"
+        )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({"machine": machine, "rows": rows}, indent=2) + "\n")

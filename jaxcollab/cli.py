@@ -23,7 +23,9 @@ def _demo(args):
     t = np.arange(n) * config.ts
     # Sec. IV-A's profile: extend along +x of the base (into the arm's singularity and
     # low manipulability), then retract; deactivation hands the motion back to the arm.
-    v = np.where(t < args.duration / 2, 1.0, -1.0) * np.clip(np.minimum(t, np.abs(t - args.duration / 2)) / 0.5, 0, 1)
+    v = np.where(t < args.duration / 2, 1.0, -1.0) * np.clip(
+        np.minimum(t, np.abs(t - args.duration / 2)) / 0.5, 0, 1
+    )
     twists = np.zeros((n, 6))
     twists[:, 0] = args.speed * v
     q0 = jnp.asarray(robot.q_home)
@@ -43,16 +45,24 @@ def _demo(args):
     out = jax.block_until_ready(run(state, q0, jnp.asarray(twists)))
     wall = time.perf_counter() - start
     d = out.diag
-    print(f"jaxcollab demo: {n} samples of {config.ts * 1e3:g} ms on {robot.nj}-joint arm "
-          f"'{args.model.name}', constraints {config.constraints}, {wall:.2f} s (with compile)")
-    print(f"{'t [s]':>6} {'sigma_m':>8} {'m':>7} {'a_vx':>6} {'vx':>7} {'v_arm_x':>8} {'v_base_x':>9}")
+    print(
+        f"jaxcollab demo: {n} samples of {config.ts * 1e3:g} ms on {robot.nj}-joint arm "
+        f"'{args.model.name}', constraints {config.constraints}, {wall:.2f} s (with compile)"
+    )
+    print(
+        f"{'t [s]':>6} {'sigma_m':>8} {'m':>7} {'a_vx':>6} {'vx':>7} {'v_arm_x':>8} {'v_base_x':>9}"
+    )
     for i in range(0, n, max(1, n // 24)):
-        print(f"{t[i]:6.2f} {float(d.sigma_m[i]):8.4f} {float(d.m[i]):7.4f} {float(out.a[i, 0]):6.3f} "
-              f"{float(d.xdot[i, 0]):7.3f} {float(d.xdot_arm[i, 0]):8.3f} {float(out.xdot_base[i, 0]):9.3f}")
+        print(
+            f"{t[i]:6.2f} {float(d.sigma_m[i]):8.4f} {float(d.m[i]):7.4f} {float(out.a[i, 0]):6.3f} "
+            f"{float(d.xdot[i, 0]):7.3f} {float(d.xdot_arm[i, 0]):8.3f} {float(out.xdot_base[i, 0]):9.3f}"
+        )
     moving = np.abs(np.asarray(out.xdot_base[:, 0])) > 1e-9
     if moving.any():
-        print(f"base starts at t = {t[moving.argmax()]:.3f} s (a constraint activated); "
-              f"largest base speed {np.abs(np.asarray(out.xdot_base[:, 0])).max():.3f} m/s")
+        print(
+            f"base starts at t = {t[moving.argmax()]:.3f} s (a constraint activated); "
+            f"largest base speed {np.abs(np.asarray(out.xdot_base[:, 0])).max():.3f} m/s"
+        )
     if args.out:
         import matplotlib
 

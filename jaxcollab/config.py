@@ -47,8 +47,7 @@ class ControllerConfig:
         unknown = [c for c in self.constraints if c not in CONSTRAINTS]
         if unknown or len(set(self.constraints)) != len(self.constraints):
             raise InvalidConfig(
-                f"constraints must be distinct names from {CONSTRAINTS}, "
-                f"got {self.constraints}"
+                f"constraints must be distinct names from {CONSTRAINTS}, got {self.constraints}"
             )
         if self.merge not in ("product", "min"):
             raise InvalidConfig(f"merge must be 'product' or 'min', got {self.merge!r}")
@@ -64,7 +63,6 @@ class ControllerConfig:
         """The constraint set of one of the paper's experiments (SPEC §10)."""
         if experiment not in PAPER_CONSTRAINTS:
             raise InvalidConfig(
-                f"unknown experiment {experiment!r}; expected one of "
-                f"{sorted(PAPER_CONSTRAINTS)}"
+                f"unknown experiment {experiment!r}; expected one of {sorted(PAPER_CONSTRAINTS)}"
             )
         return cls(constraints=PAPER_CONSTRAINTS[experiment], **options)

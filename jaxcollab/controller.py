@@ -104,9 +104,7 @@ def step(
     ok = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in inputs]))
     # Sanitize first, so nothing downstream ever sees a NaN (values or gradients).
     q = jnp.where(ok, inputs.q, robot.q_home)
-    h_ext, xdot_ref_tool, xdot_ref_base, q_base = (
-        jnp.where(ok, x, 0) for x in inputs[1:]
-    )
+    h_ext, xdot_ref_tool, xdot_ref_base, q_base = (jnp.where(ok, x, 0) for x in inputs[1:])
 
     kin = kinematics.forward(robot, q)  # Eqs. (19)-(20)
     xdot = damping.tcp_twist(params.damping, kin.R, h_ext, xdot_ref_tool, xdot_ref_base)
@@ -134,22 +132,42 @@ def step(
     qdot_scale = base_scale = jnp.ones((), dtype)
     if config.limit_velocities:
         qdot, qdot_scale = redundancy.scale_to_limits(qdot, robot.qdot_max)
-        xdot_base, base_scale = redundancy.scale_to_limits(
-            xdot_base, robot.base_vel_max
-        )
+        xdot_base, base_scale = redundancy.scale_to_limits(xdot_base, robot.base_vel_max)
 
     deact = jax.tree.map(lambda new, old: jnp.where(ok, new, old), deact, state.deactivation)
     c = meas.contacts
     diag = Diagnostics(
-        t=t, xdot=xdot, xdot_arm=xdot_arm, p_tcp=kin.p, sigma=meas.sigma,
-        sigma_m=meas.sigma[-1], lambda2=meas.lambda2, s=meas.s, mu=meas.mu,
-        beta=meas.beta, m=meas.m, p_obj=c.p_obj, p_sphere=c.p_sphere,
-        distance=c.distance, d_axes=meas.d_axes, dtheta=meas.dtheta, a_real=a_real,
-        a_virt=a_virt, a_each=a_each, ramping=ramping, t_start=deact.t_start,
-        t_end=deact.t_end, q_virtual=q_v, qdot_scale=qdot_scale, base_scale=base_scale,
+        t=t,
+        xdot=xdot,
+        xdot_arm=xdot_arm,
+        p_tcp=kin.p,
+        sigma=meas.sigma,
+        sigma_m=meas.sigma[-1],
+        lambda2=meas.lambda2,
+        s=meas.s,
+        mu=meas.mu,
+        beta=meas.beta,
+        m=meas.m,
+        p_obj=c.p_obj,
+        p_sphere=c.p_sphere,
+        distance=c.distance,
+        d_axes=meas.d_axes,
+        dtheta=meas.dtheta,
+        a_real=a_real,
+        a_virt=a_virt,
+        a_each=a_each,
+        ramping=ramping,
+        t_start=deact.t_start,
+        t_end=deact.t_end,
+        q_virtual=q_v,
+        qdot_scale=qdot_scale,
+        base_scale=base_scale,
     )
     out = ControllerOutputs(
-        qdot=jnp.where(ok, qdot, 0), xdot_base=jnp.where(ok, xdot_base, 0), a=a, ok=ok,
+        qdot=jnp.where(ok, qdot, 0),
+        xdot_base=jnp.where(ok, xdot_base, 0),
+        a=a,
+        ok=ok,
         diag=diag,
     )
     return ControllerState(state.step + 1, state.R_ref, deact), out

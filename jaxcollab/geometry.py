@@ -103,7 +103,9 @@ class Contact(NamedTuple):
     p_obj: Vec3  # [m] closest point on the object's surface
     p_sphere: Vec3  # [m] closest point on the sphere's surface, c + r * normal
     distance: Scalar  # [m] signed: > 0 separated, <= 0 touching/penetrating
-    normal: Vec3  # unit, from the sphere center into the object; p_obj - p_sphere = distance * normal
+    normal: (
+        Vec3  # unit, from the sphere center into the object; p_obj - p_sphere = distance * normal
+    )
 
 
 def _safe_div(num: Float[Array, "*s"], den: Scalar) -> Float[Array, "*s"]:

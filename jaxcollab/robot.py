@@ -71,14 +71,16 @@ class Robot:
 
     def astype(self, dtype):
         """A copy whose float leaves have ``dtype`` (the controller computes in it)."""
-        cast = lambda x: jnp.asarray(x, dtype) if jnp.issubdtype(jnp.result_type(x), jnp.floating) else x
+        cast = lambda x: (
+            jnp.asarray(x, dtype) if jnp.issubdtype(jnp.result_type(x), jnp.floating) else x
+        )
         return jax.tree.map(cast, self)
 
     def with_objects(self, objects, names=None):
         """A copy whose constraint objects are ``objects`` (primitives of ``geometry``)."""
         objects = tuple(objects)
-        names = tuple(names) if names is not None else tuple(
-            f"object{i}" for i in range(len(objects))
+        names = (
+            tuple(names) if names is not None else tuple(f"object{i}" for i in range(len(objects)))
         )
         if len(names) != len(objects):
             raise InvalidModel(f"{len(names)} names for {len(objects)} objects")
@@ -90,20 +92,36 @@ class Robot:
 
 jax.tree_util.register_dataclass(
     Robot,
-    data_fields=["arm", "base", "q_lo", "q_hi", "limited", "qdot_max", "base_vel_max",
-                 "q_home", "objects"],
+    data_fields=[
+        "arm",
+        "base",
+        "q_lo",
+        "q_hi",
+        "limited",
+        "qdot_max",
+        "base_vel_max",
+        "q_home",
+        "objects",
+    ],
     meta_fields=["joint_names", "base_joint_names", "object_names", "tcp_site"],
 )
 
 # MuJoCo's enums as plain ints (model arrays hold ints, which never equal the enums).
-_HINGE, _SLIDE, _BALL = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE),
-                         int(mujoco.mjtJoint.mjJNT_BALL))
-_SPHERE, _BOX, _CAPSULE, _PLANE = (int(mujoco.mjtGeom.mjGEOM_SPHERE),
-                                   int(mujoco.mjtGeom.mjGEOM_BOX),
-                                   int(mujoco.mjtGeom.mjGEOM_CAPSULE),
-                                   int(mujoco.mjtGeom.mjGEOM_PLANE))
+_HINGE, _SLIDE, _BALL = (
+    int(mujoco.mjtJoint.mjJNT_HINGE),
+    int(mujoco.mjtJoint.mjJNT_SLIDE),
+    int(mujoco.mjtJoint.mjJNT_BALL),
+)
+_SPHERE, _BOX, _CAPSULE, _PLANE = (
+    int(mujoco.mjtGeom.mjGEOM_SPHERE),
+    int(mujoco.mjtGeom.mjGEOM_BOX),
+    int(mujoco.mjtGeom.mjGEOM_CAPSULE),
+    int(mujoco.mjtGeom.mjGEOM_PLANE),
+)
 _SUPPORTED = {_SPHERE, _BOX, _CAPSULE, _PLANE}
-_GEOM_NAMES = {int(t): t.name[len("mjGEOM_"):].lower() for t in mujoco.mjtGeom.__members__.values()}
+_GEOM_NAMES = {
+    int(t): t.name[len("mjGEOM_") :].lower() for t in mujoco.mjtGeom.__members__.values()
+}
 
 
 def _name(m, obj, i):
@@ -331,17 +349,14 @@ def load_robot(
     rng = np.array([m.jnt_range[j] for j in arm_ids])
     q_lo = np.where(limited, rng[:, 0], -1.0)
     q_hi = np.where(limited, rng[:, 1], 1.0)
-    bad = [joints[j] for j, lo, hi, lim in zip(arm_ids, q_lo, q_hi, limited)
-           if lim and not lo < hi]
+    bad = [joints[j] for j, lo, hi, lim in zip(arm_ids, q_lo, q_hi, limited) if lim and not lo < hi]
     if bad:
         raise InvalidModel(f"joints {bad} have empty ranges (lower >= upper)")
     if qdot_max is None:
         qdot_max = _velocity_limits(m, arm_ids)
     qdot_max = np.asarray(qdot_max, dtype=float)
     if qdot_max.shape != (len(arm_ids),) or not np.all(qdot_max > 0):
-        raise InvalidModel(
-            f"qdot_max must be {len(arm_ids)} positive values, got {qdot_max}"
-        )
+        raise InvalidModel(f"qdot_max must be {len(arm_ids)} positive values, got {qdot_max}")
     # (vx, vy, wz) limits; a base of other than three joints gets none.
     base_vel_max = _velocity_limits(m, base_ids) if len(base_ids) == 3 else np.full(3, np.inf)
 
@@ -355,8 +370,11 @@ def load_robot(
     p_base_world = -R_base_world @ d.xpos[base_body]
     geoms = _names(m, mujoco.mjtObj.mjOBJ_GEOM, m.ngeom)
     if object_geoms is None:
-        gids = [g for g in range(m.ngeom)
-                if m.geom_bodyid[g] == base_body and m.geom_type[g] in _SUPPORTED]
+        gids = [
+            g
+            for g in range(m.ngeom)
+            if m.geom_bodyid[g] == base_body and m.geom_type[g] in _SUPPORTED
+        ]
     else:
         gids = []
         for n in object_geoms:

@@ -42,14 +42,23 @@ def rotation_vector(R):
     m00, m11, m22 = R[0, 0], R[1, 1], R[2, 2]
     tr = m00 + m11 + m22
     # Four candidate quaternions (unnormalized); pick the best conditioned one.
-    cands = jnp.stack([
-        jnp.stack([1 + tr, R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]),
-        jnp.stack([R[2, 1] - R[1, 2], 1 + m00 - m11 - m22, R[0, 1] + R[1, 0], R[0, 2] + R[2, 0]]),
-        jnp.stack([R[0, 2] - R[2, 0], R[0, 1] + R[1, 0], 1 - m00 + m11 - m22, R[1, 2] + R[2, 1]]),
-        jnp.stack([R[1, 0] - R[0, 1], R[0, 2] + R[2, 0], R[1, 2] + R[2, 1], 1 - m00 - m11 + m22]),
-    ])
-    i = jnp.argmax(jnp.stack([1 + tr, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22,
-                              1 - m00 - m11 + m22]))
+    cands = jnp.stack(
+        [
+            jnp.stack([1 + tr, R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]),
+            jnp.stack(
+                [R[2, 1] - R[1, 2], 1 + m00 - m11 - m22, R[0, 1] + R[1, 0], R[0, 2] + R[2, 0]]
+            ),
+            jnp.stack(
+                [R[0, 2] - R[2, 0], R[0, 1] + R[1, 0], 1 - m00 + m11 - m22, R[1, 2] + R[2, 1]]
+            ),
+            jnp.stack(
+                [R[1, 0] - R[0, 1], R[0, 2] + R[2, 0], R[1, 2] + R[2, 1], 1 - m00 - m11 + m22]
+            ),
+        ]
+    )
+    i = jnp.argmax(
+        jnp.stack([1 + tr, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22])
+    )
     quat = cands[i]
     quat = quat / safe_norm(quat)
     quat = jnp.where(quat[0] < 0, -quat, quat)  # w >= 0: angle in [0, pi]

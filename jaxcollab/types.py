@@ -26,14 +26,18 @@ class ControllerInputs(NamedTuple):
     q_base: jax.Array  # (nb,) base joints (x, y, yaw): places world objects in B
 
     @classmethod
-    def create(cls, q, *, h_ext=None, xdot_ref_tool=None, xdot_ref_base=None, q_base=None,
-               nb=3):
+    def create(cls, q, *, h_ext=None, xdot_ref_tool=None, xdot_ref_base=None, q_base=None, nb=3):
         """Inputs with zeros for everything not given (dtype follows ``q``)."""
         q = jnp.asarray(q)
         dtype = jnp.result_type(q, float)
         z = lambda x, n: jnp.zeros(n, dtype) if x is None else jnp.asarray(x, dtype)
-        return cls(jnp.asarray(q, dtype), z(h_ext, 6), z(xdot_ref_tool, 6),
-                   z(xdot_ref_base, 6), z(q_base, nb))
+        return cls(
+            jnp.asarray(q, dtype),
+            z(h_ext, 6),
+            z(xdot_ref_tool, 6),
+            z(xdot_ref_base, 6),
+            z(q_base, nb),
+        )
 
 
 class Diagnostics(NamedTuple):

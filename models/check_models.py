@@ -185,9 +185,13 @@ def check_home_and_travel(model):
     out["+x_travel_to_m<0.06"] = float(s[np.argmax(mm < 0.06)]) if (mm < 0.06).any() else None
     out["+x_travel_to_m<0.03"] = float(s[np.argmax(mm < 0.03)]) if (mm < 0.03).any() else None
     i01 = np.argmax(sig < EPS)
-    out["+x_min_limit_margin_deg_until_sigma<0.1"] = min(arm.limit_margin_deg(e[4]) for e in lg[: i01 + 1])
+    out["+x_min_limit_margin_deg_until_sigma<0.1"] = min(
+        arm.limit_margin_deg(e[4]) for e in lg[: i01 + 1]
+    )
     # -x: until the sphere touches the box
-    lg = arm.move(q0, v=np.array([-1.0, 0, 0]), dist=1.0, stop=lambda e: box_distance(e[3]) <= SPHERE_R)
+    lg = arm.move(
+        q0, v=np.array([-1.0, 0, 0]), dist=1.0, stop=lambda e: box_distance(e[3]) <= SPHERE_R
+    )
     gap = np.array([box_distance(e[3]) - SPHERE_R for e in lg])
     out["-x_travel_to_touch"] = float(lg[-1][0])
     out["-x_touch_reached"] = bool(gap[-1] <= 0)
@@ -239,6 +243,7 @@ def check_mjx(model, ctrl, steps=200):
     mujoco.mj_resetDataKeyframe(model, d, model.key("home").id)
     d.ctrl[:] = ctrl
     dx = mjx.put_data(model, d)
+
     @jax.jit
     def rollout(dx):
         return jax.lax.scan(lambda c, _: (mjx.step(mx, c), None), dx, None, length=steps)[0]
@@ -318,8 +323,12 @@ def sigma_min_upper_bound(model, margin_deg=25.0, starts=60, seed=1):
     rng = np.random.default_rng(seed)
     best, qbest = 0.0, None
     for _ in range(starts):
-        r = minimize(lambda q: -arm.measures(q)["sigma_min"], rng.uniform(arm.lo * 0.7, arm.hi * 0.7),
-                     bounds=bounds, method="L-BFGS-B")
+        r = minimize(
+            lambda q: -arm.measures(q)["sigma_min"],
+            rng.uniform(arm.lo * 0.7, arm.hi * 0.7),
+            bounds=bounds,
+            method="L-BFGS-B",
+        )
         if -r.fun > best:
             best, qbest = -r.fun, r.x
     return best, qbest
@@ -329,32 +338,47 @@ def main():
     np.set_printoptions(precision=5, suppress=True)
     m = mujoco.MjModel.from_xml_path(str(LWR))
     print("== mobile_lwr4.xml")
-    print(f"nq={m.nq} nv={m.nv} nu={m.nu} total mass={m.body_subtreemass[0]:.2f} kg, "
-          f"arm incl. mount={m.body_subtreemass[m.body('lwr_mount').id]:.2f} kg")
+    print(
+        f"nq={m.nq} nv={m.nv} nu={m.nu} total mass={m.body_subtreemass[0]:.2f} kg, "
+        f"arm incl. mount={m.body_subtreemass[m.body('lwr_mount').id]:.2f} kg"
+    )
     print(f"max |MuJoCo tcp pose - DH product| over 2000 random q: {check_dh(m):.3e}")
     for k, v in check_home_and_travel(m).items():
         print(f"  {k}: {v}")
     ok, drift = check_hold(m)
-    print(f"hold 2 s, zero command: finite={ok}, max |dq| arm={drift[3:].max():.3e} rad, "
-          f"base={drift[:3].max():.3e}")
-    print("tracking, 0.2 (rad|m)/s for 0.2 s, one joint at a time: rel. error, max |qdot| of others")
+    print(
+        f"hold 2 s, zero command: finite={ok}, max |dq| arm={drift[3:].max():.3e} rad, "
+        f"base={drift[:3].max():.3e}"
+    )
+    print(
+        "tracking, 0.2 (rad|m)/s for 0.2 s, one joint at a time: rel. error, max |qdot| of others"
+    )
     for k, (e, o) in check_tracking(m).items():
         print(f"  {k:13s} {100 * e:+.4f} %   {o:.2e}")
     alt = np.where(np.arange(m.nu) % 2, -1.0, 1.0)
     ctrl = np.zeros(m.nu)
-    print("mjx 200 steps vs mj_step (zero command): finite=%s max|dq|=%.2e dtype=%s" % check_mjx(m, ctrl))
+    print(
+        "mjx 200 steps vs mj_step (zero command): finite=%s max|dq|=%.2e dtype=%s"
+        % check_mjx(m, ctrl)
+    )
     ctrl = np.r_[0.1, -0.1, 0.2, 0.2 * alt[3:]]
-    print("mjx 200 steps vs mj_step (moving, forces within forcerange): finite=%s max|dq|=%.2e dtype=%s"
-          % check_mjx(m, ctrl))
+    print(
+        "mjx 200 steps vs mj_step (moving, forces within forcerange): finite=%s max|dq|=%.2e dtype=%s"
+        % check_mjx(m, ctrl)
+    )
     # A step command this large saturates several servos at their forcerange for a few ms;
     # MJX and C MuJoCo then differ (see README): reported, not asserted.
-    print("mjx 200 steps vs mj_step (moving, 0.3 step, forces saturated): finite=%s max|dq|=%.2e dtype=%s"
-          % check_mjx(m, 0.3 * alt))
+    print(
+        "mjx 200 steps vs mj_step (moving, 0.3 step, forces saturated): finite=%s max|dq|=%.2e dtype=%s"
+        % check_mjx(m, 0.3 * alt)
+    )
 
     if "--sigma-bound" in sys.argv:
         for mg in (0.0, 18.0, 25.0):
             b, qb = sigma_min_upper_bound(m, mg)
-            print(f"max sigma_min with joints >= {mg:g} deg from limits: {b:.4f} at q(deg)={np.round(np.rad2deg(qb), 1)}")
+            print(
+                f"max sigma_min with joints >= {mg:g} deg from limits: {b:.4f} at q(deg)={np.round(np.rad2deg(qb), 1)}"
+            )
 
     mu = mujoco.MjModel.from_xml_path(str(UR))
     print("== ur_offset6.xml")
@@ -362,10 +386,14 @@ def main():
     for k, v in check_ur(mu).items():
         print(f"  {k}: {v}")
     alt = np.where(np.arange(mu.nu) % 2, -1.0, 1.0)
-    print("mjx 200 steps vs mj_step (moving, forces within forcerange): finite=%s max|dq|=%.2e dtype=%s"
-          % check_mjx(mu, 0.1 * alt))
-    print("mjx 200 steps vs mj_step (moving, 0.3 step, forces saturated): finite=%s max|dq|=%.2e dtype=%s"
-          % check_mjx(mu, 0.3 * alt))
+    print(
+        "mjx 200 steps vs mj_step (moving, forces within forcerange): finite=%s max|dq|=%.2e dtype=%s"
+        % check_mjx(mu, 0.1 * alt)
+    )
+    print(
+        "mjx 200 steps vs mj_step (moving, 0.3 step, forces saturated): finite=%s max|dq|=%.2e dtype=%s"
+        % check_mjx(mu, 0.3 * alt)
+    )
 
 
 if __name__ == "__main__":

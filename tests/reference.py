@@ -10,6 +10,7 @@ import coal
 import mujoco
 import numpy as np
 
+
 def interpolate(c, x_lo, x_hi, y_lo, y_hi):
     """Eq. (10): y_lo below x_lo, y_hi above x_hi, quintic in between."""
     if c <= x_lo:
@@ -41,16 +42,36 @@ def rotation_vector(R):
     tr = R[0, 0] + R[1, 1] + R[2, 2]
     if tr > 0:
         s = 2.0 * np.sqrt(tr + 1.0)
-        w, x, y, z = s / 4, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s
+        w, x, y, z = (
+            s / 4,
+            (R[2, 1] - R[1, 2]) / s,
+            (R[0, 2] - R[2, 0]) / s,
+            (R[1, 0] - R[0, 1]) / s,
+        )
     elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
         s = 2.0 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        w, x, y, z = (R[2, 1] - R[1, 2]) / s, s / 4, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s
+        w, x, y, z = (
+            (R[2, 1] - R[1, 2]) / s,
+            s / 4,
+            (R[0, 1] + R[1, 0]) / s,
+            (R[0, 2] + R[2, 0]) / s,
+        )
     elif R[1, 1] > R[2, 2]:
         s = 2.0 * np.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        w, x, y, z = (R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, s / 4, (R[1, 2] + R[2, 1]) / s
+        w, x, y, z = (
+            (R[0, 2] - R[2, 0]) / s,
+            (R[0, 1] + R[1, 0]) / s,
+            s / 4,
+            (R[1, 2] + R[2, 1]) / s,
+        )
     else:
         s = 2.0 * np.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        w, x, y, z = (R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, s / 4
+        w, x, y, z = (
+            (R[1, 0] - R[0, 1]) / s,
+            (R[0, 2] + R[2, 0]) / s,
+            (R[1, 2] + R[2, 1]) / s,
+            s / 4,
+        )
     if w < 0:  # the half-sphere w >= 0 gives angle <= pi
         w, x, y, z = -w, -x, -y, -z
     v = np.array([x, y, z])
@@ -88,7 +109,9 @@ def velocity_scale(v, v_max):
 
 def object_in_base(obj, R_WB, p_WB):
     """The object's geometry in B; world objects are mapped by T_BW = T_WB^-1."""
-    obj = {k: (np.asarray(v, dtype=float) if k not in ("type", "frame") else v) for k, v in obj.items()}
+    obj = {
+        k: (np.asarray(v, dtype=float) if k not in ("type", "frame") else v) for k, v in obj.items()
+    }
     if obj["frame"] == "base":
         return obj
     assert obj["frame"] == "world", obj["frame"]
@@ -137,8 +160,12 @@ def sphere_object_distance(center, radius, obj_B):
     shape, R, p = coal_shape(obj_B)
     req, res = coal.DistanceRequest(True, 0.0, 0.0), coal.DistanceResult()
     dist = coal.distance(
-        coal.Sphere(float(radius)), coal.Transform3s(np.eye(3), np.asarray(center, dtype=float)),
-        shape, coal.Transform3s(R, p), req, res,
+        coal.Sphere(float(radius)),
+        coal.Transform3s(np.eye(3), np.asarray(center, dtype=float)),
+        shape,
+        coal.Transform3s(R, p),
+        req,
+        res,
     )
     p_sphere = np.array(res.getNearestPoint1())  # object 1 is the sphere
     p_obj = np.array(res.getNearestPoint2())
@@ -153,24 +180,44 @@ def sphere_object_distance(center, radius, obj_B):
 class ReferenceController:
     """One controller sample per step(): Eqs. (1)-(22) with the SPEC's resolutions."""
 
-    def __init__(self, mjcf, *, params, constraints=("singularity", "manipulability", "distance", "angular"),
-                 tcp_site="tcp", arm_joints, base_joints=("base_x", "base_y", "base_yaw"),
-                 merge="product", axis_distance="paper", axis_tol=1e-9, ts=1e-3,
-                 compensate_base_rotation=False, limit_velocities=True, deactivation=True,
-                 objects=(), q0, R_ref=None):
+    def __init__(
+        self,
+        mjcf,
+        *,
+        params,
+        constraints=("singularity", "manipulability", "distance", "angular"),
+        tcp_site="tcp",
+        arm_joints,
+        base_joints=("base_x", "base_y", "base_yaw"),
+        merge="product",
+        axis_distance="paper",
+        axis_tol=1e-9,
+        ts=1e-3,
+        compensate_base_rotation=False,
+        limit_velocities=True,
+        deactivation=True,
+        objects=(),
+        q0,
+        R_ref=None,
+    ):
         if str(mjcf).lstrip().startswith("<"):  # an XML string, else a path
             self.model = mujoco.MjModel.from_xml_string(mjcf)
         else:
             self.model = mujoco.MjModel.from_xml_path(str(mjcf))
         self.data = mujoco.MjData(self.model)
-        self.p = {k: (np.asarray(v, dtype=float) if np.ndim(v) else float(v)) for k, v in params.items()}
+        self.p = {
+            k: (np.asarray(v, dtype=float) if np.ndim(v) else float(v)) for k, v in params.items()
+        }
         needed = {"B", "eps", "lambda_max"} | ({"T_deact"} if deactivation else set())
         needed |= {"radius", "d_min", "d_th"} if ("distance" in constraints or objects) else set()
         needed |= {"m_min", "m_th", "alpha"} if "manipulability" in constraints else set()
         needed |= {"dtheta_th", "dtheta_max"} if "angular" in constraints else set()
         assert needed <= set(self.p), f"missing params {sorted(needed - set(self.p))}"
         self.constraints, self.merge, self.axis_distance = tuple(constraints), merge, axis_distance
-        assert merge in ("product", "min") and axis_distance in ("paper", "ray"), (merge, axis_distance)
+        assert merge in ("product", "min") and axis_distance in ("paper", "ray"), (
+            merge,
+            axis_distance,
+        )
         self.axis_tol, self.ts = axis_tol, ts
         self.compensate = compensate_base_rotation
         self.limit_velocities, self.deactivation = limit_velocities, deactivation
@@ -185,7 +232,9 @@ class ReferenceController:
         self.base_body = m.jnt_bodyid[self.base[-1]] if self.base else 0  # body 0: world
         self.q_lim = [tuple(m.jnt_range[i]) if m.jnt_limited[i] else None for i in self.arm]
         self.qdot_max = np.array([self._velocity_limit(i) for i in self.arm])
-        self.base_max = np.array([self._velocity_limit(i) for i in self.base] if self.base else [np.inf] * 3)
+        self.base_max = np.array(
+            [self._velocity_limit(i) for i in self.base] if self.base else [np.inf] * 3
+        )
         q0 = np.asarray(q0, dtype=float)
         if R_ref is None:  # R in B does not depend on the base pose
             R_ref = self._kinematics(q0, (0.0, 0.0, 0.0))[1]
@@ -198,11 +247,18 @@ class ReferenceController:
         """min(|lo|, |hi|) of the ctrlrange of a <velocity> actuator on that joint, else inf."""
         m, limit = self.model, np.inf
         for a in range(m.nu):
-            is_velocity = (m.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_FIXED
-                           and m.actuator_biastype[a] == mujoco.mjtBias.mjBIAS_AFFINE
-                           and m.actuator_biasprm[a, 1] == 0.0 and m.actuator_biasprm[a, 2] < 0.0)
-            if (m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT and m.actuator_trnid[a, 0] == joint
-                    and m.actuator_ctrllimited[a] and is_velocity):
+            is_velocity = (
+                m.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_FIXED
+                and m.actuator_biastype[a] == mujoco.mjtBias.mjBIAS_AFFINE
+                and m.actuator_biasprm[a, 1] == 0.0
+                and m.actuator_biasprm[a, 2] < 0.0
+            )
+            if (
+                m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
+                and m.actuator_trnid[a, 0] == joint
+                and m.actuator_ctrllimited[a]
+                and is_velocity
+            ):
                 lo, hi = m.actuator_ctrlrange[a]
                 limit = min(limit, abs(lo), abs(hi))
         return limit
@@ -273,22 +329,39 @@ class ReferenceController:
             elif name == "distance":
                 rows.append(list(a_dist))
             elif name == "angular":
-                rows.append([1.0, 1.0, 1.0] + [interpolate(dt, P["dtheta_th"], P["dtheta_max"], 1.0, 0.0)
-                                               for dt in info["dtheta"]])
+                rows.append(
+                    [1.0, 1.0, 1.0]
+                    + [
+                        interpolate(dt, P["dtheta_th"], P["dtheta_max"], 1.0, 0.0)
+                        for dt in info["dtheta"]
+                    ]
+                )
             else:
                 raise ValueError(f"unknown constraint {name!r}")
         return np.array(rows, dtype=float).reshape(len(self.constraints), 6), info
 
-    def step(self, q, h_ext=None, xdot_ref_tool=None, xdot_ref_base=None, base_pose=(0.0, 0.0, 0.0)):
+    def step(
+        self, q, h_ext=None, xdot_ref_tool=None, xdot_ref_base=None, base_pose=(0.0, 0.0, 0.0)
+    ):
         P, t = self.p, self.n * self.ts
         self.n += 1  # t advances even on a rejected sample
         q = np.asarray(q, dtype=float)
         h_ext = np.zeros(6) if h_ext is None else np.asarray(h_ext, dtype=float)
-        xdot_ref_tool = np.zeros(6) if xdot_ref_tool is None else np.asarray(xdot_ref_tool, dtype=float)
-        xdot_ref_base = np.zeros(6) if xdot_ref_base is None else np.asarray(xdot_ref_base, dtype=float)
+        xdot_ref_tool = (
+            np.zeros(6) if xdot_ref_tool is None else np.asarray(xdot_ref_tool, dtype=float)
+        )
+        xdot_ref_base = (
+            np.zeros(6) if xdot_ref_base is None else np.asarray(xdot_ref_base, dtype=float)
+        )
         base_pose = np.asarray(base_pose, dtype=float)
-        state = {"t_start": self.t_start.copy(), "t_end": self.t_end.copy(), "a_start": self.a_start.copy()}
-        if not all(np.all(np.isfinite(x)) for x in (q, h_ext, xdot_ref_tool, xdot_ref_base, base_pose)):
+        state = {
+            "t_start": self.t_start.copy(),
+            "t_end": self.t_end.copy(),
+            "a_start": self.a_start.copy(),
+        }
+        if not all(
+            np.all(np.isfinite(x)) for x in (q, h_ext, xdot_ref_tool, xdot_ref_base, base_pose)
+        ):
             return self._rejected(t, state)
 
         a_real, info = self._values(q, base_pose)
@@ -307,7 +380,9 @@ class ReferenceController:
                     a_each[c, i] = a_real[c, i]
                     continue
                 st = (self.t_start[c, i], self.t_end[c, i], self.a_start[c, i])
-                a_each[c, i], st = deactivation_update(st, a_real[c, i], a_virt[c, i], t, P["T_deact"])
+                a_each[c, i], st = deactivation_update(
+                    st, a_real[c, i], a_virt[c, i], t, P["T_deact"]
+                )
                 self.t_start[c, i], self.t_end[c, i], self.a_start[c, i] = st
 
         merged = np.ones(6)  # Eq. (22)
@@ -332,22 +407,58 @@ class ReferenceController:
         base_scale = velocity_scale(xdot_base, self.base_max) if self.limit_velocities else 1.0
 
         return {
-            "ok": True, "t": t, "qdot": qdot * qdot_scale, "xdot_base": xdot_base * base_scale,
-            "a": a, "xdot": xdot, "xdot_arm": xdot_arm,
-            **{key: info[key] for key in ("sigma_m", "lambda2", "s", "mu", "beta", "m",
-                                          "p_obj", "p_sphere", "dp", "distance", "dtheta")},
-            "a_real": a_real, "a_virt": a_virt, "a_each": a_each,
-            "t_start": self.t_start.copy(), "t_end": self.t_end.copy(), "a_start": self.a_start.copy(),
-            "qdot_scale": qdot_scale, "base_scale": base_scale, "q_virtual": q_virtual,
+            "ok": True,
+            "t": t,
+            "qdot": qdot * qdot_scale,
+            "xdot_base": xdot_base * base_scale,
+            "a": a,
+            "xdot": xdot,
+            "xdot_arm": xdot_arm,
+            **{
+                key: info[key]
+                for key in (
+                    "sigma_m",
+                    "lambda2",
+                    "s",
+                    "mu",
+                    "beta",
+                    "m",
+                    "p_obj",
+                    "p_sphere",
+                    "dp",
+                    "distance",
+                    "dtheta",
+                )
+            },
+            "a_real": a_real,
+            "a_virt": a_virt,
+            "a_each": a_each,
+            "t_start": self.t_start.copy(),
+            "t_end": self.t_end.copy(),
+            "a_start": self.a_start.copy(),
+            "qdot_scale": qdot_scale,
+            "base_scale": base_scale,
+            "q_virtual": q_virtual,
         }
 
     def _rejected(self, t, state):
         """Non-finite input: zero commands, state untouched; diagnostics are NaN."""
         k, n, nan = len(self.constraints), len(self.objects), np.nan
         out = {"ok": False, "t": t, "qdot": np.zeros(self.j), "xdot_base": np.zeros(3), **state}
-        for key, shape in [("a", 6), ("xdot", 6), ("xdot_arm", 6), ("dtheta", 3), ("q_virtual", self.j),
-                           ("p_obj", (n, 3)), ("p_sphere", (n, 3)), ("dp", (n, 3)), ("distance", n),
-                           ("a_real", (k, 6)), ("a_virt", (k, 6)), ("a_each", (k, 6))]:
+        for key, shape in [
+            ("a", 6),
+            ("xdot", 6),
+            ("xdot_arm", 6),
+            ("dtheta", 3),
+            ("q_virtual", self.j),
+            ("p_obj", (n, 3)),
+            ("p_sphere", (n, 3)),
+            ("dp", (n, 3)),
+            ("distance", n),
+            ("a_real", (k, 6)),
+            ("a_virt", (k, 6)),
+            ("a_each", (k, 6)),
+        ]:
             out[key] = np.full(shape, nan)
         for key in ("sigma_m", "lambda2", "s", "mu", "beta", "m", "qdot_scale", "base_scale"):
             out[key] = nan

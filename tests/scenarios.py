@@ -3,9 +3,10 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
-from helpers import DTYPE
 
 import jaxcollab as jc
+
+from helpers import DTYPE
 from reference import ReferenceController
 
 
@@ -14,8 +15,12 @@ def object_dicts(robot):
     out = []
     for o in robot.objects:
         d = {k: np.asarray(v, float) for k, v in vars(o).items() if k != "frame"}
-        kind = {jc.geometry.Sphere: "sphere", jc.geometry.Box: "box",
-                jc.geometry.HalfSpace: "halfspace", jc.geometry.Capsule: "capsule"}[type(o)]
+        kind = {
+            jc.geometry.Sphere: "sphere",
+            jc.geometry.Box: "box",
+            jc.geometry.HalfSpace: "halfspace",
+            jc.geometry.Capsule: "capsule",
+        }[type(o)]
         out.append({"type": kind, "frame": o.frame, **d})
     return out
 
@@ -24,12 +29,21 @@ def reference_for(mjcf, robot, params, config, q0):
     flat = {k: np.asarray(v, float) for k, v in params.flat().items()}
     axis_tol = float(flat.pop("axis_tol"))
     return ReferenceController(
-        mjcf, params=flat, constraints=config.constraints, tcp_site=robot.tcp_site,
-        arm_joints=list(robot.joint_names), base_joints=robot.base_joint_names,
-        merge=config.merge, axis_distance=config.axis_distance, axis_tol=axis_tol,
-        ts=config.ts, compensate_base_rotation=config.compensate_base_rotation,
-        limit_velocities=config.limit_velocities, deactivation=config.deactivation,
-        objects=object_dicts(robot), q0=q0,
+        mjcf,
+        params=flat,
+        constraints=config.constraints,
+        tcp_site=robot.tcp_site,
+        arm_joints=list(robot.joint_names),
+        base_joints=robot.base_joint_names,
+        merge=config.merge,
+        axis_distance=config.axis_distance,
+        axis_tol=axis_tol,
+        ts=config.ts,
+        compensate_base_rotation=config.compensate_base_rotation,
+        limit_velocities=config.limit_velocities,
+        deactivation=config.deactivation,
+        objects=object_dicts(robot),
+        q0=q0,
     )
 
 
@@ -48,8 +62,9 @@ def rollout(robot, params, config, q0, twists, q_base=None):
         state, out = jc.step(robot, params, state, inputs, config)
         return (state, q + out.qdot * config.ts), (inputs, out)
 
-    _, (inputs, outs) = jax.lax.scan(tick, (state, jnp.asarray(q0, DTYPE)),
-                                     jnp.asarray(twists, DTYPE))
+    _, (inputs, outs) = jax.lax.scan(
+        tick, (state, jnp.asarray(q0, DTYPE)), jnp.asarray(twists, DTYPE)
+    )
     return inputs, outs
 
 

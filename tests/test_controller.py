@@ -4,11 +4,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import DTYPE, MODELS, X64, count_compilations, tol
-from scenarios import extend_then_retract, out_at, reference_for, rollout
 
 import jaxcollab as jc
 from jaxcollab import geometry
+
+from helpers import DTYPE, MODELS, X64, count_compilations, tol
+from scenarios import extend_then_retract, out_at, reference_for, rollout
 
 LWR = MODELS / "mobile_lwr4.xml"
 UR = MODELS / "ur_offset6.xml"
@@ -27,11 +28,16 @@ def lwr_objects(lwr):
     extra = [
         geometry.HalfSpace(normal=np.array([1.0, 0, 0]), offset=np.array(1.6), frame="world"),
         geometry.Sphere(center=np.array([1.0, 0.5, 1.6]), radius=np.array(0.1), frame="world"),
-        geometry.Capsule(p0=np.array([0.6, -0.5, 0.0]), p1=np.array([0.9, -0.4, 1.0]),
-                         radius=np.array(0.05), frame="base"),
+        geometry.Capsule(
+            p0=np.array([0.6, -0.5, 0.0]),
+            p1=np.array([0.9, -0.4, 1.0]),
+            radius=np.array(0.05),
+            frame="base",
+        ),
     ]
-    return robot.with_objects(robot.objects + tuple(extra),
-                              robot.object_names + ("wall", "ball", "post"))
+    return robot.with_objects(
+        robot.objects + tuple(extra), robot.object_names + ("wall", "ball", "post")
+    )
 
 
 def params_for(kind="operator", **kw):
@@ -41,21 +47,29 @@ def params_for(kind="operator", **kw):
 CASES = {
     "paper": (jc.ControllerConfig(ts=5e-3), 0),
     "min_ray_compensated": (
-        jc.ControllerConfig(ts=5e-3, merge="min", axis_distance="ray",
-                            compensate_base_rotation=True), 1),
+        jc.ControllerConfig(
+            ts=5e-3, merge="min", axis_distance="ray", compensate_base_rotation=True
+        ),
+        1,
+    ),
     "no_deactivation_no_limits": (
-        jc.ControllerConfig(ts=5e-3, deactivation=False, limit_velocities=False), 2),
+        jc.ControllerConfig(ts=5e-3, deactivation=False, limit_velocities=False),
+        2,
+    ),
 }
 
 
-@pytest.mark.skipif(not X64, reason="trajectory comparison in float64; float32 is compared per sample below")
+@pytest.mark.skipif(
+    not X64, reason="trajectory comparison in float64; float32 is compared per sample below"
+)
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_rollout_matches_reference(lwr_objects, case):
     """Drive the arm into its constraints and back; every sample equals the reference."""
     config, axis = CASES[case]
     # Thresholds wide enough that every constraint activates in a short run.
-    params = params_for(eps=0.3, m_th=0.09, m_min=0.05, d_th=0.25, dtheta_th=0.2,
-                        dtheta_max=0.6, T_deact=0.3)
+    params = params_for(
+        eps=0.3, m_th=0.09, m_min=0.05, d_th=0.25, dtheta_th=0.2, dtheta_max=0.6, T_deact=0.3
+    )
     n = 400
     twists = extend_then_retract(n, 0.6, 1.0, axis=axis, ts=config.ts)
     twists[:, 5] = 0.8 * np.sign(twists[:, axis])  # yaw too, for the angular constraint
@@ -69,15 +83,29 @@ def test_rollout_matches_reference(lwr_objects, case):
         want = ref.step(np.asarray(inputs.q[i]), xdot_ref_base=twists[i], base_pose=q_base)
         got = out_at(outs, i)
         for key in ("qdot", "xdot_base", "a"):
-            np.testing.assert_allclose(getattr(got, key), want[key], rtol=1e-7, atol=1e-8,
-                                       err_msg=f"{key} at sample {i}")
+            np.testing.assert_allclose(
+                getattr(got, key), want[key], rtol=1e-7, atol=1e-8, err_msg=f"{key} at sample {i}"
+            )
         d = got.diag
-        keys = ["sigma_m", "lambda2", "mu", "beta", "m", "distance", "dtheta", "a_real",
-                "a_each", "t_end", "qdot_scale", "base_scale"]
+        keys = [
+            "sigma_m",
+            "lambda2",
+            "mu",
+            "beta",
+            "m",
+            "distance",
+            "dtheta",
+            "a_real",
+            "a_each",
+            "t_end",
+            "qdot_scale",
+            "base_scale",
+        ]
         keys += ["a_virt", "q_virtual"] if config.deactivation else []  # else no virtual arm
         for key in keys:
-            np.testing.assert_allclose(getattr(d, key), want[key], rtol=1e-7, atol=1e-8,
-                                       err_msg=f"{key} at sample {i}")
+            np.testing.assert_allclose(
+                getattr(d, key), want[key], rtol=1e-7, atol=1e-8, err_msg=f"{key} at sample {i}"
+            )
         seen |= {c for c, row in zip(config.constraints, want["a_real"]) if row.min() < 0.999}
         if np.any(d.ramping):
             seen.add("ramp")
@@ -113,10 +141,12 @@ def test_non_finite_input_gives_zero_commands(lwr):
     params = params_for()
     state = jc.init(lwr, params, lwr.q_home, config)
     good = jc.ControllerInputs.create(jnp.asarray(lwr.q_home, DTYPE), h_ext=[5.0, 0, 0, 0, 0, 0])
-    for bad in (good._replace(q=good.q.at[2].set(jnp.nan)),
-                good._replace(h_ext=good.h_ext.at[0].set(jnp.inf)),
-                good._replace(xdot_ref_tool=good.xdot_ref_tool.at[5].set(jnp.nan)),
-                good._replace(q_base=good.q_base.at[1].set(-jnp.inf))):
+    for bad in (
+        good._replace(q=good.q.at[2].set(jnp.nan)),
+        good._replace(h_ext=good.h_ext.at[0].set(jnp.inf)),
+        good._replace(xdot_ref_tool=good.xdot_ref_tool.at[5].set(jnp.nan)),
+        good._replace(q_base=good.q_base.at[1].set(-jnp.inf)),
+    ):
         s1, out = jc.step(lwr, params, state, bad, config)
         assert not bool(out.ok)
         assert np.all(np.asarray(out.qdot) == 0) and np.all(np.asarray(out.xdot_base) == 0)
@@ -132,8 +162,9 @@ def test_non_finite_input_gives_zero_commands(lwr):
 
 def test_a_in_unit_interval_and_base_still_far_from_constraints(lwr):
     config = jc.ControllerConfig()
-    inputs, outs = rollout(lwr, params_for(), config, lwr.q_home,
-                           extend_then_retract(300, 0.05, 0.15, axis=1))
+    inputs, outs = rollout(
+        lwr, params_for(), config, lwr.q_home, extend_then_retract(300, 0.05, 0.15, axis=1)
+    )
     a = np.asarray(outs.a)
     assert np.all((a >= 0) & (a <= 1))
     assert np.all(a == 1) and np.all(np.asarray(outs.xdot_base) == 0), "local work: base still"
@@ -143,7 +174,9 @@ def test_velocity_limits_scale_uniformly(lwr):
     config = jc.ControllerConfig()
     params = params_for()
     state = jc.init(lwr, params, lwr.q_home, config)
-    fast = jc.ControllerInputs.create(jnp.asarray(lwr.q_home, DTYPE), xdot_ref_base=[3.0, 0, 2, 0, 0, 0])
+    fast = jc.ControllerInputs.create(
+        jnp.asarray(lwr.q_home, DTYPE), xdot_ref_base=[3.0, 0, 2, 0, 0, 0]
+    )
     _, out = jc.step(lwr, params, state, fast, jc.ControllerConfig(limit_velocities=False))
     _, lim = jc.step(lwr, params, state, fast, config)
     s = float(lim.diag.qdot_scale)
@@ -157,7 +190,13 @@ def test_base_rotation_compensation_keeps_tcp_twist(lwr):
     config = jc.ControllerConfig(constraints=("angular",), compensate_base_rotation=True)
     params = params_for(dtheta_th=0.0, dtheta_max=0.4)
     R_ref = np.asarray(jc.spatial.rot_z(jnp.asarray(0.2)))  # deviation 0.2 rad: a_wz = 0.5
-    state = jc.init(lwr, params, lwr.q_home, config, R_ref=R_ref @ np.asarray(jc.tcp_pose(lwr, jnp.asarray(lwr.q_home))[1]))
+    state = jc.init(
+        lwr,
+        params,
+        lwr.q_home,
+        config,
+        R_ref=R_ref @ np.asarray(jc.tcp_pose(lwr, jnp.asarray(lwr.q_home))[1]),
+    )
     xdot_ref = jnp.asarray([0.05, -0.02, 0.0, 0.0, 0.0, 0.3], DTYPE)
     inputs = jc.ControllerInputs.create(jnp.asarray(lwr.q_home, DTYPE), xdot_ref_base=xdot_ref)
     _, out = jc.step(lwr, params, state, inputs, config)
@@ -177,8 +216,12 @@ def test_vmap_over_params_equals_loop(lwr):
     m_th = jnp.linspace(0.09, 0.15, 4, dtype=DTYPE)
     batch = jax.vmap(lambda v: base.replace(m_th=v))(m_th)
     state = jc.init(lwr, base, lwr.q_home, config)
-    inputs = jc.ControllerInputs.create(jnp.asarray(lwr.q_home, DTYPE) + 0.3, h_ext=[10.0, 5, 0, 0, 0, 1])
-    _, outs = jax.vmap(jc.step, in_axes=(None, 0, None, None, None))(lwr, batch, state, inputs, config)
+    inputs = jc.ControllerInputs.create(
+        jnp.asarray(lwr.q_home, DTYPE) + 0.3, h_ext=[10.0, 5, 0, 0, 0, 1]
+    )
+    _, outs = jax.vmap(jc.step, in_axes=(None, 0, None, None, None))(
+        lwr, batch, state, inputs, config
+    )
     for i in range(4):
         _, one = jc.step(lwr, base.replace(m_th=m_th[i]), state, inputs, config)
         for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(out_at(outs, i))):
@@ -194,7 +237,9 @@ def test_new_parameter_values_do_not_recompile(lwr):
     jax.block_until_ready(jc.step(lwr, p, state, inputs, config))
     with count_compilations() as n:
         for v in (0.05, 0.07):
-            jax.block_until_ready(jc.step(lwr, p.replace(m_th=jnp.asarray(v, DTYPE)), state, inputs, config))
+            jax.block_until_ready(
+                jc.step(lwr, p.replace(m_th=jnp.asarray(v, DTYPE)), state, inputs, config)
+            )
     assert n["n"] == 0
     with count_compilations() as n:  # the counter works: a new structure compiles
         jc.step(lwr, p, state, inputs, jc.ControllerConfig(merge="min"))
@@ -240,7 +285,7 @@ def test_deactivation_frees_a_locked_direction(lwr, experiment):
     assert np.all(np.diff(a[start:end]) >= -ulp), "the ramp rises monotonically"
     assert a[end - 1] > 0.999, "a is back to 1 within T_deact"
     # Eq. (21) then returns a_r, which may still sit just inside the band; it re-triggers.
-    after = a[end + 2:]
+    after = a[end + 2 :]
     assert after.min() > 0.95 and np.all(np.diff(after) >= -ulp)
     assert np.all(a[-1000:] == 1) and np.all(base[-1000:] < 1e-9), "arm only, base at rest"
 
@@ -258,7 +303,9 @@ def test_reversing_again_cancels_the_ramp(lwr):
     # than the real one: the ramp is cancelled and a follows the real value.
     later = (t > 7.1) & (t < 8.0)
     assert not np.any(ramping[later])
-    np.testing.assert_array_equal(np.asarray(d.a_each[later, 0, 0]), np.asarray(d.a_real[later, 0, 0]))
+    np.testing.assert_array_equal(
+        np.asarray(d.a_each[later, 0, 0]), np.asarray(d.a_real[later, 0, 0])
+    )
     assert np.all(np.asarray(d.t_end[later, 0, 0]) == 0)
 
 
@@ -267,7 +314,9 @@ def test_dtype_follows_the_inputs(lwr):
     """float32 params and inputs compute in float32 even with x64 on (MJCF data is f64)."""
     p = jc.ControllerParams.paper(dtype=jnp.float32)
     state = jc.init(lwr, p, lwr.q_home)
-    inputs = jc.ControllerInputs.create(jnp.asarray(lwr.q_home, jnp.float32), h_ext=[1.0, 0, 0, 0, 0, 0])
+    inputs = jc.ControllerInputs.create(
+        jnp.asarray(lwr.q_home, jnp.float32), h_ext=[1.0, 0, 0, 0, 0, 0]
+    )
     new_state, out = jc.step(lwr, p, state, inputs)
     floats = [x for x in jax.tree.leaves((new_state, out)) if jnp.issubdtype(x.dtype, jnp.floating)]
     assert floats and all(x.dtype == jnp.float32 for x in floats)
@@ -278,19 +327,32 @@ def test_values_in_unit_interval_and_commands_finite(lwr_objects, seed):
     """Random valid parameters, configurations (limits included) and wrenches."""
     rng = np.random.default_rng(seed)
     robot = lwr_objects
-    config = jc.ControllerConfig(axis_distance=("paper", "ray", "paper")[seed],
-                                 merge=("product", "min", "product")[seed])
+    config = jc.ControllerConfig(
+        axis_distance=("paper", "ray", "paper")[seed], merge=("product", "min", "product")[seed]
+    )
     lo, hi = np.asarray(robot.q_lo), np.asarray(robot.q_hi)
     for _ in range(20):
         m_min, d_min, th = rng.uniform(0, 0.1), rng.uniform(1e-3, 0.1), rng.uniform(0, 1)
-        params = params_for(eps=rng.uniform(0.01, 0.5), lambda_max=rng.uniform(0.01, 0.5),
-                            m_min=m_min, m_th=m_min + rng.uniform(1e-3, 0.1), alpha=rng.uniform(0, 1),
-                            d_min=d_min, d_th=d_min + rng.uniform(1e-3, 0.3), dtheta_th=th,
-                            dtheta_max=th + rng.uniform(1e-3, 1), T_deact=rng.uniform(0.01, 3))
+        params = params_for(
+            eps=rng.uniform(0.01, 0.5),
+            lambda_max=rng.uniform(0.01, 0.5),
+            m_min=m_min,
+            m_th=m_min + rng.uniform(1e-3, 0.1),
+            alpha=rng.uniform(0, 1),
+            d_min=d_min,
+            d_th=d_min + rng.uniform(1e-3, 0.3),
+            dtheta_th=th,
+            dtheta_max=th + rng.uniform(1e-3, 1),
+            T_deact=rng.uniform(0.01, 3),
+        )
         q = np.where(rng.uniform(size=robot.nj) < 0.2, hi, rng.uniform(lo, hi))
         state = jc.init(robot, params, rng.uniform(lo, hi), config)
-        inputs = jc.ControllerInputs.create(jnp.asarray(q, DTYPE), h_ext=rng.normal(0, 300, 6),
-                                            xdot_ref_tool=rng.normal(0, 1, 6), q_base=rng.normal(0, 1, 3))
+        inputs = jc.ControllerInputs.create(
+            jnp.asarray(q, DTYPE),
+            h_ext=rng.normal(0, 300, 6),
+            xdot_ref_tool=rng.normal(0, 1, 6),
+            q_base=rng.normal(0, 1, 3),
+        )
         for _ in range(2):  # the second sample sees the first one's ramps
             state, out = jc.step(robot, params, state, inputs, config)
             for v in (out.a, out.diag.a_real, out.diag.a_virt, out.diag.a_each):

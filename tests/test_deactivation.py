@@ -2,11 +2,12 @@
 
 import jax.numpy as jnp
 import numpy as np
-from helpers import DTYPE
 
-import reference
 from jaxcollab import deactivation
 from jaxcollab.params import DeactivationParams
+
+import reference
+from helpers import DTYPE
 
 
 def test_state_machine_matches_reference():
@@ -22,13 +23,18 @@ def test_state_machine_matches_reference():
         # Real values drift; the virtual one leads or lags at random (sticky sign).
         a_r = np.clip(a_r + rng.normal(0, 0.01, (k, 6)), 0, 1)
         a_v = np.clip(a_r + np.sign(rng.normal(0.2, 1, (k, 6))) * 0.01, 0, 1)
-        state, a, ramping = deactivation.update(p, state, jnp.asarray(a_r, DTYPE),
-                                                jnp.asarray(a_v, DTYPE), jnp.asarray(t, DTYPE))
+        state, a, ramping = deactivation.update(
+            p, state, jnp.asarray(a_r, DTYPE), jnp.asarray(a_v, DTYPE), jnp.asarray(t, DTYPE)
+        )
         ramped += int(np.sum(ramping))
         for c in range(k):
             for j in range(6):
-                want, ref[c][j] = reference.deactivation_update(ref[c][j], a_r[c, j], a_v[c, j], t, T)
-                np.testing.assert_allclose(a[c, j], want, atol=1e-9 if DTYPE == jnp.float64 else 1e-5)
+                want, ref[c][j] = reference.deactivation_update(
+                    ref[c][j], a_r[c, j], a_v[c, j], t, T
+                )
+                np.testing.assert_allclose(
+                    a[c, j], want, atol=1e-9 if DTYPE == jnp.float64 else 1e-5
+                )
                 np.testing.assert_allclose(state.t_end[c, j], ref[c][j][1], atol=1e-6)
     assert ramped > n  # the ramps ran, so the comparison above covered them
 
@@ -43,5 +49,7 @@ def test_ramp_reaches_one_and_cancels():
     np.testing.assert_allclose(a, 0.1 + 0.9 * 0.5, atol=1e-6)
     state, a, _ = deactivation.update(p, state, lo, lo, jnp.asarray(2.999, DTYPE))
     assert np.all(a > 0.99)
-    state, a, ramping = deactivation.update(p, state, hi, lo, jnp.asarray(2.9995, DTYPE))  # a_v < a_r
+    state, a, ramping = deactivation.update(
+        p, state, hi, lo, jnp.asarray(2.9995, DTYPE)
+    )  # a_v < a_r
     assert not np.any(ramping) and np.allclose(a, 0.2) and np.all(state.t_end == 0)

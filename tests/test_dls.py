@@ -4,17 +4,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import DTYPE, tol
 
-import reference
 from jaxcollab import dls
 from jaxcollab.params import DlsParams
+
+import reference
+from helpers import DTYPE, tol
 
 
 @pytest.mark.parametrize("seed", range(20))
 def test_damping_factor_matches_reference(seed):
     rng = np.random.default_rng(seed)
-    p = DlsParams(eps=jnp.asarray(rng.uniform(0.05, 0.2), DTYPE), lambda_max=jnp.asarray(0.1, DTYPE))
+    p = DlsParams(
+        eps=jnp.asarray(rng.uniform(0.05, 0.2), DTYPE), lambda_max=jnp.asarray(0.1, DTYPE)
+    )
     s = rng.uniform(0.0, 0.3, size=32)
     got = jax.vmap(dls.damping_factor, in_axes=(None, 0))(p, jnp.asarray(s, DTYPE))
     want = [reference.damping_factor(si, float(p.eps), float(p.lambda_max)) for si in s]
@@ -38,8 +41,9 @@ def test_damped_operator_matches_reference_and_is_bounded(nj):
     J = rng.normal(size=(6, nj))
     J[:, -1] = J[:, 0] * 1.0001  # nearly singular
     lam2 = 0.01
-    T = jax.vmap(dls.operator(jnp.asarray(J, DTYPE), jnp.asarray(lam2, DTYPE)), in_axes=1,
-                 out_axes=1)(jnp.eye(6, dtype=DTYPE))
+    T = jax.vmap(
+        dls.operator(jnp.asarray(J, DTYPE), jnp.asarray(lam2, DTYPE)), in_axes=1, out_axes=1
+    )(jnp.eye(6, dtype=DTYPE))
     want = np.stack([reference.dls(J, lam2, e) for e in np.eye(6)], axis=1)
     np.testing.assert_allclose(T, want, **tol(f64=1e-9, f32=1e-3))
     assert np.linalg.norm(np.asarray(T, float), 2) <= 1 / (2 * np.sqrt(lam2)) + 1e-6

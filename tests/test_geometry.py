@@ -41,7 +41,11 @@ def make(kind, rng, frame="base"):
     c = rng.uniform(-1, 1, 3)
     radius = rng.uniform(0.05, 0.5)
     if kind == "sphere":
-        return geo.Sphere(a(c), a(radius), frame), coal.Sphere(radius), coal.Transform3s(np.eye(3), c)
+        return (
+            geo.Sphere(a(c), a(radius), frame),
+            coal.Sphere(radius),
+            coal.Transform3s(np.eye(3), c),
+        )
     if kind == "box":
         R, h = rotation(rng), rng.uniform(0.05, 0.6, 3)
         return geo.Box(a(c), a(R), a(h), frame), coal.Box(*(2 * h)), coal.Transform3s(R, c)
@@ -223,14 +227,22 @@ def degenerate_cases():
     rbox = geo.Box(a([0.1, -0.2, 0.3]), a(rotation(np.random.default_rng(0))), a([0.5, 1.0, 1.5]))
     plane = geo.HalfSpace(a([0.0, 0.0, 1.0]), a(0.25))
     cases = [
-        ("sphere_center", s, s.center), ("sphere_surface", s, a([0.6, 0.2, 0.3])),
-        ("capsule_axis", cap, a([0.0, 0.0, 0.5])), ("capsule_end", cap, cap.p0),
-        ("capsule_x_axis", cap_x, a([0.5, 0.0, 0.0])), ("capsule_surface", cap, a([0.2, 0.0, 0.5])),
-        ("capsule_cap_surface", cap, a([0.0, 0.0, 1.2])), ("capsule_point", dot, dot.p0),
-        ("capsule_point_generic", dot, a([1.0, 0.0, 0.0])), ("box_center", box, box.center),
-        ("box_inside", box, a([0.1, 0.2, 0.3])), ("box_face", box, a([0.5, 0.2, 0.3])),
-        ("box_edge", box, a([0.5, 1.0, 0.3])), ("box_corner", box, a([0.5, -1.0, 1.5])),
-        ("box_inside_tie", box, a([0.0, 0.5, 1.0])), ("rbox_center", rbox, rbox.center),
+        ("sphere_center", s, s.center),
+        ("sphere_surface", s, a([0.6, 0.2, 0.3])),
+        ("capsule_axis", cap, a([0.0, 0.0, 0.5])),
+        ("capsule_end", cap, cap.p0),
+        ("capsule_x_axis", cap_x, a([0.5, 0.0, 0.0])),
+        ("capsule_surface", cap, a([0.2, 0.0, 0.5])),
+        ("capsule_cap_surface", cap, a([0.0, 0.0, 1.2])),
+        ("capsule_point", dot, dot.p0),
+        ("capsule_point_generic", dot, a([1.0, 0.0, 0.0])),
+        ("box_center", box, box.center),
+        ("box_inside", box, a([0.1, 0.2, 0.3])),
+        ("box_face", box, a([0.5, 0.2, 0.3])),
+        ("box_edge", box, a([0.5, 1.0, 0.3])),
+        ("box_corner", box, a([0.5, -1.0, 1.5])),
+        ("box_inside_tie", box, a([0.0, 0.5, 1.0])),
+        ("rbox_center", rbox, rbox.center),
         ("rbox_corner", rbox, rbox.center + rbox.R @ rbox.half_size),
         ("plane_surface", plane, a([0.3, 0.2, 0.25])),
     ]
@@ -274,10 +286,16 @@ def test_vmap_matches_loop(kind, seed):
     r = jnp.asarray(0.1, DT)
     batched = vmap_centers(obj, centers, r)
     for i, c in enumerate(centers):
-        jax.tree_util.tree_map(lambda b, x: np.testing.assert_allclose(b[i], x, atol=ATOL), batched, closest(obj, c, r))
+        jax.tree_util.tree_map(
+            lambda b, x: np.testing.assert_allclose(b[i], x, atol=ATOL), batched, closest(obj, c, r)
+        )
     # Batch of objects too (leaves stacked), one center.
     objs = [make(kind, rng)[0] for _ in range(4)]
     stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *objs)
     batched = vmap_objects(stacked, centers[0], r)
     for i, o in enumerate(objs):
-        jax.tree_util.tree_map(lambda b, x: np.testing.assert_allclose(b[i], x, atol=ATOL), batched, closest(o, centers[0], r))
+        jax.tree_util.tree_map(
+            lambda b, x: np.testing.assert_allclose(b[i], x, atol=ATOL),
+            batched,
+            closest(o, centers[0], r),
+        )

@@ -5,9 +5,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import DTYPE, MODELS, X64
 
 import jaxcollab as jc
+
+from helpers import DTYPE, MODELS, X64
 
 CONFIG = jc.ControllerConfig(ts=1e-2)
 N = 12  # samples of the short closed-loop rollout
@@ -41,9 +42,18 @@ def in_band_params(robot, q):
     d = out.diag
     dp = np.abs(np.asarray(d.p_obj[0] - d.p_sphere[0]))
     return jc.ControllerParams.paper(
-        dtype=DTYPE, eps=1.5 * float(d.sigma_m), lambda_max=0.2, m_min=0.6 * float(d.m),
-        m_th=1.5 * float(d.m), alpha=0.4, d_min=0.5 * dp.max(), d_th=1.5 * dp.max(),
-        radius=0.15, dtheta_th=0.05, dtheta_max=0.5, T_deact=0.055,  # t_end off the sample grid
+        dtype=DTYPE,
+        eps=1.5 * float(d.sigma_m),
+        lambda_max=0.2,
+        m_min=0.6 * float(d.m),
+        m_th=1.5 * float(d.m),
+        alpha=0.4,
+        d_min=0.5 * dp.max(),
+        d_th=1.5 * dp.max(),
+        radius=0.15,
+        dtheta_th=0.05,
+        dtheta_max=0.5,
+        T_deact=0.055,  # t_end off the sample grid
         B=(40.0, 50.0, 60.0, 4.0, 5.0, 6.0),
     )
 
@@ -71,8 +81,10 @@ def test_rollout_gradients_match_finite_differences(lwr):
             up, dn = value.copy(), value.copy()
             up[idx] += h
             dn[idx] -= h
-            fd[idx] = (f(params.replace(**{name: jnp.asarray(up)}))
-                       - f(params.replace(**{name: jnp.asarray(dn)}))) / (2 * h)
+            fd[idx] = (
+                f(params.replace(**{name: jnp.asarray(up)}))
+                - f(params.replace(**{name: jnp.asarray(dn)}))
+            ) / (2 * h)
         assert np.any(fd != 0), f"{name}: the scenario must exercise it"
         np.testing.assert_allclose(g, fd, rtol=1e-4, atol=1e-6, err_msg=name)
 

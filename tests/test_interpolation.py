@@ -4,10 +4,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import DTYPE, tol
 
-from reference import interpolate
 from jaxcollab import quintic
+
+from helpers import DTYPE, tol
+from reference import interpolate
 
 
 @pytest.mark.parametrize("seed", range(20))
@@ -55,6 +56,10 @@ def test_gradients_finite_everywhere():
     if DTYPE == jnp.float64:
         g = jax.grad(quintic, argnums=(1, 2))(*args)
         h = 1e-6
-        fd1 = (quintic(args[0], 0.2 + h, 0.4, 0.0, 1.0) - quintic(args[0], 0.2 - h, 0.4, 0.0, 1.0)) / (2 * h)
-        fd2 = (quintic(args[0], 0.2, 0.4 + h, 0.0, 1.0) - quintic(args[0], 0.2, 0.4 - h, 0.0, 1.0)) / (2 * h)
+        fd1 = (
+            quintic(args[0], 0.2 + h, 0.4, 0.0, 1.0) - quintic(args[0], 0.2 - h, 0.4, 0.0, 1.0)
+        ) / (2 * h)
+        fd2 = (
+            quintic(args[0], 0.2, 0.4 + h, 0.0, 1.0) - quintic(args[0], 0.2, 0.4 - h, 0.0, 1.0)
+        ) / (2 * h)
         np.testing.assert_allclose(g, [fd1, fd2], rtol=1e-6)

@@ -5,9 +5,10 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
-from helpers import DTYPE, L1, L2, MODELS, PLANAR_2R, tol
 
 import jaxcollab as jc
+
+from helpers import DTYPE, L1, L2, MODELS, PLANAR_2R, tol
 
 # Hinges and slides, several joints in one body, tilted axes, off-origin anchors,
 # a joint `ref`, a side branch, a rotated site: everything a loader can get wrong.
@@ -62,8 +63,11 @@ def mujoco_reference(m, d, robot, q, q_base):
 def test_matches_mujoco_c(name):
     mjcf, kw = MODELS_UNDER_TEST[name]
     robot = jc.load_robot(mjcf, **kw)
-    m = mujoco.MjModel.from_xml_path(str(mjcf)) if not str(mjcf).lstrip().startswith("<") \
+    m = (
+        mujoco.MjModel.from_xml_path(str(mjcf))
+        if not str(mjcf).lstrip().startswith("<")
         else mujoco.MjModel.from_xml_string(mjcf)
+    )
     d = mujoco.MjData(m)
     fk = jax.jit(jc.kinematics.forward)
     base = jax.jit(jc.base_pose)
@@ -93,13 +97,17 @@ def test_planar_2r_closed_forms():
         q = jnp.asarray([q1, q2], DTYPE)
         p, _ = jc.tcp_pose(robot, q)
         np.testing.assert_allclose(
-            p, [L1 * np.cos(q1) + L2 * np.cos(q1 + q2), L1 * np.sin(q1) + L2 * np.sin(q1 + q2), 0],
+            p,
+            [L1 * np.cos(q1) + L2 * np.cos(q1 + q2), L1 * np.sin(q1) + L2 * np.sin(q1 + q2), 0],
             **tol(f32=1e-6),
         )
         J = jc.tcp_jacobian(robot, q)
         # The linear planar block has Yoshikawa's closed form l1 l2 |sin q2| ...
-        np.testing.assert_allclose(abs(np.linalg.det(np.asarray(J[:2], float))),
-                                   L1 * L2 * abs(np.sin(q2)), atol=1e-6)
+        np.testing.assert_allclose(
+            abs(np.linalg.det(np.asarray(J[:2], float))), L1 * L2 * abs(np.sin(q2)), atol=1e-6
+        )
         # ... and the full 6x2 J adds the wz row [1, 1]: det(J^T J) = (l1 l2 s2)^2 + l1^2.
         mu = jc.constraints.manipulability.yoshikawa(jnp.linalg.svd(J, compute_uv=False))
-        np.testing.assert_allclose(mu, np.sqrt((L1 * L2 * np.sin(q2)) ** 2 + L1**2), **tol(f32=1e-5))
+        np.testing.assert_allclose(
+            mu, np.sqrt((L1 * L2 * np.sin(q2)) ** 2 + L1**2), **tol(f32=1e-5)
+        )

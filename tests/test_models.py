@@ -4,10 +4,11 @@ import jax
 import mujoco
 import numpy as np
 import pytest
-from helpers import MODELS
 from mujoco import mjx
 
 import jaxcollab as jc
+
+from helpers import MODELS
 
 
 @pytest.mark.parametrize("name", ["mobile_lwr4.xml", "ur_offset6.xml"])
@@ -49,8 +50,9 @@ def test_lwr4_is_the_paper_robot():
     assert robot.joint_names == tuple(f"j{i}" for i in range(1, 8))
     deg = np.rad2deg(np.asarray(robot.q_hi))
     np.testing.assert_allclose(deg, [170, 120, 170, 120, 170, 120, 170], atol=1e-9)
-    np.testing.assert_allclose(np.rad2deg(np.asarray(robot.qdot_max)), [110, 110, 128, 128, 204, 184, 184],
-                               atol=1e-3)
+    np.testing.assert_allclose(
+        np.rad2deg(np.asarray(robot.qdot_max)), [110, 110, 128, 128, 204, 184, 184], atol=1e-3
+    )
     (box,) = robot.objects
     np.testing.assert_allclose(box.half_size, [0.5, 0.5, 1.0])
     np.testing.assert_allclose(box.center, 0, atol=1e-12)

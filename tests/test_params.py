@@ -10,7 +10,9 @@ import pytest
 import jaxcollab as jc
 
 
-@pytest.mark.parametrize("experiment", ["singularity", "manipulability", "distance", "angular", "operator"])
+@pytest.mark.parametrize(
+    "experiment", ["singularity", "manipulability", "distance", "angular", "operator"]
+)
 def test_presets_are_valid_pytrees(experiment):
     p = jc.ControllerParams.paper(experiment)
     leaves = jax.tree.leaves(p)
@@ -29,8 +31,21 @@ def test_paper_values():
 def test_replace_and_flat():
     p = jc.ControllerParams.paper().replace(m_th=0.05, eps=0.2)
     assert float(p.manipulability.m_th) == 0.05 and float(p.dls.eps) == 0.2
-    assert set(p.flat()) == {"B", "eps", "lambda_max", "m_min", "m_th", "alpha", "d_min",
-                             "d_th", "radius", "axis_tol", "dtheta_th", "dtheta_max", "T_deact"}
+    assert set(p.flat()) == {
+        "B",
+        "eps",
+        "lambda_max",
+        "m_min",
+        "m_th",
+        "alpha",
+        "d_min",
+        "d_th",
+        "radius",
+        "axis_tol",
+        "dtheta_th",
+        "dtheta_max",
+        "T_deact",
+    }
     with pytest.raises(jc.InvalidParams, match=re.escape("unknown parameter(s) ['m_thr']")):
         p.replace(m_thr=1.0)
 
@@ -39,11 +54,17 @@ def test_replace_and_flat():
     "overrides,message",
     [
         (dict(m_min=0.05, m_th=0.04), "m_min (0.05) must be < m_th (0.04) (Eq. 15: x- < x+)"),
-        (dict(d_min=0.0), "d_min must be > 0 so that |dp_i| = 0 means 'unconstrained' (Alg. 1), got 0.0"),
+        (
+            dict(d_min=0.0),
+            "d_min must be > 0 so that |dp_i| = 0 means 'unconstrained' (Alg. 1), got 0.0",
+        ),
         (dict(d_min=0.06), "d_min (0.06) must be < d_th (0.05) (Eq. 16: x- < x+)"),
         (dict(eps=-0.1), "eps must be > 0 (Eq. 9), got -0.1"),
         (dict(lambda_max=0.0), "lambda_max must be > 0 (Eq. 9), got 0.0"),
-        (dict(B=(1.0, 1.0, 1.0, 0.0, 1.0, 1.0)), "damping B must be > 0 in every direction (Eq. 1), got [1. 1. 1. 0. 1. 1.]"),
+        (
+            dict(B=(1.0, 1.0, 1.0, 0.0, 1.0, 1.0)),
+            "damping B must be > 0 in every direction (Eq. 1), got [1. 1. 1. 0. 1. 1.]",
+        ),
         (dict(alpha=1.5), "alpha must be in [0, 1] (Eq. 14), got 1.5"),
         (dict(dtheta_th=1.0), "dtheta_th (1.0) must be < dtheta_max (1.0) (Eq. 17: x- < x+)"),
         (dict(T_deact=0.0), "T_deact must be > 0 (Eq. 21), got 0.0"),
@@ -61,7 +82,9 @@ def test_unknown_names():
         jc.ControllerParams.paper("fig9")
     with pytest.raises(jc.InvalidConfig, match=re.escape("constraints must be distinct names")):
         jc.ControllerConfig(constraints=("singularity", "joint_limits"))
-    with pytest.raises(jc.InvalidConfig, match=re.escape("merge must be 'product' or 'min', got 'max'")):
+    with pytest.raises(
+        jc.InvalidConfig, match=re.escape("merge must be 'product' or 'min', got 'max'")
+    ):
         jc.ControllerConfig(merge="max")
 
 
@@ -73,7 +96,9 @@ def test_batched_validation_and_shapes():
     with pytest.raises(jc.InvalidParams, match="must be < m_th"):
         jc.validate(bad)
     mixed = p.replace(eps=jnp.ones(3) * 0.1)
-    with pytest.raises(jc.InvalidParams, match=re.escape("eps has shape (3,)") + "|" + "must share"):
+    with pytest.raises(
+        jc.InvalidParams, match=re.escape("eps has shape (3,)") + "|" + "must share"
+    ):
         jc.validate(mixed)
     with pytest.raises(jc.InvalidParams, match="validate\\(\\) needs concrete values"):
         jax.jit(jc.validate)(p)

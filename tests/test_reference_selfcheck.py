@@ -36,8 +36,20 @@ MOBILE_2R = f"""<mujoco><worldbody>
   </body></worldbody>{ACTUATORS}
   <actuator><velocity joint="base_x" kv="1" ctrlrange="-0.5 0.5"/></actuator></mujoco>"""
 
-PARAMS = dict(B=np.full(6, 10.0), eps=0.1, lambda_max=0.1, m_min=0.03, m_th=0.06, alpha=0.2,
-              d_min=0.001, d_th=0.05, radius=0.05, dtheta_th=0.5, dtheta_max=1.0, T_deact=0.01)
+PARAMS = dict(
+    B=np.full(6, 10.0),
+    eps=0.1,
+    lambda_max=0.1,
+    m_min=0.03,
+    m_th=0.06,
+    alpha=0.2,
+    d_min=0.001,
+    d_th=0.05,
+    radius=0.05,
+    dtheta_th=0.5,
+    dtheta_max=1.0,
+    T_deact=0.01,
+)
 
 
 def planar_jacobian(q):
@@ -53,8 +65,9 @@ def planar_jacobian(q):
 
 def controller(mjcf=PLANAR_2R, base_joints=(), q0=(0.3, 1.0), **kw):
     kw.setdefault("constraints", ())
-    return ref.ReferenceController(mjcf, params=PARAMS, arm_joints=["j1", "j2"],
-                                   base_joints=base_joints, q0=q0, **kw)
+    return ref.ReferenceController(
+        mjcf, params=PARAMS, arm_joints=["j1", "j2"], base_joints=base_joints, q0=q0, **kw
+    )
 
 
 def rodrigues(w):
@@ -90,7 +103,9 @@ def test_dls_is_pinv_when_undamped_and_bounded_when_damped(shape):
     lam = 0.3
     T = np.column_stack([ref.dls(J, lam**2, e) for e in np.eye(6)])
     assert np.linalg.norm(T, 2) <= 1.0 / (2.0 * lam) + 1e-12
-    np.testing.assert_allclose(T, np.linalg.solve(J.T @ J + lam**2 * np.eye(shape[1]), J.T), atol=1e-12)
+    np.testing.assert_allclose(
+        T, np.linalg.solve(J.T @ J + lam**2 * np.eye(shape[1]), J.T), atol=1e-12
+    )
 
 
 # --- kinematics and manipulability on the planar 2R arm ------------------------------------
@@ -98,7 +113,11 @@ def test_dls_is_pinv_when_undamped_and_bounded_when_damped(shape):
 def test_planar_2r_kinematics_and_singular_values(q):
     ctrl = controller()
     p, R, J, R_WB, p_WB = ctrl._kinematics(np.array(q), ())
-    tip = [L1 * np.cos(q[0]) + L2 * np.cos(q[0] + q[1]), L1 * np.sin(q[0]) + L2 * np.sin(q[0] + q[1]), 0]
+    tip = [
+        L1 * np.cos(q[0]) + L2 * np.cos(q[0] + q[1]),
+        L1 * np.sin(q[0]) + L2 * np.sin(q[0] + q[1]),
+        0,
+    ]
     np.testing.assert_allclose(p, tip, atol=1e-12)
     np.testing.assert_allclose(R, rodrigues(np.array([0, 0, q[0] + q[1] + 1e-300])), atol=1e-12)
     np.testing.assert_allclose(J, planar_jacobian(q), atol=1e-12)
@@ -118,7 +137,9 @@ def test_velocity_limits_from_velocity_actuators_only():
     ctrl = controller()
     np.testing.assert_array_equal(ctrl.qdot_max, [2.0, 1.5])  # the <position> actuator is ignored
     np.testing.assert_array_equal(ctrl.base_max, [np.inf] * 3)
-    assert np.all(controller(MOBILE_2R, ("base_x", "base_y", "base_yaw")).base_max == [0.5, np.inf, np.inf])
+    assert np.all(
+        controller(MOBILE_2R, ("base_x", "base_y", "base_yaw")).base_max == [0.5, np.inf, np.inf]
+    )
     assert ref.velocity_scale([4.0, -0.5], [2.0, 1.5]) == 0.5
     assert ref.velocity_scale([0.0, 0.0], [2.0, 1.5]) == 1.0
 
@@ -161,9 +182,12 @@ def test_rotation_vector_inverts_rodrigues(seed):
     axis = rng.normal(size=3)
     axis /= np.linalg.norm(axis)
     for angle in (1e-9, 0.3, 2.0, np.pi - 1e-7):
-        np.testing.assert_allclose(ref.rotation_vector(rodrigues(angle * axis)), angle * axis, atol=1e-8)
-    np.testing.assert_allclose(np.abs(ref.rotation_vector(rodrigues(np.pi * axis))), np.pi * np.abs(axis),
-                               atol=1e-8)
+        np.testing.assert_allclose(
+            ref.rotation_vector(rodrigues(angle * axis)), angle * axis, atol=1e-8
+        )
+    np.testing.assert_allclose(
+        np.abs(ref.rotation_vector(rodrigues(np.pi * axis))), np.pi * np.abs(axis), atol=1e-8
+    )
 
 
 def test_angular_constraint_on_the_planar_arm():
@@ -177,8 +201,13 @@ def test_angular_constraint_on_the_planar_arm():
 def test_coal_box_closest_points_and_penetration_direction():
     rng = np.random.default_rng(0)
     R = rodrigues(np.array([0.3, -0.2, 0.5]))
-    box = dict(type="box", frame="base", center=np.array([0.1, 0.0, 0.2]), R=R,
-               half_size=np.array([0.5, 0.3, 1.0]))
+    box = dict(
+        type="box",
+        frame="base",
+        center=np.array([0.1, 0.0, 0.2]),
+        R=R,
+        half_size=np.array([0.5, 0.3, 1.0]),
+    )
     for _ in range(200):
         c = rng.uniform(-1.2, 1.2, size=3)
         local = R.T @ (c - box["center"])
@@ -210,13 +239,20 @@ def test_coal_other_primitives_closed_form():
     u = (c - sph["center"]) / np.linalg.norm(c - sph["center"])
     assert d == pytest.approx(np.linalg.norm(c - sph["center"]) - 0.35, abs=1e-9)
     np.testing.assert_allclose(p_obj, sph["center"] + 0.2 * u, atol=1e-9)
-    hs = dict(type="halfspace", frame="base", normal=np.array([0.0, 0.0, 2.0]), offset=0.4)  # z <= 0.2
+    hs = dict(
+        type="halfspace", frame="base", normal=np.array([0.0, 0.0, 2.0]), offset=0.4
+    )  # z <= 0.2
     d, p_obj, p_sphere, _ = ref.sphere_object_distance(c, r, hs)
     assert d == pytest.approx(0.6 - 0.2 - r, abs=1e-9)
     np.testing.assert_allclose(p_obj, [0.3, 0.2, 0.2], atol=1e-9)
     np.testing.assert_allclose(p_sphere, [0.3, 0.2, 0.45], atol=1e-9)
-    cap = dict(type="capsule", frame="base", p0=np.array([0.0, 0.0, 0.0]), p1=np.array([0.0, 1.0, 1.0]),
-               radius=0.1)
+    cap = dict(
+        type="capsule",
+        frame="base",
+        p0=np.array([0.0, 0.0, 0.0]),
+        p1=np.array([0.0, 1.0, 1.0]),
+        radius=0.1,
+    )
     axis = cap["p1"] / np.linalg.norm(cap["p1"])
     foot = (c @ axis) * axis
     d, p_obj, _, _ = ref.sphere_object_distance(c, r, cap)
@@ -254,7 +290,9 @@ def test_world_objects_follow_the_base_pose():
     pose = (1.0, -0.5, 0.7)
     ball_W = np.array([1.5, 0.3, 0.3])
     objs = [dict(type="sphere", frame="world", center=ball_W, radius=0.1)]
-    ctrl = controller(MOBILE_2R, ("base_x", "base_y", "base_yaw"), constraints=("distance",), objects=objs)
+    ctrl = controller(
+        MOBILE_2R, ("base_x", "base_y", "base_yaw"), constraints=("distance",), objects=objs
+    )
     q = np.array([0.3, 1.0])
     p0, R0, J0, _, _ = ctrl._kinematics(q, (0.0, 0.0, 0.0))
     p, R, J, R_WB, p_WB = ctrl._kinematics(q, pose)
@@ -264,7 +302,9 @@ def test_world_objects_follow_the_base_pose():
     np.testing.assert_allclose(R_WB, rodrigues(np.array([0, 0, 0.7])), atol=1e-12)
     ball_B = R_WB.T @ (ball_W - p_WB)
     _, info = ctrl._values(q, pose)
-    assert info["distance"][0] == pytest.approx(np.linalg.norm(ball_B - p) - 0.1 - PARAMS["radius"], abs=1e-9)
+    assert info["distance"][0] == pytest.approx(
+        np.linalg.norm(ball_B - p) - 0.1 - PARAMS["radius"], abs=1e-9
+    )
 
 
 # --- Eq. (21) ------------------------------------------------------------------------------
@@ -291,16 +331,23 @@ def test_step_uses_deactivation_and_virtual_arm():
     # a_v > a_r, which triggers the ramp; a twist toward it does not.
     q = np.array([0.3, 1.0])
     tip_x = L1 * np.cos(0.3) + L2 * np.cos(1.3)
-    wall = dict(type="halfspace", frame="base", normal=[-1.0, 0.0, 0.0], offset=-(tip_x + 0.02 + 0.05))
+    wall = dict(
+        type="halfspace", frame="base", normal=[-1.0, 0.0, 0.0], offset=-(tip_x + 0.02 + 0.05)
+    )
     ctrl = controller(constraints=("distance",), objects=[wall])
     out = ctrl.step(q, xdot_ref_base=[0.5, 0, 0, 0, 0, 0])  # toward the wall
     assert out["a_virt"][0, 0] < out["a_real"][0, 0] and out["t_end"][0, 0] == 0.0
     out = ctrl.step(q, xdot_ref_base=[-0.5, 0, 0, 0, 0, 0])  # away from it
     assert out["a_virt"][0, 0] > out["a_real"][0, 0]
-    assert out["t_start"][0, 0] == pytest.approx(1e-3) and out["t_end"][0, 0] == pytest.approx(1e-3 + 0.01)
+    assert out["t_start"][0, 0] == pytest.approx(1e-3) and out["t_end"][0, 0] == pytest.approx(
+        1e-3 + 0.01
+    )
     assert out["a_each"][0, 0] == out["a_real"][0, 0] == out["a"][0]
-    np.testing.assert_allclose(out["xdot_arm"] + np.r_[out["xdot_base"][:2], 0, 0, 0, out["xdot_base"][2]],
-                               out["xdot"], atol=1e-15)
+    np.testing.assert_allclose(
+        out["xdot_arm"] + np.r_[out["xdot_base"][:2], 0, 0, 0, out["xdot_base"][2]],
+        out["xdot"],
+        atol=1e-15,
+    )
 
 
 def test_merge_product_and_min():

@@ -4,10 +4,11 @@ import re
 
 import numpy as np
 import pytest
-from helpers import PLANAR_2R
-from test_kinematics import TRICKY
 
 import jaxcollab as jc
+
+from helpers import PLANAR_2R
+from test_kinematics import TRICKY
 
 
 def test_reads_chain_limits_and_objects():
@@ -29,8 +30,9 @@ def test_velocity_limits_from_actuators():
 
 
 WORLD_WALL = TRICKY.replace(
-    "<worldbody>", '<worldbody><geom name="wall" type="plane" size="1 1 0.1" pos="2 0 0" zaxis="-1 0 0"/>'
-    '<geom name="ball" type="sphere" size="0.2" pos="1 1 1"/><geom name="cyl" type="cylinder" size="0.1 0.1"/>'
+    "<worldbody>",
+    '<worldbody><geom name="wall" type="plane" size="1 1 0.1" pos="2 0 0" zaxis="-1 0 0"/>'
+    '<geom name="ball" type="sphere" size="0.2" pos="1 1 1"/><geom name="cyl" type="cylinder" size="0.1 0.1"/>',
 )
 
 
@@ -46,25 +48,52 @@ def test_explicit_world_objects():
 @pytest.mark.parametrize(
     "mjcf,kwargs,message",
     [
-        (TRICKY, dict(tcp_site="tool"), "no site named 'tool' in the model; available sites: ['tcp']"),
-        (TRICKY, dict(arm_joints=["a1", "a2", "a3", "a5"]),
-         "no joint named 'a5' (given as an arm joint); available joints: "
-         "['base_x', 'base_y', 'base_yaw', 'a1', 'a2', 'a3', 'side', 'a4']"),
-        (TRICKY, dict(arm_joints=["a1", "a2", "a3", "side"]),
-         "arm joint 'side' is not on the chain from the base body to site 'tcp' (that chain "
-         "has joints ['a1', 'a2', 'a3', 'a4']); the arm must be a single chain ending at the TCP"),
-        (TRICKY, dict(arm_joints=["a1", "a2", "a4"]),
-         "joints ['a3'] lie on the chain to 'tcp' but are not in arm_joints"),
-        (TRICKY, dict(arm_joints=["a2", "a1", "a3", "a4"]),
-         "arm_joints must follow the chain order ['a1', 'a2', 'a3', 'a4']"),
-        (TRICKY, dict(base_joints=("base_x", "base_yaw")),
-         "the joints from the world to the base body are ['base_x', 'base_y', 'base_yaw']; "
-         "expected exactly base_joints ['base_x', 'base_yaw'] in that order"),
-        (TRICKY.replace('<joint name="a4" axis="0 0 1" ref="0.3"/>', '<joint name="a4" type="ball"/>'),
-         {}, "joint 'a4' between the base and the TCP is a ball joint; only hinge and slide "
-         "joints are supported in the arm"),
-        (WORLD_WALL, dict(object_geoms=["cyl"]),
-         "geom 'cyl' is a cylinder; constraint objects must be spheres, boxes, capsules or planes"),
+        (
+            TRICKY,
+            dict(tcp_site="tool"),
+            "no site named 'tool' in the model; available sites: ['tcp']",
+        ),
+        (
+            TRICKY,
+            dict(arm_joints=["a1", "a2", "a3", "a5"]),
+            "no joint named 'a5' (given as an arm joint); available joints: "
+            "['base_x', 'base_y', 'base_yaw', 'a1', 'a2', 'a3', 'side', 'a4']",
+        ),
+        (
+            TRICKY,
+            dict(arm_joints=["a1", "a2", "a3", "side"]),
+            "arm joint 'side' is not on the chain from the base body to site 'tcp' (that chain "
+            "has joints ['a1', 'a2', 'a3', 'a4']); the arm must be a single chain ending at the TCP",
+        ),
+        (
+            TRICKY,
+            dict(arm_joints=["a1", "a2", "a4"]),
+            "joints ['a3'] lie on the chain to 'tcp' but are not in arm_joints",
+        ),
+        (
+            TRICKY,
+            dict(arm_joints=["a2", "a1", "a3", "a4"]),
+            "arm_joints must follow the chain order ['a1', 'a2', 'a3', 'a4']",
+        ),
+        (
+            TRICKY,
+            dict(base_joints=("base_x", "base_yaw")),
+            "the joints from the world to the base body are ['base_x', 'base_y', 'base_yaw']; "
+            "expected exactly base_joints ['base_x', 'base_yaw'] in that order",
+        ),
+        (
+            TRICKY.replace(
+                '<joint name="a4" axis="0 0 1" ref="0.3"/>', '<joint name="a4" type="ball"/>'
+            ),
+            {},
+            "joint 'a4' between the base and the TCP is a ball joint; only hinge and slide "
+            "joints are supported in the arm",
+        ),
+        (
+            WORLD_WALL,
+            dict(object_geoms=["cyl"]),
+            "geom 'cyl' is a cylinder; constraint objects must be spheres, boxes, capsules or planes",
+        ),
         (TRICKY, dict(object_geoms=["nope"]), "no geom named 'nope'"),
         ("/no/such/robot.xml", {}, "MJCF file '/no/such/robot.xml' does not exist"),
         ("<mujoco><worldbody><bad/></worldbody></mujoco>", {}, "MuJoCo could not load the model"),
@@ -76,6 +105,10 @@ def test_bad_models_fail_at_load_time(mjcf, kwargs, message):
 
 
 def test_object_on_moving_link_is_refused():
-    xml = TRICKY.replace('<geom size=".05" mass="1"/><site', '<geom name="hand" size=".05" mass="1"/><site')
-    with pytest.raises(jc.InvalidModel, match=re.escape("geom 'hand' moves with joint(s) of body 'l3'")):
+    xml = TRICKY.replace(
+        '<geom size=".05" mass="1"/><site', '<geom name="hand" size=".05" mass="1"/><site'
+    )
+    with pytest.raises(
+        jc.InvalidModel, match=re.escape("geom 'hand' moves with joint(s) of body 'l3'")
+    ):
         jc.load_robot(xml, object_geoms=["hand"])
