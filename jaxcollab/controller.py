@@ -78,6 +78,11 @@ def init(
     R_ref = np.asarray(R_ref, dtype=float)
     if R_ref.shape != (3, 3) or not np.allclose(R_ref @ R_ref.T, np.eye(3), atol=1e-6):
         raise ValueError(f"R_ref must be a 3x3 rotation matrix, got {R_ref}")
+    return initial_state(R_ref, config, dtype)
+
+
+def initial_state(R_ref, config: ControllerConfig, dtype=None) -> ControllerState:
+    """The state at t = 0 for reference orientation ``R_ref``; traceable (no checks)."""
     return ControllerState(
         step=jnp.zeros((), jnp.int32),
         R_ref=jnp.asarray(R_ref, dtype),

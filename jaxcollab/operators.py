@@ -1,0 +1,115 @@
+"""Operators for simulation: the paper's reference-twist profiles (Sec. IV-A), a
+simulated hand for Sec. IV-C, and random scenarios for sweeps and tuning."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxcollab.sim import HandGains, Scenario
+
+NO_HAND = HandGains(*(np.zeros(()) for _ in range(4)))
+HAND = HandGains(
+    stiffness=np.asarray(150.0),
+    damping=np.asarray(20.0),
+    rot_stiffness=np.asarray(10.0),
+    rot_damping=np.asarray(1.0),
+)
+
+
+def smooth_steps(t, times, values, ramp=0.5):
+    """Piecewise-constant ``values`` switched at ``times`` [s], each switch a quintic
+    ramp of ``ramp`` seconds; ``values[0]`` holds before ``times[0]``. Works per
+    column for ``values`` of shape (k, d)."""
+    values = np.asarray(values, float)
+    out = np.broadcast_to(values[0], t.shape + values.shape[1:]).copy()
+    for t0, prev, new in zip(times, values[:-1], values[1:]):
+        u = np.clip((t - t0) / ramp, 0, 1)
+        s = (u**3 * (10 - 15 * u + 6 * u**2))[(...,) + (None,) * (values.ndim - 1)]
+        out = np.where(
+            (t >= t0)[(...,) + (None,) * (values.ndim - 1)], prev + (new - prev) * s, out
+        )
+    return out
+
+
+def twist_profile(n, ts, *, axis=0, speed=0.05, t_start=0.5, t_reverse=9.5, t_stop=None):
+    """Sec. IV-A's reference: ``speed`` along ``axis`` of B, reversed at ``t_reverse``.
+
+    ``axis`` 0-5 indexes (vx, vy, vz, wx, wy, wz); a negative ``speed`` first moves
+    toward the base (the distance test). Returns a :class:`Scenario` without a hand.
+    """
+    t = np.arange(n) * ts
+    times = [t_start, t_reverse] + ([t_stop] if t_stop is not None else [])
+    values = [0.0, speed, -speed] + ([0.0] if t_stop is not None else [])
+    twists = np.zeros((n, 6))
+    twists[:, axis] = smooth_steps(t, times, values)
+    return scenario(n, xdot_ref_base=twists)
+
+
+def scenario(
+    n, *, xdot_ref_base=None, xdot_ref_tool=None, target_pos=None, target_yaw=None, hand=NO_HAND
+):
+    """A :class:`Scenario` of ``n`` samples, zeros where not given."""
+    z = lambda x, shape: np.zeros(shape) if x is None else np.asarray(x, float)
+    return Scenario(
+        z(xdot_ref_base, (n, 6)),
+        z(xdot_ref_tool, (n, 6)),
+        z(target_pos, (n, 3)),
+        z(target_yaw, (n,)),
+        hand,
+    )
+
+
+# Waypoints of the Sec. IV-C operator, relative to the TCP's start in the world frame:
+# (time [s], dx, dy, dz [m], yaw [rad]). Local work, a far target reached in stages
+# (out of the arm's reach: the base must move), local work, a push toward the base
+# body (the distance constraint), and local work again.
+OPERATOR_WAYPOINTS = (
+    (0.0, 0.0, 0.0, 0.0, 0.0),
+    (2.0, 0.08, 0.06, 0.05, 0.0),
+    (4.0, -0.06, -0.08, 0.0, 0.0),
+    (6.0, 0.0, 0.0, 0.0, 0.0),
+    (9.0, 0.45, 0.0, 0.0, 0.0),
+    (13.0, 0.9, 0.3, 0.0, 0.3),
+    (17.0, 1.4, 0.6, 0.0, 0.6),
+    (21.0, 1.4, 0.6, 0.0, 0.6),
+    (23.0, 1.48, 0.66, 0.05, 0.6),
+    (25.0, 1.35, 0.55, 0.0, 0.6),
+    (27.0, 1.4, 0.6, 0.0, 0.6),
+    (31.0, 1.0, 0.45, 0.0, 0.6),
+    (35.0, 0.75, 0.35, 0.0, 0.6),
+    (39.0, 1.1, 0.5, 0.0, 0.6),
+    (42.0, 1.15, 0.5, 0.05, 0.6),
+)
+
+
+def hand_scenario(n, ts, p_start, waypoints=OPERATOR_WAYPOINTS, hand=HAND, ramp=1.5):
+    """The simulated hand of Sec. IV-C pulling the TCP through ``waypoints``."""
+    t = np.arange(n) * ts
+    w = np.asarray(waypoints, float)
+    path = smooth_steps(t, w[1:, 0], w[:, 1:], ramp=ramp)
+    return scenario(
+        n, target_pos=np.asarray(p_start) + path[:, :3], target_yaw=path[:, 3], hand=hand
+    )
+
+
+def random_scenario(key, n, ts, p_start, *, reach=1.5, segments=6):
+    """A random hand scenario (pure function of ``key``): ``segments`` targets within
+    ``reach`` [m] of the start in the ground plane, each held a while. ``vmap`` it."""
+    k1, k2, k3 = jax.random.split(key, 3)
+    times = jnp.linspace(0.1, 0.8, segments) * n * ts
+    xy = jax.random.uniform(k1, (segments, 2), minval=-reach, maxval=reach)
+    xy = xy.at[:, 0].set(jnp.abs(xy[:, 0]))  # stay in front of the base
+    z = jax.random.uniform(k2, (segments,), minval=-0.1, maxval=0.1)
+    yaw = jax.random.uniform(k3, (segments,), minval=-0.8, maxval=0.8)
+    targets = jnp.concatenate([jnp.zeros((1, 4)), jnp.column_stack([xy, z, yaw])])
+    switch = jnp.concatenate([jnp.zeros(1), times])  # targets[i] applies from switch[i]
+    t = jnp.arange(n) * ts
+    i = jnp.searchsorted(switch, t, side="right") - 1
+    u = jnp.clip((t - switch[i]) / 1.5, 0, 1)
+    s = (u**3 * (10 - 15 * u + 6 * u**2))[:, None]
+    prev = targets[jnp.maximum(i - 1, 0)]
+    path = prev + (targets[i] - prev) * s
+    hand = jax.tree.map(jnp.asarray, HAND)
+    return Scenario(
+        jnp.zeros((n, 6)), jnp.zeros((n, 6)), jnp.asarray(p_start) + path[:, :3], path[:, 3], hand
+    )
