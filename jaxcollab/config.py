@@ -29,6 +29,9 @@ class ControllerConfig:
             ``"ray"`` (|dp|^2 / |dp_i|, continuous; for gradient tuning).
         ts: controller sample time Ts [s].
         deactivation: run the virtual arm and Eq. (21); off gives a = a_r.
+        deactivation_start: where a ramp of Eq. (21) starts: ``"real"`` (a_r, SPEC §7)
+            or ``"last"`` (the previous output; keeps ``a`` continuous when a ramp
+            ends inside the band and re-triggers, an extension).
         compensate_base_rotation: subtract w_z ẑ × r from the base's linear command
             so the base pivots about the TCP (extension, SPEC §3).
         limit_velocities: scale joint and base commands uniformly to their limits.
@@ -39,6 +42,7 @@ class ControllerConfig:
     axis_distance: str = "paper"
     ts: float = 1e-3
     deactivation: bool = True
+    deactivation_start: str = "real"
     compensate_base_rotation: bool = False
     limit_velocities: bool = True
 
@@ -54,6 +58,10 @@ class ControllerConfig:
         if self.axis_distance not in ("paper", "ray"):
             raise InvalidConfig(
                 f"axis_distance must be 'paper' or 'ray', got {self.axis_distance!r}"
+            )
+        if self.deactivation_start not in ("real", "last"):
+            raise InvalidConfig(
+                f"deactivation_start must be 'real' or 'last', got {self.deactivation_start!r}"
             )
         if not self.ts > 0:
             raise InvalidConfig(f"ts must be > 0 [s], got {self.ts}")

@@ -10,7 +10,7 @@ import numpy as np
 from jaxcollab import damping, deactivation, dls, geometry, kinematics, redundancy
 from jaxcollab.config import ControllerConfig
 from jaxcollab.constraints import angular, distance, manipulability, merge, singularity
-from jaxcollab.params import ControllerParams, validate
+from jaxcollab.params import ControllerParams, admissible, validate
 from jaxcollab.robot import Robot
 from jaxcollab.types import ControllerInputs, ControllerOutputs, ControllerState, Diagnostics
 
@@ -76,7 +76,11 @@ def init(
     if R_ref is None:
         R_ref = kinematics.tcp_pose(robot, jnp.asarray(q0))[1]
     R_ref = np.asarray(R_ref, dtype=float)
-    if R_ref.shape != (3, 3) or not np.allclose(R_ref @ R_ref.T, np.eye(3), atol=1e-6):
+    if (
+        R_ref.shape != (3, 3)
+        or not np.allclose(R_ref @ R_ref.T, np.eye(3), atol=1e-6)
+        or np.linalg.det(R_ref) < 0
+    ):
         raise ValueError(f"R_ref must be a 3x3 rotation matrix, got {R_ref}")
     return initial_state(R_ref, config, dtype)
 
@@ -90,23 +94,56 @@ def initial_state(R_ref, config: ControllerConfig, dtype=None) -> ControllerStat
     )
 
 
+def _check_shapes(robot, state, inputs, config):
+    """Trace-time shape checks: a wrong shape would broadcast silently."""
+    want = {
+        "q": (robot.nj,),
+        "h_ext": (6,),
+        "xdot_ref_tool": (6,),
+        "xdot_ref_base": (6,),
+        "q_base": (robot.base.n,),
+    }
+    for name, shape in want.items():
+        got = jnp.shape(getattr(inputs, name))
+        if got != shape:
+            raise ValueError(f"inputs.{name} has shape {got}; expected {shape}")
+    k = len(config.constraints)
+    if jnp.shape(state.deactivation.a_start) != (k, 6):
+        raise ValueError(
+            f"state holds {jnp.shape(state.deactivation.a_start)[0]} constraints but config "
+            f"has {k} {config.constraints}: make the state with init(..., config)"
+        )
+
+
+def _cast(tree, dtype):
+    return jax.tree.map(
+        lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, tree
+    )
+
+
 @functools.partial(jax.jit, static_argnames="config")
 def step(
     robot: Robot,
     params: ControllerParams,
     state: ControllerState,
     inputs: ControllerInputs,
-    config: ControllerConfig = ControllerConfig(),
+    config: ControllerConfig,
 ) -> tuple[ControllerState, ControllerOutputs]:
     """One controller sample: wrench and references in, joint and base commands out.
 
-    Pure and jitted (``config`` is static). A non-finite input gives zero commands,
-    ``ok = False`` and an unchanged deactivation state.
+    Pure and jitted (``config`` is static). Computes in the dtype of ``inputs.q`` and
+    returns the state in the dtypes it came in. A non-finite input, or parameters
+    outside their ranges, give zero commands, ``ok = False`` and an unchanged
+    deactivation state.
     """
-    dtype = inputs.q.dtype
-    robot = robot.astype(dtype)  # numbers from the MJCF are float64: follow the inputs
-    t = state.step.astype(dtype) * config.ts
-    ok = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in inputs]))
+    _check_shapes(robot, state, inputs, config)
+    dtype = jnp.result_type(inputs.q, float)
+    state_in = state
+    robot, params, state = (_cast(x, dtype) for x in (robot, params, state))
+    inputs = _cast(inputs, dtype)
+    n = state.step
+    t = n.astype(dtype) * config.ts
+    ok = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in inputs])) & admissible(params)
     # Sanitize first, so nothing downstream ever sees a NaN (values or gradients).
     q = jnp.where(ok, inputs.q, robot.q_home)
     h_ext, xdot_ref_tool, xdot_ref_base, q_base = (jnp.where(ok, x, 0) for x in inputs[1:])
@@ -123,7 +160,13 @@ def step(
         kin_v = kinematics.forward(robot, q_v)  # Eqs. (19)-(20)
         a_virt, _ = constraint_values(robot, params, q_v, kin_v, objects, state.R_ref, config)
         deact, a_each, ramping = deactivation.update(  # Eq. (21)
-            params.deactivation, state.deactivation, a_real, a_virt, t
+            params.deactivation,
+            state.deactivation,
+            a_real,
+            a_virt,
+            n,
+            config.ts,
+            start=config.deactivation_start,
         )
     else:
         q_v, a_virt, a_each, deact = q, a_real, a_real, state.deactivation
@@ -137,10 +180,11 @@ def step(
     qdot_scale = base_scale = jnp.ones((), dtype)
     if config.limit_velocities:
         qdot, qdot_scale = redundancy.scale_to_limits(qdot, robot.qdot_max)
-        xdot_base, base_scale = redundancy.scale_to_limits(xdot_base, robot.base_vel_max)
+        xdot_base, base_scale = redundancy.scale_base_to_limits(xdot_base, robot.base_vel_max)
 
     deact = jax.tree.map(lambda new, old: jnp.where(ok, new, old), deact, state.deactivation)
     c = meas.contacts
+    t_start = deact.n_start.astype(dtype) * config.ts
     diag = Diagnostics(
         t=t,
         xdot=xdot,
@@ -162,8 +206,8 @@ def step(
         a_virt=a_virt,
         a_each=a_each,
         ramping=ramping,
-        t_start=deact.t_start,
-        t_end=deact.t_end,
+        t_start=t_start,
+        t_end=t_start + deact.duration,
         q_virtual=q_v,
         qdot_scale=qdot_scale,
         base_scale=base_scale,
@@ -175,4 +219,6 @@ def step(
         ok=ok,
         diag=diag,
     )
-    return ControllerState(state.step + 1, state.R_ref, deact), out
+    new_state = ControllerState(state.step + 1, state.R_ref, deact)
+    new_state = jax.tree.map(lambda x, old: x.astype(old.dtype), new_state, state_in)
+    return new_state, out

@@ -10,17 +10,22 @@ from jaxcollab.params import DeactivationParams
 
 
 class DeactivationState(NamedTuple):
-    """Per (constraint, direction) ramp of Eq. (21); all (k, 6)."""
+    """Per (constraint, direction) ramp of Eq. (21); all (k, 6).
 
-    t_start: jax.Array  # time the ramp was triggered [s]
-    t_end: jax.Array  # time the ramp reaches 1 [s]; 0 when idle or cancelled
-    a_start: jax.Array  # the real value a_r when triggered
+    Times are kept as integer sample counts so that ``t - t_start`` is exact at any
+    run length (float32 cannot resolve 1 ms after 4.7 h).
+    """
+
+    n_start: jax.Array  # int32: sample at which the ramp was triggered (t_start / Ts)
+    duration: jax.Array  # t_end - t_start of the running ramp [s]; 0: idle or cancelled
+    a_start: jax.Array  # value the ramp starts from
+    a_last: jax.Array  # the value output at the previous sample
 
 
 def init(k, dtype=None) -> DeactivationState:
-    """Idle ramps for ``k`` constraints (``t_end = 0``, SPEC §7)."""
+    """Idle ramps for ``k`` constraints."""
     z = jnp.zeros((k, 6), dtype)
-    return DeactivationState(t_start=z, t_end=z, a_start=jnp.ones_like(z))
+    return DeactivationState(jnp.zeros((k, 6), jnp.int32), z, jnp.ones_like(z), jnp.ones_like(z))
 
 
 def virtual_joints(q, qdot_full, ts):
@@ -28,30 +33,36 @@ def virtual_joints(q, qdot_full, ts):
     return q + qdot_full * ts
 
 
-def update(p: DeactivationParams, state: DeactivationState, a_real, a_virt, t):
-    r"""One sample of Eq. (21) for every (constraint, direction).
+def update(p: DeactivationParams, state: DeactivationState, a_real, a_virt, n, ts, start="real"):
+    r"""One sample ``n`` (time ``t = n Ts``) of Eq. (21) for every (constraint, direction).
 
-    Idle (``t >= t_end``): a virtual value above the real one (``a_v > a_r``, the
-    twist leads away from the constraint) triggers a ramp ``t_start = t``,
-    ``t_end = t + T_deact``, ``a_start = a_r``. Running: ``a`` follows
-    ``f(t, t_start, t_end, a_start, 1)`` unless ``a_v < a_r``, which cancels it
-    (``t_end = 0``, ``a = a_r``). Otherwise ``a = a_r``.
+    Idle: a virtual value above the real one (``a_v > a_r``: the twist leads away from
+    the constraint) triggers a ramp, ``t_start = t``, ``t_end = t + T_deact``,
+    ``a_start = a_r`` (``start="real"``, SPEC §7) or the previous output
+    (``start="last"``, an extension that keeps ``a`` continuous when a ramp ends
+    inside the band and re-triggers at once). Running (``t <= t_end``, as in the
+    paper): ``a = f(t, t_start, t_end, a_start, 1)`` unless ``a_v < a_r``, which cancels
+    it (``a = a_r``). Otherwise ``a = a_r``.
 
-    The comparisons are made in the working dtype on the interpolator's outputs,
-    which keep relative precision near 0 (see ``interpolation.quintic``); they pass
-    no gradient (gradients flow through ``a_r`` and the ramp).
+    The comparisons use the working dtype on the interpolator's outputs, which keep
+    relative precision near 0 (see ``interpolation.quintic``); they pass no gradient
+    (gradients flow through ``a_r``, ``a_start`` and the ramp's duration).
 
     Returns:
         ``(state, a (k, 6), ramping (k, 6) bool)``.
     """
-    running = t < state.t_end
+    dtype = a_real.dtype
+    elapsed = (n - state.n_start).astype(dtype) * ts
+    # t <= t_end, to half a sample: t sits on the sample grid, t_end may fall on it.
+    running = (state.duration > 0) & (elapsed <= state.duration + 0.5 * ts)
     cancel = running & (a_virt < a_real)
     trigger = ~running & (a_virt > a_real)
     ramping = (running & ~cancel) | trigger
-    t_start = jnp.where(trigger, t, state.t_start)
-    t_end = jnp.where(trigger, t + p.T_deact, jnp.where(cancel, 0, state.t_end))
-    a_start = jnp.where(trigger, a_real, state.a_start)
-    # A valid interval even where the ramp is idle, so no NaN reaches the gradient.
-    ramp = quintic(t, t_start, jnp.where(ramping, t_end, t_start + 1), a_start, 1)
+    n_start = jnp.where(trigger, n, state.n_start)
+    duration = jnp.where(trigger, p.T_deact, jnp.where(cancel, 0, state.duration))
+    a_start = jnp.where(trigger, a_real if start == "real" else state.a_last, state.a_start)
+    elapsed = (n - n_start).astype(dtype) * ts
+    # A valid interval even where idle, so no NaN reaches values or gradients.
+    ramp = quintic(elapsed, 0, jnp.where(ramping, duration, 1), a_start, 1)
     a = jnp.where(ramping, ramp, a_real)
-    return DeactivationState(t_start, t_end, a_start), a, ramping
+    return DeactivationState(n_start, duration, a_start, a), a, ramping

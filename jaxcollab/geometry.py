@@ -219,3 +219,29 @@ def closest_points(obj: Obstacle, center: Vec3, radius: Scalar) -> Contact:
         raise TypeError(f"closest_points: unsupported obstacle type {type(obj).__name__}") from None
     assert center.shape == (3,), center.shape
     return _contact(center, radius, *closest_point(obj, center))
+
+
+def validate(obj, name="object"):
+    """Host-side checks of a primitive; raises ``ValueError`` naming what is wrong."""
+    import numpy as np
+
+    if not isinstance(obj, Sphere | Box | HalfSpace | Capsule):
+        raise ValueError(f"{name}: unsupported constraint object {obj!r}")
+    if obj.frame not in ("base", "world"):
+        raise ValueError(f"{name}: frame must be 'base' or 'world', got {obj.frame!r}")
+    leaves = {k: np.asarray(v, float) for k, v in vars(obj).items() if k != "frame"}
+    for k, v in leaves.items():
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"{name}: {k} must be finite, got {v}")
+    if "radius" in leaves and not leaves["radius"] >= 0:
+        raise ValueError(f"{name}: radius must be >= 0, got {leaves['radius']}")
+    if isinstance(obj, Box):
+        R = leaves["R"]
+        if not np.all(leaves["half_size"] > 0):
+            raise ValueError(f"{name}: half_size must be > 0, got {leaves['half_size']}")
+        if not (np.allclose(R @ R.T, np.eye(3), atol=1e-6) and np.linalg.det(R) > 0):
+            raise ValueError(f"{name}: R must be a rotation matrix, got {R}")
+    if isinstance(obj, HalfSpace) and not np.isclose(
+        np.linalg.norm(leaves["normal"]), 1, atol=1e-6
+    ):
+        raise ValueError(f"{name}: normal must be a unit vector, got {leaves['normal']}")

@@ -139,6 +139,8 @@ class ControllerParams:
                 f"unknown parameter(s) {sorted(unknown)}; expected some of {sorted(values)}"
             )
         values.update(overrides)
+        # Strong (not weak) dtypes: a later value of another precision must not recompile.
+        dtype = jnp.dtype(dtype) if dtype is not None else jnp.result_type(float)
         groups = {g: {} for g in _GROUPS}
         for name, v in values.items():
             groups[_GROUP_OF[name]][name] = jnp.asarray(v, dtype)
@@ -147,6 +149,7 @@ class ControllerParams:
     def replace(self, **leaves):
         """Return a copy with leaves replaced by name, e.g. ``p.replace(m_th=0.05)``.
 
+        New values take the dtype of the leaves they replace (so no recompilation).
         Not validated (it runs under ``jit``/``vmap``); call :func:`validate` on the host.
         """
         unknown = set(leaves) - set(_GROUP_OF)
@@ -157,7 +160,8 @@ class ControllerParams:
         new = {}
         for name, v in leaves.items():
             g = _GROUP_OF[name]
-            new.setdefault(g, {})[name] = v
+            old = getattr(getattr(self, g), name)
+            new.setdefault(g, {})[name] = jnp.asarray(v, getattr(old, "dtype", None))
         return dataclasses.replace(
             self,
             **{g: dataclasses.replace(getattr(self, g), **kw) for g, kw in new.items()},
@@ -170,6 +174,29 @@ class ControllerParams:
             for g, c in _GROUPS.items()
             for f in dataclasses.fields(c)
         }
+
+
+def admissible(p: ControllerParams):
+    """The checks of :func:`validate` as a traced boolean (for ``step``'s ``ok`` flag)."""
+    f = p.flat()
+    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in f.values()]))
+    return (
+        finite
+        & jnp.all(f["B"] > 0)
+        & (f["eps"] > 0)
+        & (f["lambda_max"] > 0)
+        & (0 <= f["m_min"])
+        & (f["m_min"] < f["m_th"])
+        & (0 <= f["alpha"])
+        & (f["alpha"] <= 1)
+        & (0 < f["d_min"])
+        & (f["d_min"] < f["d_th"])
+        & (f["radius"] >= 0)
+        & (f["axis_tol"] >= 0)
+        & (0 <= f["dtheta_th"])
+        & (f["dtheta_th"] < f["dtheta_max"])
+        & (f["T_deact"] > 0)
+    )
 
 
 def validate(params: ControllerParams) -> ControllerParams:

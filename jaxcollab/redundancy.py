@@ -2,6 +2,8 @@
 
 import jax.numpy as jnp
 
+from jaxcollab import spatial
+
 SHARED = (0, 1, 5)  # vx, vy, wz: the directions the planar base can produce, Eq. (6)
 
 
@@ -31,6 +33,19 @@ def split(a, xdot, p_base_tcp, *, compensate_base_rotation=False):
         wz = base[2]
         base = base + jnp.stack([wz * p_base_tcp[1], -wz * p_base_tcp[0], jnp.zeros_like(wz)])
     return xdot_arm, base
+
+
+def scale_base_to_limits(xdot_base, base_vel_max):
+    """Scale the base twist (vx, vy, wz) uniformly to its limits.
+
+    The x and y limits belong to actuators along the world axes, so the planar speed
+    ``|(vx, vy)|`` is held to the smaller of the two (safe at any heading).
+    """
+    v = jnp.stack([spatial.safe_norm(xdot_base[:2]), xdot_base[2]])
+    _, scale = scale_to_limits(
+        v, jnp.stack([jnp.minimum(base_vel_max[0], base_vel_max[1]), base_vel_max[2]])
+    )
+    return xdot_base * scale, scale
 
 
 def scale_to_limits(v, v_max):

@@ -84,9 +84,8 @@ class Robot:
         )
         if len(names) != len(objects):
             raise InvalidModel(f"{len(names)} names for {len(objects)} objects")
-        for o in objects:
-            if not isinstance(o, geometry.Obstacle):
-                raise InvalidModel(f"unsupported constraint object {o!r}")
+        for name, o in zip(names, objects):
+            geometry.validate(o, name)
         return dataclasses.replace(self, objects=objects, object_names=names)
 
 

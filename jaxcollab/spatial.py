@@ -66,7 +66,9 @@ def rotation_vector(R):
     s = safe_norm(v)
     small = s < 1e-6
     # angle / sin(angle / 2) is smooth; near 0 it tends to 2 / w.
-    scale = jnp.where(small, 2 / w, 2 * jnp.arctan2(s, w) / jnp.where(small, 1, s))
+    scale = jnp.where(
+        small, 2 / jnp.where(small, w, 1), 2 * jnp.arctan2(s, w) / jnp.where(small, 1, s)
+    )
     return scale * v
 
 

@@ -26,18 +26,31 @@ class ControllerInputs(NamedTuple):
     q_base: jax.Array  # (nb,) base joints (x, y, yaw): places world objects in B
 
     @classmethod
-    def create(cls, q, *, h_ext=None, xdot_ref_tool=None, xdot_ref_base=None, q_base=None, nb=3):
-        """Inputs with zeros for everything not given (dtype follows ``q``)."""
+    def create(
+        cls, q, *, h_ext=None, xdot_ref_tool=None, xdot_ref_base=None, q_base=None, robot=None
+    ):
+        """Inputs with zeros for everything not given (dtype follows ``q``).
+
+        Shapes are checked: ``q`` (nj,) (``robot.nj`` if ``robot`` is given), twists
+        and wrench (6,), ``q_base`` (nb,) with nb = ``robot.base.n``, or 3.
+        """
         q = jnp.asarray(q)
         dtype = jnp.result_type(q, float)
-        z = lambda x, n: jnp.zeros(n, dtype) if x is None else jnp.asarray(x, dtype)
-        return cls(
-            jnp.asarray(q, dtype),
-            z(h_ext, 6),
-            z(xdot_ref_tool, 6),
-            z(xdot_ref_base, 6),
-            z(q_base, nb),
+        nb = 3 if robot is None else robot.base.n
+        want = {"h_ext": 6, "xdot_ref_tool": 6, "xdot_ref_base": 6, "q_base": nb}
+        given = dict(
+            h_ext=h_ext, xdot_ref_tool=xdot_ref_tool, xdot_ref_base=xdot_ref_base, q_base=q_base
         )
+        if robot is not None and q.shape != (robot.nj,):
+            raise ValueError(f"q has shape {q.shape}; expected ({robot.nj},) {robot.joint_names}")
+        values = {}
+        for name, n in want.items():
+            x = given[name]
+            x = jnp.zeros(n, dtype) if x is None else jnp.asarray(x, dtype)
+            if x.shape != (n,):
+                raise ValueError(f"{name} has shape {x.shape}; expected ({n},)")
+            values[name] = x
+        return cls(jnp.asarray(q, dtype), **values)
 
 
 class Diagnostics(NamedTuple):

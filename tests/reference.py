@@ -81,18 +81,24 @@ def rotation_vector(R):
     return v * (2.0 * np.arctan2(n, w) / n)
 
 
-def deactivation_update(state, a_r, a_v, t, T_deact):
-    """Eq. (21) for one (constraint, direction). state = (t_start, t_end, a_start)."""
+def deactivation_update(state, a_r, a_v, t, T_deact, ts=1e-3, a_last=None):
+    """Eq. (21) for one (constraint, direction). state = (t_start, t_end, a_start).
+
+    Running while t <= t_end (the paper returns a_r once t > t_end; "<=" to half a
+    sample, as t sits on the sample grid). A cancelled or idle ramp has t_end = t_start.
+    a_last given: a new ramp starts from it instead of a_r (the "last" extension).
+    """
     t_start, t_end, a_start = state
-    if t < t_end:  # ramp running
+    if t_end > t_start and t <= t_end + 0.5 * ts:  # ramp running
         if a_v < a_r:  # cancelled: the virtual arm goes back toward the constraint
-            t_end = 0.0
+            t_end = t_start
             a = a_r
         else:
             a = interpolate(t, t_start, t_end, a_start, 1.0)
     elif a_v > a_r:  # trigger: the full twist moves away from the constraint
-        t_start, t_end, a_start = t, t + T_deact, a_r
-        a = interpolate(t, t_start, t_end, a_start, 1.0)  # == a_r
+        t_start, t_end = t, t + T_deact
+        a_start = a_r if a_last is None else a_last
+        a = a_start
     else:
         a = a_r
     return a, (t_start, t_end, a_start)
@@ -105,6 +111,14 @@ def velocity_scale(v, v_max):
         if abs(vi) > 0.0:
             scale = min(scale, vmax / abs(vi))
     return scale
+
+
+def base_velocity_scale(xdot_base, base_max):
+    """Uniform factor <= 1 for the base twist (vx, vy, wz): the planar speed against the
+    smaller of the x and y limits (they act along the world axes, so any heading
+    must respect both), and |wz| against its own limit."""
+    vx, vy, wz = xdot_base
+    return velocity_scale([np.hypot(vx, vy), wz], [min(base_max[0], base_max[1]), base_max[2]])
 
 
 def object_in_base(obj, R_WB, p_WB):
@@ -196,6 +210,7 @@ class ReferenceController:
         compensate_base_rotation=False,
         limit_velocities=True,
         deactivation=True,
+        deactivation_start="real",
         objects=(),
         q0,
         R_ref=None,
@@ -221,6 +236,8 @@ class ReferenceController:
         self.axis_tol, self.ts = axis_tol, ts
         self.compensate = compensate_base_rotation
         self.limit_velocities, self.deactivation = limit_velocities, deactivation
+        assert deactivation_start in ("real", "last"), deactivation_start
+        self.deactivation_start = deactivation_start
         self.objects = [dict(o) for o in objects]
         m = self.model
         self.site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, tcp_site)
@@ -242,6 +259,7 @@ class ReferenceController:
         k = len(self.constraints)
         self.n = 0  # samples so far: t = n * ts, as an integer count (no drift)
         self.t_start, self.t_end, self.a_start = np.zeros((k, 6)), np.zeros((k, 6)), np.ones((k, 6))
+        self.a_last = np.ones((k, 6))  # previous output, for deactivation_start="last"
 
     def _velocity_limit(self, joint):
         """min(|lo|, |hi|) of the ctrlrange of a <velocity> actuator on that joint, else inf."""
@@ -380,10 +398,12 @@ class ReferenceController:
                     a_each[c, i] = a_real[c, i]
                     continue
                 st = (self.t_start[c, i], self.t_end[c, i], self.a_start[c, i])
+                a_last = self.a_last[c, i] if self.deactivation_start == "last" else None
                 a_each[c, i], st = deactivation_update(
-                    st, a_real[c, i], a_virt[c, i], t, P["T_deact"]
+                    st, a_real[c, i], a_virt[c, i], t, P["T_deact"], self.ts, a_last
                 )
                 self.t_start[c, i], self.t_end[c, i], self.a_start[c, i] = st
+                self.a_last[c, i] = a_each[c, i]
 
         merged = np.ones(6)  # Eq. (22)
         for c in range(k):
@@ -404,7 +424,7 @@ class ReferenceController:
 
         qdot = dls(J, lambda2, xdot_arm)  # Eq. (7)
         qdot_scale = velocity_scale(qdot, self.qdot_max) if self.limit_velocities else 1.0
-        base_scale = velocity_scale(xdot_base, self.base_max) if self.limit_velocities else 1.0
+        base_scale = base_velocity_scale(xdot_base, self.base_max) if self.limit_velocities else 1.0
 
         return {
             "ok": True,

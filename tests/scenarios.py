@@ -58,7 +58,7 @@ def rollout(robot, params, config, q0, twists, q_base=None):
 
     def tick(carry, twist):
         state, q = carry
-        inputs = jc.ControllerInputs.create(q, xdot_ref_base=twist, q_base=q_base, nb=robot.base.n)
+        inputs = jc.ControllerInputs.create(q, xdot_ref_base=twist, q_base=q_base, robot=robot)
         state, out = jc.step(robot, params, state, inputs, config)
         return (state, q + out.qdot * config.ts), (inputs, out)
 

@@ -1,5 +1,7 @@
 """The full controller step against the NumPy float64 reference, and its contracts."""
 
+import re
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -136,11 +138,25 @@ def test_single_samples_match_reference(lwr_objects, model):
         np.testing.assert_allclose(out.a, want["a"], **tol(f64=1e-8, f32=2e-3))
 
 
+def running_ramp_state(robot, params, config):
+    """A state with every ramp of Eq. (21) running (as after a trigger at t = 0)."""
+    state = jc.init(robot, params, robot.q_home, config)
+    d = state.deactivation
+    return state._replace(
+        step=jnp.asarray(100, jnp.int32),
+        deactivation=d._replace(
+            duration=jnp.full_like(d.duration, 2.0), a_start=jnp.full_like(d.a_start, 0.3)
+        ),
+    )
+
+
 def test_non_finite_input_gives_zero_commands(lwr):
     config = jc.ControllerConfig()
     params = params_for()
-    state = jc.init(lwr, params, lwr.q_home, config)
+    state = running_ramp_state(lwr, params, config)
     good = jc.ControllerInputs.create(jnp.asarray(lwr.q_home, DTYPE), h_ext=[5.0, 0, 0, 0, 0, 0])
+    _, direct = jc.step(lwr, params, state, good, config)
+    assert np.any(np.asarray(direct.diag.ramping)), "the ramps run: the state would change"
     for bad in (
         good._replace(q=good.q.at[2].set(jnp.nan)),
         good._replace(h_ext=good.h_ext.at[0].set(jnp.inf)),
@@ -153,11 +169,49 @@ def test_non_finite_input_gives_zero_commands(lwr):
         assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(out))
         for a, b in zip(jax.tree.leaves(s1.deactivation), jax.tree.leaves(state.deactivation)):
             np.testing.assert_array_equal(a, b)
-        # The state stays usable: the next good sample commands what it would have.
-        _, after = jc.step(lwr, params, s1, good, config)
-        _, direct = jc.step(lwr, params, state, good, config)
+        # The state stays usable: the next good sample commands what it would have
+        # (one sample later on the ramp).
+        _, after = jc.step(lwr, params, s1._replace(step=state.step), good, config)
         np.testing.assert_allclose(after.qdot, direct.qdot, **tol())
         assert bool(after.ok) and np.abs(np.asarray(after.qdot)).max() > 0
+
+
+def test_unvalidated_bad_params_give_zero_commands(lwr):
+    """Parameters built under jit/vmap are not validated: step flags them instead."""
+    config = jc.ControllerConfig()
+    p = params_for()
+    state = jc.init(lwr, p, lwr.q_home, config)
+    inputs = jc.ControllerInputs.create(jnp.asarray(lwr.q_home, DTYPE), h_ext=[5.0, 0, 0, 0, 0, 0])
+    for bad in (p.replace(lambda_max=0.0), p.replace(B=jnp.zeros(6)), p.replace(m_min=1.0)):
+        _, out = jc.step(lwr, bad, state, inputs, config)
+        assert not bool(out.ok)
+        assert np.all(np.asarray(out.qdot) == 0) and np.all(np.asarray(out.xdot_base) == 0)
+
+
+def test_shapes_and_config_mismatch_fail_clearly(lwr):
+    config = jc.ControllerConfig()
+    p = params_for()
+    state = jc.init(lwr, p, lwr.q_home, config)
+    q = jnp.asarray(lwr.q_home, DTYPE)
+    with pytest.raises(ValueError, match=re.escape("xdot_ref_base has shape (); expected (6,)")):
+        jc.ControllerInputs.create(q, xdot_ref_base=0.01)
+    with pytest.raises(ValueError, match=re.escape("h_ext has shape (1,); expected (6,)")):
+        jc.ControllerInputs.create(q, h_ext=[1.0])
+    with pytest.raises(ValueError, match=re.escape("q has shape (6,); expected (7,)")):
+        jc.ControllerInputs.create(q[:6], robot=lwr)
+    bad = jc.ControllerInputs.create(q)._replace(q=q[:6])
+    with pytest.raises(ValueError, match=re.escape("inputs.q has shape (6,); expected (7,)")):
+        jc.step(lwr, p, state, bad, config)
+    with pytest.raises(ValueError, match=re.escape("state holds 4 constraints but config has 1")):
+        jc.step(
+            lwr,
+            p,
+            state,
+            jc.ControllerInputs.create(q),
+            jc.ControllerConfig.paper("manipulability"),
+        )
+    with pytest.raises(ValueError, match="R_ref must be a 3x3 rotation matrix"):
+        jc.init(lwr, p, lwr.q_home, config, R_ref=np.diag([1.0, 1.0, -1.0]))
 
 
 def test_a_in_unit_interval_and_base_still_far_from_constraints(lwr):
@@ -231,7 +285,7 @@ def test_vmap_over_params_equals_loop(lwr):
 
 def test_new_parameter_values_do_not_recompile(lwr):
     config = jc.ControllerConfig()
-    p = params_for()
+    p = jc.ControllerParams.paper()  # the README's path: default dtype
     state = jc.init(lwr, p, lwr.q_home, config)
     inputs = jc.ControllerInputs.create(jnp.asarray(lwr.q_home, DTYPE))
     jax.block_until_ready(jc.step(lwr, p, state, inputs, config))
@@ -306,7 +360,9 @@ def test_reversing_again_cancels_the_ramp(lwr):
     np.testing.assert_array_equal(
         np.asarray(d.a_each[later, 0, 0]), np.asarray(d.a_real[later, 0, 0])
     )
-    assert np.all(np.asarray(d.t_end[later, 0, 0]) == 0)
+    np.testing.assert_array_equal(
+        np.asarray(d.t_end[later, 0, 0]), np.asarray(d.t_start[later, 0, 0])
+    )
 
 
 @pytest.mark.skipif(not X64, reason="mixing dtypes needs x64 enabled")
@@ -317,7 +373,7 @@ def test_dtype_follows_the_inputs(lwr):
     inputs = jc.ControllerInputs.create(
         jnp.asarray(lwr.q_home, jnp.float32), h_ext=[1.0, 0, 0, 0, 0, 0]
     )
-    new_state, out = jc.step(lwr, p, state, inputs)
+    new_state, out = jc.step(lwr, p, state, inputs, jc.ControllerConfig())
     floats = [x for x in jax.tree.leaves((new_state, out)) if jnp.issubdtype(x.dtype, jnp.floating)]
     assert floats and all(x.dtype == jnp.float32 for x in floats)
 
@@ -360,3 +416,53 @@ def test_values_in_unit_interval_and_commands_finite(lwr_objects, seed):
                 assert np.all((v >= 0) & (v <= 1)), v
             assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(out))
             assert np.all(np.abs(np.asarray(out.qdot)) <= np.asarray(robot.qdot_max) * (1 + 1e-5))
+
+
+def test_far_offset_objects_do_not_lock_axes_in_any_dtype(lwr):
+    """Round-off in |dp_i| must not lock an axis (Alg. 1 tolerance, float32 included)."""
+    config = jc.ControllerConfig.paper("distance")
+    p = params_for("distance")
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        R = np.asarray(jc.spatial.axis_angle(jnp.asarray([0.0, 0.0, 1.0]), rng.uniform(-1, 1)))
+        box = jc.geometry.Box(
+            center=np.array([1.8 + rng.uniform(0, 1), 0.0, 1.2]),
+            R=np.eye(3),
+            half_size=np.array([0.1, 2.0, 2.0]),
+            frame="world",
+        )
+        robot = lwr.with_objects((box,))
+        q = np.asarray(lwr.q_home) + np.r_[rng.uniform(-0.3, 0.3), np.zeros(6)]
+        state = jc.init(robot, p, q, config)
+        inputs = jc.ControllerInputs.create(jnp.asarray(q, DTYPE), q_base=[0.0, 0.0, 0.0])
+        _, out = jc.step(robot, p, state, inputs, config)
+        assert float(out.diag.distance[0]) > 0.3
+        # The box faces B's x axis: only x may be constrained (and it is far: a = 1).
+        np.testing.assert_array_equal(np.asarray(out.diag.d_axes[0, 1:]), 1.0)
+        del R
+
+
+@pytest.mark.parametrize(
+    "obj,message",
+    [
+        (
+            jc.geometry.Sphere(center=np.zeros(3), radius=np.array(0.1), frame="World"),
+            "frame must be 'base' or 'world', got 'World'",
+        ),
+        (
+            jc.geometry.HalfSpace(normal=np.array([2.0, 0, 0]), offset=np.array(1.0)),
+            "normal must be a unit vector",
+        ),
+        (
+            jc.geometry.Capsule(p0=np.zeros(3), p1=np.ones(3), radius=np.array(-0.1)),
+            "radius must be >= 0",
+        ),
+        (
+            jc.geometry.Box(center=np.zeros(3), R=np.diag([1.0, 1, -1]), half_size=np.ones(3)),
+            "R must be a rotation matrix",
+        ),
+    ],
+)
+def test_bad_objects_are_refused(lwr, obj, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        lwr.with_objects((obj,))

@@ -2,6 +2,7 @@
 
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jaxcollab import deactivation
 from jaxcollab.params import DeactivationParams
@@ -9,33 +10,44 @@ from jaxcollab.params import DeactivationParams
 import reference
 from helpers import DTYPE
 
+TS = 1e-3
 
-def test_state_machine_matches_reference():
+
+@pytest.mark.parametrize("start", ["real", "last"])
+def test_state_machine_matches_reference(start):
     rng = np.random.default_rng(0)
     k, n, T = 2, 400, 0.05
     p = DeactivationParams(T_deact=jnp.asarray(T, DTYPE))
     state = deactivation.init(k, DTYPE)
     ref = [[(0.0, 0.0, 1.0) for _ in range(6)] for _ in range(k)]
+    last = np.ones((k, 6))
     a_r = rng.uniform(0, 1, (k, 6))
     ramped = 0
     for i in range(n):
-        t = i * 1e-3
-        # Real values drift; the virtual one leads or lags at random (sticky sign).
+        # Real values drift; the virtual one leads or lags at random.
         a_r = np.clip(a_r + rng.normal(0, 0.01, (k, 6)), 0, 1)
         a_v = np.clip(a_r + np.sign(rng.normal(0.2, 1, (k, 6))) * 0.01, 0, 1)
         state, a, ramping = deactivation.update(
-            p, state, jnp.asarray(a_r, DTYPE), jnp.asarray(a_v, DTYPE), jnp.asarray(t, DTYPE)
+            p, state, jnp.asarray(a_r, DTYPE), jnp.asarray(a_v, DTYPE), i, TS, start=start
         )
         ramped += int(np.sum(ramping))
         for c in range(k):
             for j in range(6):
                 want, ref[c][j] = reference.deactivation_update(
-                    ref[c][j], a_r[c, j], a_v[c, j], t, T
+                    ref[c][j],
+                    a_r[c, j],
+                    a_v[c, j],
+                    i * TS,
+                    T,
+                    TS,
+                    last[c, j] if start == "last" else None,
                 )
+                last[c, j] = want
                 np.testing.assert_allclose(
                     a[c, j], want, atol=1e-9 if DTYPE == jnp.float64 else 1e-5
                 )
-                np.testing.assert_allclose(state.t_end[c, j], ref[c][j][1], atol=1e-6)
+                t_end = float(state.n_start[c, j]) * TS + float(state.duration[c, j])
+                np.testing.assert_allclose(t_end, ref[c][j][1], atol=1e-6)
     assert ramped > n  # the ramps ran, so the comparison above covered them
 
 
@@ -43,13 +55,27 @@ def test_ramp_reaches_one_and_cancels():
     p = DeactivationParams(T_deact=jnp.asarray(2.0, DTYPE))
     state = deactivation.init(1, DTYPE)
     lo, hi = jnp.full((1, 6), 0.1, DTYPE), jnp.full((1, 6), 0.2, DTYPE)
-    state, a, ramping = deactivation.update(p, state, lo, hi, jnp.asarray(1.0, DTYPE))  # trigger
+    state, a, ramping = deactivation.update(p, state, lo, hi, 1000, TS)  # trigger at 1 s
     assert np.all(ramping) and np.allclose(a, 0.1)
-    state, a, _ = deactivation.update(p, state, lo, hi, jnp.asarray(2.0, DTYPE))  # halfway
+    state, a, _ = deactivation.update(p, state, lo, hi, 2000, TS)  # halfway
     np.testing.assert_allclose(a, 0.1 + 0.9 * 0.5, atol=1e-6)
-    state, a, _ = deactivation.update(p, state, lo, lo, jnp.asarray(2.999, DTYPE))
-    assert np.all(a > 0.99)
-    state, a, ramping = deactivation.update(
-        p, state, hi, lo, jnp.asarray(2.9995, DTYPE)
-    )  # a_v < a_r
-    assert not np.any(ramping) and np.allclose(a, 0.2) and np.all(state.t_end == 0)
+    state, a, ramping = deactivation.update(p, state, lo, lo, 3000, TS)  # t == t_end
+    assert np.all(ramping) and np.all(a == 1), "the paper returns a_r only once t > t_end"
+    state, a, ramping = deactivation.update(p, state, lo, lo, 3001, TS)
+    assert not np.any(ramping) and np.allclose(a, 0.1)
+    state, a, _ = deactivation.update(p, state, lo, hi, 3002, TS)  # re-trigger
+    state, a, ramping = deactivation.update(p, state, hi, lo, 3003, TS)  # a_v < a_r: cancel
+    assert not np.any(ramping) and np.allclose(a, 0.2) and np.all(state.duration == 0)
+
+
+def test_exact_times_after_hours_in_float32():
+    """Integer sample counts: a ramp 10 h into a run is as exact as at t = 0."""
+    p = DeactivationParams(T_deact=jnp.asarray(2.0, jnp.float32))
+    state = deactivation.init(1, jnp.float32)
+    n0 = 36_000_000  # 10 h at 1 kHz: float32 t would step by 4 ms here
+    lo, hi = jnp.full((1, 6), 0.1, jnp.float32), jnp.full((1, 6), 0.2, jnp.float32)
+    state, _, _ = deactivation.update(p, state, lo, hi, n0, TS)
+    state, a, _ = deactivation.update(p, state, lo, hi, n0 + 1, TS)
+    want = reference.interpolate(0.001, 0.0, 2.0, 0.1, 1.0)
+    np.testing.assert_allclose(a, want, rtol=1e-4)
+    assert float(a[0, 0]) > 0.1

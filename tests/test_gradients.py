@@ -38,7 +38,9 @@ def in_band_params(robot, q):
     """Thresholds placed so that every constraint is inside its transition band at q."""
     p = jc.ControllerParams.paper(dtype=DTYPE)
     state = jc.init(robot, p, q)
-    _, out = jc.step(robot, p, state, jc.ControllerInputs.create(jnp.asarray(q, DTYPE)))
+    _, out = jc.step(
+        robot, p, state, jc.ControllerInputs.create(jnp.asarray(q, DTYPE)), jc.ControllerConfig()
+    )
     d = out.diag
     dp = np.abs(np.asarray(d.p_obj[0] - d.p_sphere[0]))
     return jc.ControllerParams.paper(
@@ -53,7 +55,7 @@ def in_band_params(robot, q):
         radius=0.15,
         dtheta_th=0.05,
         dtheta_max=0.5,
-        T_deact=0.055,  # t_end off the sample grid
+        T_deact=0.052,  # t_end (and t_end + Ts/2) off the sample grid
         B=(40.0, 50.0, 60.0, 4.0, 5.0, 6.0),
     )
 

@@ -59,6 +59,7 @@ def test_lwr4_is_the_paper_robot():
     # In the home pose the TCP sphere is clear of the base body by more than d_th.
     params = jc.ControllerParams.paper()
     state = jc.init(robot, params, robot.q_home)
-    _, out = jc.step(robot, params, state, jc.ControllerInputs.create(robot.q_home))
+    inputs = jc.ControllerInputs.create(robot.q_home)
+    _, out = jc.step(robot, params, state, inputs, jc.ControllerConfig())
     assert float(out.diag.distance[0]) > float(params.distance.d_th)
     assert float(out.diag.sigma_m) > 0.2 and float(out.diag.m) > float(params.manipulability.m_th)

@@ -30,7 +30,7 @@ def test_paper_values():
 
 def test_replace_and_flat():
     p = jc.ControllerParams.paper().replace(m_th=0.05, eps=0.2)
-    assert float(p.manipulability.m_th) == 0.05 and float(p.dls.eps) == 0.2
+    assert np.isclose(p.manipulability.m_th, 0.05) and np.isclose(p.dls.eps, 0.2)
     assert set(p.flat()) == {
         "B",
         "eps",

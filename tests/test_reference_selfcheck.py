@@ -319,11 +319,13 @@ def test_deactivation_state_machine():
     a, st = ref.deactivation_update(st, 0.9, 0.95, 0.008, T)
     assert a == pytest.approx(ref.interpolate(0.008, 0.001, 0.011, 0.5, 1.0))
     a, st = ref.deactivation_update(st, 0.4, 0.39, 0.009, T)  # cancelled
-    assert a == 0.4 and st == (0.001, 0.0, 0.5)
+    assert a == 0.4 and st == (0.001, 0.001, 0.5)
     a, st = ref.deactivation_update(st, 0.4, 0.41, 0.010, T)  # re-trigger
     assert a == 0.4 and st == (0.010, 0.010 + T, 0.4)
-    a, st = ref.deactivation_update(st, 0.7, 0.7, 0.010 + T, T)  # t == t_end: ramp over
-    assert a == 0.7 and st[1] == 0.010 + T
+    a, st = ref.deactivation_update(st, 0.7, 0.7, 0.010 + T, T)  # t == t_end: ramp at 1
+    assert a == 1.0 and st[1] == 0.010 + T
+    a, st = ref.deactivation_update(st, 0.7, 0.7, 0.011 + T, T)  # t > t_end: a_r
+    assert a == 0.7
 
 
 def test_step_uses_deactivation_and_virtual_arm():

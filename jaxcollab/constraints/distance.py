@@ -35,18 +35,24 @@ def axis_values(p: DistanceParams, c: geometry.Contact, mode="paper"):
     ``ray``: ``f(|Δp|²/|Δp_i|, ...)``, the distance to the object along axis ``i``;
     continuous, it tends to 1 as the axis turns perpendicular to the object.
     A touching or penetrating sphere (distance <= 0) constrains fully (0) every axis
-    its normal touches (``|n_i| > axis_tol``). Comparisons pass no gradient to
-    ``axis_tol``.
+    its normal touches (``|n_i| > axis_tol``). The tolerance never drops below the
+    dtype's round-off. Comparisons pass no gradient to ``axis_tol``.
     """
     dp = c.p_obj - c.p_sphere
     adp = jnp.abs(dp)
-    free = adp <= p.axis_tol
+    # Round-off (from frame changes of metre-sized numbers) must not count as |dp_i| > 0:
+    # in float32 it reaches ~1e-8 m, above the default axis_tol.
+    roundoff = 64 * jnp.finfo(dp.dtype).eps
+    tol = jnp.maximum(
+        p.axis_tol, roundoff * (1 + jnp.max(jnp.abs(c.p_obj), axis=-1, keepdims=True))
+    )
+    free = adp <= tol
     if mode == "paper":
         dist = adp
     else:
         dist = jnp.sum(dp * dp, axis=-1, keepdims=True) / jnp.where(free, 1, adp)
     d = jnp.where(free, 1, quintic(dist, p.d_min, p.d_th, 0, 1))
-    touched = jnp.where(jnp.abs(c.normal) > p.axis_tol, 0, 1).astype(d.dtype)
+    touched = jnp.where(jnp.abs(c.normal) > jnp.maximum(p.axis_tol, roundoff), 0, 1).astype(d.dtype)
     return jnp.where(c.distance[:, None] <= 0, touched, d)
 
 
