@@ -93,6 +93,26 @@ def _demo(args):
     return 0
 
 
+def _experiment(args):
+    import time
+
+    from jaxcollab import experiments
+
+    names = experiments.NAMES if args.name == "all" else (args.name,)
+    for name in names:
+        start = time.perf_counter()
+        result = experiments.run(name, plant=args.plant, deactivation_start=args.deactivation_start)
+        summary = experiments.save(result, args.out)
+        fmt = lambda x: "-" if x is None else f"{x:.3f} s"
+        print(
+            f"{name:>15} ({args.plant}): activation {fmt(summary['t_activation'])}, "
+            f"deactivation {fmt(summary['t_deactivation_start'])} -> "
+            f"{fmt(summary['t_deactivation_end'])}; paper {summary['paper']}; "
+            f"{time.perf_counter() - start:.1f} s -> {args.out / name}.png/.npz/.json"
+        )
+    return 0
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="jaxcollab", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -101,9 +121,21 @@ def main(argv=None):
     demo.add_argument("--duration", type=float, default=16.0, help="[s]")
     demo.add_argument("--speed", type=float, default=0.1, help="reference speed along +x [m/s]")
     demo.add_argument("--out", type=Path, default=Path("results"), help="folder for demo.png")
+    exp = sub.add_parser("experiment", help="reproduce the paper's experiments (Sec. IV)")
+    exp.add_argument(
+        "name", choices=["singularity", "manipulability", "distance", "angular", "operator", "all"]
+    )
+    exp.add_argument("--out", type=Path, default=Path("results"))
+    exp.add_argument("--plant", choices=["kinematic", "mjx"], default="kinematic")
+    exp.add_argument(
+        "--deactivation-start",
+        choices=["last", "real"],
+        default="last",
+        help="where an Eq. (21) ramp starts: the last output, or a_r (SPEC)",
+    )
     args = parser.parse_args(argv)
     os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
-    return {"demo": _demo}[args.command](args)
+    return {"demo": _demo, "experiment": _experiment}[args.command](args)
 
 
 if __name__ == "__main__":

@@ -45,8 +45,10 @@ def update(p: DeactivationParams, state: DeactivationState, a_real, a_virt, n, t
     it (``a = a_r``). Otherwise ``a = a_r``.
 
     The comparisons use the working dtype on the interpolator's outputs, which keep
-    relative precision near 0 (see ``interpolation.quintic``); they pass no gradient
-    (gradients flow through ``a_r``, ``a_start`` and the ramp's duration).
+    relative precision near 0 (see ``interpolation.quintic``), and treat differences
+    below ``64 eps max(a_v, a_r)`` as ties (float32: ~8e-6 near 1, where round-off
+    jitter would otherwise trigger and cancel ramps at random). They pass no
+    gradient (gradients flow through ``a_r``, ``a_start`` and the ramp's duration).
 
     Returns:
         ``(state, a (k, 6), ramping (k, 6) bool)``.
@@ -55,8 +57,11 @@ def update(p: DeactivationParams, state: DeactivationState, a_real, a_virt, n, t
     elapsed = (n - state.n_start).astype(dtype) * ts
     # t <= t_end, to half a sample: t sits on the sample grid, t_end may fall on it.
     running = (state.duration > 0) & (elapsed <= state.duration + 0.5 * ts)
-    cancel = running & (a_virt < a_real)
-    trigger = ~running & (a_virt > a_real)
+    # Ties within round-off (relative, so tiny values near a locked constraint still
+    # compare) are no change: float32 jitter near a = 1 must not trigger or cancel.
+    margin = 64 * jnp.finfo(dtype).eps * jnp.maximum(a_virt, a_real)
+    cancel = running & (a_virt < a_real - margin)
+    trigger = ~running & (a_virt > a_real + margin)
     ramping = (running & ~cancel) | trigger
     n_start = jnp.where(trigger, n, state.n_start)
     duration = jnp.where(trigger, p.T_deact, jnp.where(cancel, 0, state.duration))

@@ -57,14 +57,21 @@ class Result(NamedTuple):
     events: dict
 
 
-def setup(name, *, plant="kinematic", dtype=None, duration=None, model=MODEL):
-    """Robot, parameters, config, rollout function and scenario of one experiment."""
+def setup(
+    name, *, plant="kinematic", dtype=None, duration=None, model=MODEL, deactivation_start="last"
+):
+    """Robot, parameters, config, rollout function and scenario of one experiment.
+
+    ``deactivation_start="last"`` (our default here) starts a ramp of Eq. (21) from the
+    value last commanded; SPEC's ``"real"`` (a_r) makes ``a`` drop back to ``a_r`` when a
+    ramp ends before the arm has left the constraint's band (README).
+    """
     if name not in SPECS:
         raise ValueError(f"unknown experiment {name!r}; expected one of {NAMES}")
     spec = SPECS[name]
     robot = load_robot(model)
     params = ControllerParams.paper(name, dtype=dtype)
-    config = ControllerConfig.paper(name)
+    config = ControllerConfig.paper(name, deactivation_start=deactivation_start)
     if plant == "kinematic":
         p = sim.KinematicPlant()
     elif plant == "mjx":
@@ -87,10 +94,10 @@ def setup(name, *, plant="kinematic", dtype=None, duration=None, model=MODEL):
     return robot, params, config, rollout, scenario
 
 
-def run(name, *, plant="kinematic", dtype=None, duration=None):
+def run(name, *, plant="kinematic", dtype=None, duration=None, deactivation_start="last"):
     """Run one experiment; returns its trajectory and events."""
     robot, params, config, rollout, scenario = setup(
-        name, plant=plant, dtype=dtype, duration=duration
+        name, plant=plant, dtype=dtype, duration=duration, deactivation_start=deactivation_start
     )
     dtype = jnp.asarray(params.dls.eps).dtype
     traj = jax.block_until_ready(
@@ -98,27 +105,37 @@ def run(name, *, plant="kinematic", dtype=None, duration=None):
     )
     traj = jax.tree.map(np.asarray, traj)
     t = np.arange(traj.q.shape[0]) * config.ts
-    spec = SPECS[name]
-    t_after = None if name == "operator" else T_REVERSE
-    events = find_events(traj, t, float(params.deactivation.T_deact), spec["direction"], t_after)
+    events = find_events(
+        traj, t, float(params.deactivation.T_deact), SPECS[name]["direction"], config.ts
+    )
     return Result(name, params, config, traj, t, events)
 
 
-def find_events(traj, t, T_deact, direction, t_after=None):
-    """Activation: the shown direction's ``a`` first drops below 1. Deactivation: the
-    first ramp of Eq. (21) on that direction after the activation (and after
-    ``t_after``, the reference's reversal), and its end ``t_start + T_deact``."""
+def find_events(traj, t, T_deact, direction, ts):
+    """Events on the figure's direction.
+
+    Activations: ``a`` leaves 1. Deactivations: ramps of Eq. (21) that run their full
+    ``T_deact`` (cancelled ones do not count). ``t_activation`` is the first
+    activation, ``t_deactivation_start``/``_end`` the first complete ramp after it.
+    """
     a = traj.out.a[:, direction]
     ramping = traj.out.diag.ramping[:, :, direction].any(axis=1)
-    ev = {"t_activation": None, "t_deactivation_start": None, "t_deactivation_end": None}
-    active = np.flatnonzero(a < 1)
-    if active.size:
-        ev["t_activation"] = float(t[active[0]])
-        after = max(ev["t_activation"], t_after or 0.0)
-        starts = np.flatnonzero(ramping & (t >= after))
-        if starts.size:
-            ev["t_deactivation_start"] = float(t[starts[0]])
-            ev["t_deactivation_end"] = float(t[starts[0]] + T_deact)
+    leaves = np.flatnonzero((a[1:] < 1) & (a[:-1] == 1)) + 1
+    activations = [float(t[i]) for i in ([0] if a[0] < 1 else []) + list(leaves)]
+    edges = np.flatnonzero(np.diff(np.r_[0, ramping.astype(int), 0]))
+    runs = edges.reshape(-1, 2)  # [start, stop) of each run of ramping samples
+    full = [float(t[s]) for s, e in runs if (e - s) * ts >= T_deact - 1.5 * ts]
+    ev = {
+        "t_activation": activations[0] if activations else None,
+        "t_deactivation_start": None,
+        "t_deactivation_end": None,
+        "activations": activations,
+        "deactivations": full,
+    }
+    after = [x for x in full if ev["t_activation"] is not None and x >= ev["t_activation"]]
+    if after:
+        ev["t_deactivation_start"] = after[0]
+        ev["t_deactivation_end"] = after[0] + T_deact
     return ev
 
 

@@ -65,24 +65,21 @@ def scenario(
 # body (the distance constraint), and local work again.
 OPERATOR_WAYPOINTS = (
     (0.0, 0.0, 0.0, 0.0, 0.0),
-    (2.0, 0.08, 0.06, 0.05, 0.0),
+    (1.0, 0.08, 0.06, 0.05, 0.0),  # local work
     (4.0, -0.06, -0.08, 0.0, 0.0),
-    (6.0, 0.0, 0.0, 0.0, 0.0),
-    (9.0, 0.45, 0.0, 0.0, 0.0),
-    (13.0, 0.9, 0.3, 0.0, 0.3),
-    (17.0, 1.4, 0.6, 0.0, 0.6),
-    (21.0, 1.4, 0.6, 0.0, 0.6),
-    (23.0, 1.48, 0.66, 0.05, 0.6),
-    (25.0, 1.35, 0.55, 0.0, 0.6),
-    (27.0, 1.4, 0.6, 0.0, 0.6),
-    (31.0, 1.0, 0.45, 0.0, 0.6),
-    (35.0, 0.75, 0.35, 0.0, 0.6),
-    (39.0, 1.1, 0.5, 0.0, 0.6),
-    (42.0, 1.15, 0.5, 0.05, 0.6),
+    (7.0, 0.0, 0.0, 0.0, 0.0),
+    (10.0, 0.45, 0.1, 0.0, 0.1),  # to a far area, in stages
+    (14.0, 0.9, 0.3, 0.0, 0.3),
+    (18.0, 1.4, 0.6, 0.0, 0.6),
+    (23.0, 1.0, 0.45, 0.0, 0.6),  # back a little: the arm is freed (deactivation)
+    (27.0, 1.05, 0.5, 0.06, 0.6),  # local work there
+    (31.0, 0.45, 0.1, 0.0, 0.6),  # toward the base body: the distance constraint
+    (36.0, 0.8, 0.33, 0.0, 0.6),  # away again: deactivation, base at rest
+    (40.0, 0.85, 0.3, 0.05, 0.6),
 )
 
 
-def hand_scenario(n, ts, p_start, waypoints=OPERATOR_WAYPOINTS, hand=HAND, ramp=1.5):
+def hand_scenario(n, ts, p_start, waypoints=OPERATOR_WAYPOINTS, hand=HAND, ramp=3.0):
     """The simulated hand of Sec. IV-C pulling the TCP through ``waypoints``."""
     t = np.arange(n) * ts
     w = np.asarray(waypoints, float)
