@@ -28,7 +28,7 @@ class _Measures(NamedTuple):
 
 
 def constraint_values(robot, params, q, kin, objects, R_ref, config):
-    """Every constraint's measure and its (k, 6) values at one arm configuration."""
+    """Every constraint's measure, its (k, 6) values and their Eq. (21) order."""
     sigma = dls.singular_values(kin.J)
     lambda2 = dls.damping_factor(params.dls, sigma[-1])  # Eq. (9)
     s = singularity.measure(params.dls, lambda2)  # Eq. (11)
@@ -36,17 +36,36 @@ def constraint_values(robot, params, q, kin, objects, R_ref, config):
     beta = manipulability.joint_limit_penalty(q, robot.q_lo, robot.q_hi, robot.limited)
     m = manipulability.measure(params.manipulability, mu, beta)  # Eqs. (13)-(14)
     contacts = distance.contacts(objects, kin.p, params.distance.radius)
-    d_axes = distance.axis_values(params.distance, contacts, config.axis_distance)  # Alg. 1
+    d_axes, depth = distance.axis_values(params.distance, contacts, config.axis_distance)
     dtheta = angular.deviation(kin.R, R_ref)  # Eq. (17)
-    values = {
-        "singularity": lambda: singularity.values(s),  # Eq. (11)
-        "manipulability": lambda: manipulability.values(params.manipulability, m),  # (15)
-        "distance": lambda: distance.values(d_axes),  # Eq. (16)
-        "angular": lambda: angular.values(params.angular, dtheta),  # Eq. (17)
+    pm, pa = params.manipulability, params.angular
+    # Each constraint's values and the order Eq. (21) compares them by: the values, or
+    # where saturated at 0, how far the measure is past its threshold (so that a
+    # virtual arm leaving a locked zone is seen; the paper's rule ties there).
+    per = {
+        "singularity": lambda a: (a, a),  # Eq. (11); 0 only at sigma_m = 0
+        "manipulability": lambda a: (a, jnp.where(a > 0, a, jnp.minimum(m - pm.m_min, 0))),
+        "distance": lambda a: (a, distance.order(a, depth)),  # Eq. (16)
+        "angular": lambda a: (
+            a,
+            jnp.where(
+                a > 0,
+                a,
+                -jnp.maximum(jnp.concatenate([jnp.zeros(3, a.dtype), dtheta]) - pa.dtheta_max, 0),
+            ),
+        ),  # (17)
     }
-    a = [values[c]() for c in config.constraints]
-    a = jnp.stack(a) if a else jnp.zeros((0, 6), kin.p.dtype)
-    return a, _Measures(sigma, lambda2, s, mu, beta, m, contacts, d_axes, dtheta)
+    value = {
+        "singularity": lambda: singularity.values(s),
+        "manipulability": lambda: manipulability.values(pm, m),  # Eq. (15)
+        "distance": lambda: distance.values(d_axes),
+        "angular": lambda: angular.values(pa, dtheta),
+    }
+    pairs = [per[c](value[c]()) for c in config.constraints]
+    zeros = jnp.zeros((0, 6), kin.p.dtype)
+    a = jnp.stack([x for x, _ in pairs]) if pairs else zeros
+    rank = jnp.stack([r for _, r in pairs]) if pairs else zeros
+    return a, rank, _Measures(sigma, lambda2, s, mu, beta, m, contacts, d_axes, dtheta)
 
 
 def init(
@@ -152,13 +171,15 @@ def step(
     xdot = damping.tcp_twist(params.damping, kin.R, h_ext, xdot_ref_tool, xdot_ref_base)
     p_world_base, R_world_base = kinematics.base_pose(robot, q_base)
     objects = distance.to_base(robot.objects, R_world_base, p_world_base)
-    a_real, meas = constraint_values(robot, params, q, kin, objects, state.R_ref, config)
+    a_real, rank_real, meas = constraint_values(robot, params, q, kin, objects, state.R_ref, config)
     T = dls.operator(kin.J, meas.lambda2)  # Eqs. (8)-(9)
 
     if config.deactivation:
         q_v = deactivation.virtual_joints(q, T(xdot), config.ts)  # Eq. (18)
         kin_v = kinematics.forward(robot, q_v)  # Eqs. (19)-(20)
-        a_virt, _ = constraint_values(robot, params, q_v, kin_v, objects, state.R_ref, config)
+        a_virt, rank_virt, _ = constraint_values(
+            robot, params, q_v, kin_v, objects, state.R_ref, config
+        )
         deact, a_each, ramping = deactivation.update(  # Eq. (21)
             params.deactivation,
             state.deactivation,
@@ -167,6 +188,7 @@ def step(
             n,
             config.ts,
             start=config.deactivation_start,
+            order=(rank_real, rank_virt),
         )
     else:
         q_v, a_virt, a_each, deact = q, a_real, a_real, state.deactivation

@@ -33,7 +33,9 @@ def virtual_joints(q, qdot_full, ts):
     return q + qdot_full * ts
 
 
-def update(p: DeactivationParams, state: DeactivationState, a_real, a_virt, n, ts, start="real"):
+def update(
+    p: DeactivationParams, state: DeactivationState, a_real, a_virt, n, ts, start="real", order=None
+):
     r"""One sample ``n`` (time ``t = n Ts``) of Eq. (21) for every (constraint, direction).
 
     Idle: a virtual value above the real one (``a_v > a_r``: the twist leads away from
@@ -50,6 +52,10 @@ def update(p: DeactivationParams, state: DeactivationState, a_real, a_virt, n, t
     jitter would otherwise trigger and cancel ramps at random). They pass no
     gradient (gradients flow through ``a_r``, ``a_start`` and the ramp's duration).
 
+    ``order = (o_r, o_v)``, when given, is what is compared instead of ``(a_r, a_v)``:
+    equal to the values except where a constraint is saturated at 0, where it says
+    how deep the measure is (the paper's rule would tie there forever).
+
     Returns:
         ``(state, a (k, 6), ramping (k, 6) bool)``.
     """
@@ -59,9 +65,10 @@ def update(p: DeactivationParams, state: DeactivationState, a_real, a_virt, n, t
     running = (state.duration > 0) & (elapsed <= state.duration + 0.5 * ts)
     # Ties within round-off (relative, so tiny values near a locked constraint still
     # compare) are no change: float32 jitter near a = 1 must not trigger or cancel.
-    margin = 64 * jnp.finfo(dtype).eps * jnp.maximum(a_virt, a_real)
-    cancel = running & (a_virt < a_real - margin)
-    trigger = ~running & (a_virt > a_real + margin)
+    o_r, o_v = (a_real, a_virt) if order is None else order
+    margin = 64 * jnp.finfo(dtype).eps * jnp.maximum(jnp.abs(o_v), jnp.abs(o_r))
+    cancel = running & (o_v < o_r - margin)
+    trigger = ~running & (o_v > o_r + margin)
     ramping = (running & ~cancel) | trigger
     n_start = jnp.where(trigger, n, state.n_start)
     duration = jnp.where(trigger, p.T_deact, jnp.where(cancel, 0, state.duration))

@@ -123,6 +123,10 @@ class MjxPlant:
         self.dtype = dtype
 
     def init(self, robot, q0, q_base0):
+        with jax.numpy_rank_promotion("allow"):  # MJX relies on implicit rank promotion
+            return self._init(q0, q_base0)
+
+    def _init(self, q0, q_base0):
         d = mjx.make_data(self.mx)
         if self.dtype is not None:
             d = jax.tree.map(lambda x: x.astype(self.dtype) if _is_float(x) else x, d)
@@ -141,7 +145,8 @@ class MjxPlant:
         f, tau = wrench_world[:3], wrench_world[3:]
         tau = tau + jnp.cross(d.site_xpos[self.tcp_site] - d.xipos[self.tcp_body], f)
         xfrc = jnp.zeros_like(d.xfrc_applied).at[self.tcp_body].set(jnp.concatenate([f, tau]))
-        return mjx.step(self.mx, d.replace(ctrl=ctrl, xfrc_applied=xfrc))
+        with jax.numpy_rank_promotion("allow"):  # MJX relies on implicit rank promotion
+            return mjx.step(self.mx, d.replace(ctrl=ctrl, xfrc_applied=xfrc))
 
 
 def _is_float(x):

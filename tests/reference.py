@@ -81,21 +81,24 @@ def rotation_vector(R):
     return v * (2.0 * np.arctan2(n, w) / n)
 
 
-def deactivation_update(state, a_r, a_v, t, T_deact, ts=1e-3, a_last=None):
+def deactivation_update(state, a_r, a_v, t, T_deact, ts=1e-3, a_last=None, order=None):
     """Eq. (21) for one (constraint, direction). state = (t_start, t_end, a_start).
 
     Running while t <= t_end (the paper returns a_r once t > t_end; "<=" to half a
     sample, as t sits on the sample grid). A cancelled or idle ramp has t_end = t_start.
     a_last given: a new ramp starts from it instead of a_r (the "last" extension).
+    order = (o_r, o_v) given: compare these instead of (a_r, a_v) (they equal the values
+    except where a constraint is saturated at 0, where they measure how deep).
     """
     t_start, t_end, a_start = state
+    o_r, o_v = (a_r, a_v) if order is None else order
     if t_end > t_start and t <= t_end + 0.5 * ts:  # ramp running
-        if a_v < a_r:  # cancelled: the virtual arm goes back toward the constraint
+        if o_v < o_r:  # cancelled: the virtual arm goes back toward the constraint
             t_end = t_start
             a = a_r
         else:
             a = interpolate(t, t_start, t_end, a_start, 1.0)
-    elif a_v > a_r:  # trigger: the full twist moves away from the constraint
+    elif o_v > o_r:  # trigger: the full twist moves away from the constraint
         t_start, t_end = t, t + T_deact
         a_start = a_r if a_last is None else a_last
         a = a_start
@@ -322,6 +325,7 @@ class ReferenceController:
         info["p_obj"], info["p_sphere"] = np.zeros((n_obj, 3)), np.zeros((n_obj, 3))
         info["dp"], info["distance"] = np.zeros((n_obj, 3)), np.zeros(n_obj)
         a_dist = np.ones(6)
+        depth = np.zeros(3)  # how far inside the locked zone each axis is (<= 0)
         for k, obj in enumerate(self.objects):  # Algorithm 1
             obj_B = object_in_base(obj, R_WB, p_WB)
             dist, p_obj, p_sphere, n = sphere_object_distance(p, P["radius"], obj_B)
@@ -331,32 +335,50 @@ class ReferenceController:
             for i in range(3):
                 if dist <= 0.0:  # touching / penetrating: axes the penetration touches lock
                     d_i = 0.0 if abs(n[i]) > self.axis_tol else 1.0
+                    if d_i == 0.0:
+                        depth[i] += dist - P["d_min"]
                 elif abs(dp[i]) > self.axis_tol:
                     c = abs(dp[i]) if self.axis_distance == "paper" else (dp @ dp) / abs(dp[i])
                     d_i = interpolate(c, P["d_min"], P["d_th"], 0.0, 1.0)
+                    depth[i] += min(c - P["d_min"], 0.0)
                 else:
                     d_i = 1.0
                 a_dist[i] *= d_i  # Eq. (16)
         info["dtheta"] = np.abs(rotation_vector(R @ self.R_ref.T))
-        rows = []
+        rows, order = [], []
         for name in self.constraints:
+            # order: the value, or where it is saturated at 0, how deep the measure is
+            # past its lower threshold (<= 0), so that a locked direction can be released.
             if name == "singularity":
                 rows.append([interpolate(info["s"], 0.0, 1.0, 0.0, 1.0)] * 6)
+                order.append(rows[-1])
             elif name == "manipulability":
-                rows.append([interpolate(info["m"], P["m_min"], P["m_th"], 0.0, 1.0)] * 6)
+                a = interpolate(info["m"], P["m_min"], P["m_th"], 0.0, 1.0)
+                rows.append([a] * 6)
+                order.append([a if a > 0 else min(info["m"] - P["m_min"], 0.0)] * 6)
             elif name == "distance":
                 rows.append(list(a_dist))
+                order.append(
+                    [a_dist[i] if a_dist[i] > 0 else depth[i] for i in range(3)] + [1.0] * 3
+                )
             elif name == "angular":
-                rows.append(
+                a = [
+                    interpolate(dt, P["dtheta_th"], P["dtheta_max"], 1.0, 0.0)
+                    for dt in info["dtheta"]
+                ]
+                rows.append([1.0, 1.0, 1.0] + a)
+                order.append(
                     [1.0, 1.0, 1.0]
                     + [
-                        interpolate(dt, P["dtheta_th"], P["dtheta_max"], 1.0, 0.0)
-                        for dt in info["dtheta"]
+                        ai if ai > 0 else -max(dt - P["dtheta_max"], 0.0)
+                        for ai, dt in zip(a, info["dtheta"])
                     ]
                 )
             else:
                 raise ValueError(f"unknown constraint {name!r}")
-        return np.array(rows, dtype=float).reshape(len(self.constraints), 6), info
+        k = len(self.constraints)
+        info["order"] = np.array(order, dtype=float).reshape(k, 6)
+        return np.array(rows, dtype=float).reshape(k, 6), info
 
     def step(
         self, q, h_ext=None, xdot_ref_tool=None, xdot_ref_base=None, base_pose=(0.0, 0.0, 0.0)
@@ -383,12 +405,14 @@ class ReferenceController:
             return self._rejected(t, state)
 
         a_real, info = self._values(q, base_pose)
+        order_real = info["order"]
         R, J, lambda2 = info["R"], info["J"], info["lambda2"]
         xdot_tool = h_ext / P["B"] + xdot_ref_tool  # Eq. (1)
         xdot = np.concatenate([R @ xdot_tool[:3], R @ xdot_tool[3:]]) + xdot_ref_base  # Eq. (2)
 
         q_virtual = q + dls(J, lambda2, xdot) * self.ts  # Eq. (18): full twist, real lambda2
-        a_virt, _ = self._values(q_virtual, base_pose)  # Eqs. (19)-(20)
+        a_virt, info_v = self._values(q_virtual, base_pose)  # Eqs. (19)-(20)
+        order_virt = info_v["order"]
 
         k = len(self.constraints)
         a_each = np.zeros((k, 6))
@@ -400,7 +424,14 @@ class ReferenceController:
                 st = (self.t_start[c, i], self.t_end[c, i], self.a_start[c, i])
                 a_last = self.a_last[c, i] if self.deactivation_start == "last" else None
                 a_each[c, i], st = deactivation_update(
-                    st, a_real[c, i], a_virt[c, i], t, P["T_deact"], self.ts, a_last
+                    st,
+                    a_real[c, i],
+                    a_virt[c, i],
+                    t,
+                    P["T_deact"],
+                    self.ts,
+                    a_last,
+                    (order_real[c, i], order_virt[c, i]),
                 )
                 self.t_start[c, i], self.t_end[c, i], self.a_start[c, i] = st
                 self.a_last[c, i] = a_each[c, i]

@@ -79,3 +79,20 @@ def test_exact_times_after_hours_in_float32():
     want = reference.interpolate(0.001, 0.0, 2.0, 0.1, 1.0)
     np.testing.assert_allclose(a, want, rtol=1e-4)
     assert float(a[0, 0]) > 0.1
+
+
+def test_locked_constraint_is_released_by_its_order():
+    """Both values saturated at 0 tie under the paper's rule; the order (how deep past
+    the threshold) still tells the virtual arm is leaving, so the ramp starts."""
+    p = DeactivationParams(T_deact=jnp.asarray(2.0, DTYPE))
+    state = deactivation.init(1, DTYPE)
+    zero = jnp.zeros((1, 6), DTYPE)
+    _, a, ramping = deactivation.update(p, state, zero, zero, 10, TS)
+    assert not np.any(ramping), "the paper's rule: a tie, nothing happens"
+    deeper, shallower = jnp.full((1, 6), -0.002, DTYPE), jnp.full((1, 6), -0.001, DTYPE)
+    state, a, ramping = deactivation.update(p, state, zero, zero, 10, TS, order=(deeper, shallower))
+    assert np.all(ramping) and np.all(a == 0)
+    state, a, _ = deactivation.update(p, state, zero, zero, 1010, TS, order=(deeper, shallower))
+    np.testing.assert_allclose(a, 0.5, atol=1e-6)  # halfway up the ramp
+    state, a, ramping = deactivation.update(p, state, zero, zero, 1011, TS, order=(shallower, deeper))
+    assert not np.any(ramping) and np.all(a == 0), "going deeper again cancels"

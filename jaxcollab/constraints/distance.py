@@ -29,14 +29,15 @@ def contacts(objects, p_base_tcp, radius) -> geometry.Contact:
 
 
 def axis_values(p: DistanceParams, c: geometry.Contact, mode="paper"):
-    r"""Per-axis ``d_i^k`` of Algorithm 1 for every object: (n, 3).
+    r"""Per-axis ``d_i^k`` of Algorithm 1 for every object, and their depths: (n, 3) each.
 
     ``paper``: ``f(|Δp_i|, d_min, d_th, 0, 1)``, 1 where ``|Δp_i| <= axis_tol``.
     ``ray``: ``f(|Δp|²/|Δp_i|, ...)``, the distance to the object along axis ``i``;
     continuous, it tends to 1 as the axis turns perpendicular to the object.
     A touching or penetrating sphere (distance <= 0) constrains fully (0) every axis
     its normal touches (``|n_i| > axis_tol``). The tolerance never drops below the
-    dtype's round-off. Comparisons pass no gradient to ``axis_tol``.
+    dtype's round-off. Comparisons pass no gradient to ``axis_tol``. The depth is how
+    far a locked axis is past ``d_min`` (0 where not locked).
     """
     dp = c.p_obj - c.p_sphere
     adp = jnp.abs(dp)
@@ -53,10 +54,23 @@ def axis_values(p: DistanceParams, c: geometry.Contact, mode="paper"):
         dist = jnp.sum(dp * dp, axis=-1, keepdims=True) / jnp.where(free, 1, adp)
     d = jnp.where(free, 1, quintic(dist, p.d_min, p.d_th, 0, 1))
     touched = jnp.where(jnp.abs(c.normal) > jnp.maximum(p.axis_tol, roundoff), 0, 1).astype(d.dtype)
-    return jnp.where(c.distance[:, None] <= 0, touched, d)
+    contact = c.distance[:, None] <= 0
+    # How far past d_min each constrained axis is (<= 0): orders locked states (Eq. 21).
+    depth = jnp.where(
+        contact,
+        jnp.where(touched == 0, c.distance[:, None] - p.d_min, 0),
+        jnp.where(free, 0, jnp.minimum(dist - p.d_min, 0)),
+    )
+    return jnp.where(contact, touched, d), depth
 
 
 def values(d_axes):
     """``a_d,v_i = prod_k d_i^k`` on the linear directions, 1 on the angular, Eq. (16)."""
     a = jnp.prod(d_axes, axis=0)
     return jnp.concatenate([a, jnp.ones(3, a.dtype)])
+
+
+def order(a, depth):
+    """Eq. (21)'s comparison value: ``a``, or where it is 0 the summed depth (<= 0)."""
+    lin = jnp.where(a[:3] > 0, a[:3], jnp.sum(depth, axis=0))
+    return jnp.concatenate([lin, a[3:]])
