@@ -1,0 +1,97 @@
+"""Closed-loop rollouts: vmap equals a loop, MJX equals MuJoCo C, the base command hold."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from helpers import DTYPE, MODELS, X64
+
+import jaxcollab as jc
+from jaxcollab import operators, sim
+
+LWR = MODELS / "mobile_lwr4.xml"
+N = 3000
+
+
+@pytest.fixture(scope="module")
+def setup():
+    robot = jc.load_robot(LWR)
+    config = jc.ControllerConfig.paper("manipulability")
+    params = jc.ControllerParams.paper("manipulability", dtype=DTYPE, m_th=0.08, m_min=0.05)
+    return robot, config, params
+
+
+def test_vmap_over_params_scenarios_and_states_equals_loop(setup):
+    robot, config, params = setup
+    rollout = sim.make_rollout(robot, config)
+    m_th = jnp.asarray([0.07, 0.08, 0.09], DTYPE)
+    batch = jax.vmap(lambda v: params.replace(m_th=v))(m_th)
+    speeds = [0.1, 0.15, 0.2]
+    scen = [operators.twist_profile(N, config.ts, speed=s, t_reverse=2.0) for s in speeds]
+    scenarios = jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x, DTYPE) for x in xs]), *scen)
+    q0 = jnp.stack([jnp.asarray(robot.q_home, DTYPE) + d for d in (0.0, 0.01, -0.01)])
+    qb0 = jnp.zeros((3, 3), DTYPE)
+    batched = jax.vmap(rollout)(batch, scenarios, q0, qb0)
+    assert float(jnp.min(batched.out.a[:, :, 0])) < 0.9, "the constraint is exercised"
+    for i in range(3):
+        one = rollout(params.replace(m_th=m_th[i]), scen[i], q0[i], qb0[i])
+        for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(jax.tree.map(lambda x: x[i], batched))):
+            np.testing.assert_allclose(a, b, rtol=1e-9 if X64 else 1e-4, atol=1e-9 if X64 else 1e-5)
+
+
+def test_base_command_is_held(setup):
+    robot, config, params = setup
+    rollout = sim.make_rollout(robot, config, base_period=0.025)
+    scenario = operators.twist_profile(N, config.ts, speed=0.2, t_reverse=2.0)
+    traj = rollout(params, scenario, jnp.asarray(robot.q_home, DTYPE), jnp.zeros(3, DTYPE))
+    cmd = np.asarray(traj.base_cmd)
+    assert np.abs(cmd).max() > 0.01
+    blocks = cmd.reshape(-1, 25, 3)
+    np.testing.assert_array_equal(blocks, np.repeat(blocks[:, :1], 25, axis=1))
+    np.testing.assert_array_equal(cmd[::25], np.asarray(traj.out.xdot_base)[::25])
+
+
+def test_mjx_plant_matches_mujoco_c(setup):
+    """The same closed loop with mj_step and the same controller: same trajectory."""
+    robot, config, params = setup
+    model = mujoco.MjModel.from_xml_path(str(LWR))
+    plant = sim.MjxPlant(model, robot, joint_limits=False)
+    n = 2000
+    scenario = operators.twist_profile(n, config.ts, speed=0.3, t_reverse=1.5)
+    q0 = jnp.asarray(robot.q_home, DTYPE)
+    traj = sim.make_rollout(robot, config, plant)(params, scenario, q0, jnp.zeros(3, DTYPE))
+
+    m, d = plant.model, mujoco.MjData(plant.model)
+    d.qpos[plant.arm_qpos] = np.asarray(robot.q_home)
+    mujoco.mj_forward(m, d)
+    state = jc.init(robot, params, robot.q_home, config)
+    step = jax.jit(jc.step, static_argnames="config")
+    q_c = np.zeros((n, robot.nj))
+    for k in range(n):
+        q, qb = d.qpos[plant.arm_qpos].copy(), d.qpos[plant.base_qpos].copy()
+        q_c[k] = q
+        inputs = jc.ControllerInputs.create(
+            jnp.asarray(q, DTYPE), xdot_ref_base=scenario.xdot_ref_base[k], q_base=qb
+        )
+        state, out = step(robot, params, state, inputs, config)
+        d.ctrl[plant.arm_act] = np.asarray(out.qdot)
+        d.ctrl[plant.base_act] = np.asarray(sim.base_twist_world(jnp.asarray(qb), out.xdot_base))
+        mujoco.mj_step(m, d)
+    assert float(np.min(np.asarray(traj.out.a[:, 0]))) < 0.99, "the constraint is exercised"
+    # Documented tolerance: MJX and C MuJoCo agree to round-off per step (float64); the
+    # closed loop adds nothing discontinuous here. float32: MJX's own precision.
+    np.testing.assert_allclose(np.asarray(traj.q), q_c, atol=1e-8 if X64 else 2e-4)
+
+
+def test_random_scenarios_are_pure_functions_of_the_key(setup):
+    robot, config, _ = setup
+    p0 = np.array([0.9, 0.0, 0.9])
+    keys = jax.random.split(jax.random.PRNGKey(0), 4)
+    a = jax.vmap(lambda k: operators.random_scenario(k, 2000, config.ts, p0))(keys)
+    b = jax.vmap(lambda k: operators.random_scenario(k, 2000, config.ts, p0))(keys)
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+        np.testing.assert_array_equal(x, y)
+    assert a.target_pos.shape == (4, 2000, 3)
+    assert not np.allclose(a.target_pos[0], a.target_pos[1])
+    np.testing.assert_allclose(a.target_pos[:, 0], np.broadcast_to(p0, (4, 3)), atol=1e-6)
