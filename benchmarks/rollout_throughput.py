@@ -38,8 +38,12 @@ def device_name():
 def batched_rollout(robot, plant, config, params, steps, batch):
     """A jitted rollout of ``batch`` variants (m_th and initial joints differ)."""
     rollout = sim.make_rollout(robot, config, plant)
-    scenario = jax.tree.map(jnp.asarray, operators.twist_profile(steps, config.ts, speed=0.2,
-                                                                 t_start=0.0, t_reverse=steps * config.ts / 2))
+    scenario = jax.tree.map(
+        jnp.asarray,
+        operators.twist_profile(
+            steps, config.ts, speed=0.2, t_start=0.0, t_reverse=steps * config.ts / 2
+        ),
+    )
     rng = np.random.default_rng(0)
     m_th = jnp.asarray(rng.uniform(0.06, 0.1, batch), jnp.float32)
     ps = jax.vmap(lambda v: params.replace(m_th=v))(m_th)
@@ -74,17 +78,31 @@ def baseline(steps):
     flat.pop("axis_tol")
     box = robot.objects[0]
     ref = ReferenceController(
-        str(MODEL), params=flat, arm_joints=list(robot.joint_names),
-        objects=[{"type": "box", "frame": "base", "center": np.asarray(box.center),
-                  "R": np.asarray(box.R), "half_size": np.asarray(box.half_size)}],
+        str(MODEL),
+        params=flat,
+        arm_joints=list(robot.joint_names),
+        objects=[
+            {
+                "type": "box",
+                "frame": "base",
+                "center": np.asarray(box.center),
+                "R": np.asarray(box.R),
+                "half_size": np.asarray(box.half_size),
+            }
+        ],
         q0=np.asarray(robot.q_home),
     )
     m = mujoco.MjModel.from_xml_path(str(MODEL))
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, 0)
-    arm = [m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)] for n in robot.joint_names]
-    twist = np.asarray(operators.twist_profile(steps, 1e-3, speed=0.2, t_start=0.0,
-                                               t_reverse=steps * 1e-3 / 2).xdot_ref_base)
+    arm = [
+        m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)] for n in robot.joint_names
+    ]
+    twist = np.asarray(
+        operators.twist_profile(
+            steps, 1e-3, speed=0.2, t_start=0.0, t_reverse=steps * 1e-3 / 2
+        ).xdot_ref_base
+    )
     t0 = time.perf_counter()
     for k in range(steps):
         out = ref.step(d.qpos[arm], xdot_ref_base=twist[k], base_pose=d.qpos[:3])
@@ -103,8 +121,12 @@ def main():
     ap.add_argument("--steps", type=int, default=500, help="samples per rollout")
     ap.add_argument("--baseline-steps", type=int, default=2000)
     ap.add_argument("--no-baseline", action="store_true")
-    ap.add_argument("--max-seconds", type=float, default=60.0,
-                    help="skip a batch whose run is predicted to take longer")
+    ap.add_argument(
+        "--max-seconds",
+        type=float,
+        default=60.0,
+        help="skip a batch whose run is predicted to take longer",
+    )
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
 
@@ -115,34 +137,62 @@ def main():
     records = []
     if not args.no_baseline:
         rate = baseline(args.baseline_steps)
-        records.append(dict(plant="mujoco_c_numpy", batch=1, dtype="float64",
-                            device=f"cpu:{os.cpu_count()} cores (Python loop)", steps_per_s=rate))
+        records.append(
+            dict(
+                plant="mujoco_c_numpy",
+                batch=1,
+                dtype="float64",
+                device=f"cpu:{os.cpu_count()} cores (Python loop)",
+                steps_per_s=rate,
+            )
+        )
         print(f"baseline MuJoCo C + NumPy controller: {rate:,.0f} steps/s", flush=True)
     for plant_name in args.plants.split(","):
-        plant = (sim.KinematicPlant() if plant_name == "kinematic" else
-                 sim.MjxPlant(mujoco.MjModel.from_xml_path(str(MODEL)), robot, joint_limits=False,
-                              dtype=jnp.float32))
+        plant = (
+            sim.KinematicPlant()
+            if plant_name == "kinematic"
+            else sim.MjxPlant(
+                mujoco.MjModel.from_xml_path(str(MODEL)),
+                robot,
+                joint_limits=False,
+                dtype=jnp.float32,
+            )
+        )
         per_step = None
         for batch in map(int, args.batches.split(",")):
             if per_step is not None and per_step * batch * args.steps > args.max_seconds:
-                print(f"{plant_name:>9} batch {batch:>6}: skipped (predicted > {args.max_seconds} s)")
+                print(
+                    f"{plant_name:>9} batch {batch:>6}: skipped (predicted > {args.max_seconds} s)"
+                )
                 break
             try:
                 run, inputs = batched_rollout(robot, plant, config, params, args.steps, batch)
                 seconds, compile_s = time_call(run, inputs)
             except Exception as e:  # out of memory: the largest batch that fits is the last
-                print(f"{plant_name:>9} batch {batch:>6}: failed ({type(e).__name__}: {str(e)[:120]})")
+                print(
+                    f"{plant_name:>9} batch {batch:>6}: failed ({type(e).__name__}: {str(e)[:120]})"
+                )
                 break
             rate = batch * args.steps / seconds
             per_step = seconds / (batch * args.steps)
-            records.append(dict(plant=plant_name, batch=batch, dtype="float32", device=device,
-                                steps_per_s=rate))
-            print(f"{plant_name:>9} batch {batch:>6}: {rate:14,.0f} steps/s "
-                  f"({seconds:.3f} s run, {compile_s:.1f} s compile)", flush=True)
+            records.append(
+                dict(
+                    plant=plant_name, batch=batch, dtype="float32", device=device, steps_per_s=rate
+                )
+            )
+            print(
+                f"{plant_name:>9} batch {batch:>6}: {rate:14,.0f} steps/s "
+                f"({seconds:.3f} s run, {compile_s:.1f} s compile)",
+                flush=True,
+            )
     if args.json:
         old = json.loads(args.json.read_text()) if args.json.exists() else []
-        keep = [r for r in old if r["device"] != device and not (
-            r["plant"] == "mujoco_c_numpy" and not args.no_baseline)]
+        keep = [
+            r
+            for r in old
+            if r["device"] != device
+            and not (r["plant"] == "mujoco_c_numpy" and not args.no_baseline)
+        ]
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(keep + records, indent=2) + "\n")
 

@@ -108,5 +108,9 @@ def random_scenario(key, n, ts, p_start, *, reach=1.5, segments=6):
     path = prev + (targets[i] - prev) * s
     hand = jax.tree.map(jnp.asarray, HAND)
     return Scenario(
-        jnp.zeros((n, 6)), jnp.zeros((n, 6)), jnp.asarray(p_start)[None, :] + path[:, :3], path[:, 3], hand
+        jnp.zeros((n, 6)),
+        jnp.zeros((n, 6)),
+        jnp.asarray(p_start)[None, :] + path[:, :3],
+        path[:, 3],
+        hand,
     )

@@ -94,5 +94,7 @@ def test_locked_constraint_is_released_by_its_order():
     assert np.all(ramping) and np.all(a == 0)
     state, a, _ = deactivation.update(p, state, zero, zero, 1010, TS, order=(deeper, shallower))
     np.testing.assert_allclose(a, 0.5, atol=1e-6)  # halfway up the ramp
-    state, a, ramping = deactivation.update(p, state, zero, zero, 1011, TS, order=(shallower, deeper))
+    state, a, ramping = deactivation.update(
+        p, state, zero, zero, 1011, TS, order=(shallower, deeper)
+    )
     assert not np.any(ramping) and np.all(a == 0), "going deeper again cancels"

@@ -63,3 +63,22 @@ def test_lwr4_is_the_paper_robot():
     _, out = jc.step(robot, params, state, inputs, jc.ControllerConfig())
     assert float(out.diag.distance[0]) > float(params.distance.d_th)
     assert float(out.diag.sigma_m) > 0.2 and float(out.diag.m) > float(params.manipulability.m_th)
+
+
+def test_import_turns_off_cpu_fusion_emitters():
+    """Importing jaxcollab first sets the XLA flag that keeps MJX fast on CPU."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    code = "import os, jaxcollab, jax; print(os.environ['XLA_FLAGS'])"
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    )
+    assert "--xla_cpu_use_fusion_emitters=false" in out.stdout
+    env["XLA_FLAGS"] = "--xla_cpu_use_fusion_emitters=true"
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    )
+    assert out.stdout.strip() == "--xla_cpu_use_fusion_emitters=true", "a user's choice stays"

@@ -5,10 +5,11 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
-from helpers import DTYPE, MODELS, X64
 
 import jaxcollab as jc
 from jaxcollab import operators, sim
+
+from helpers import DTYPE, MODELS, X64
 
 LWR = MODELS / "mobile_lwr4.xml"
 N = 3000
@@ -36,7 +37,9 @@ def test_vmap_over_params_scenarios_and_states_equals_loop(setup):
     assert float(jnp.min(batched.out.a[:, :, 0])) < 0.9, "the constraint is exercised"
     for i in range(3):
         one = rollout(params.replace(m_th=m_th[i]), scen[i], q0[i], qb0[i])
-        for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(jax.tree.map(lambda x: x[i], batched))):
+        for a, b in zip(
+            jax.tree.leaves(one), jax.tree.leaves(jax.tree.map(lambda x: x[i], batched))
+        ):
             np.testing.assert_allclose(a, b, rtol=1e-9 if X64 else 1e-4, atol=1e-9 if X64 else 1e-5)
 
 
