@@ -9,6 +9,11 @@ records ``{"plant", "batch", "dtype", "device", "steps_per_s"}``.
     python benchmarks/rollout_throughput.py --json benchmarks/results/rollout_throughput.json
 """
 
+# isort: off
+import jaxcollab as jc  # first: it sets the CPU XLA flag before jax is imported
+# isort: on
+
+
 import argparse
 import json
 import os
@@ -16,14 +21,11 @@ import sys
 import time
 from pathlib import Path
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
-
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-import jaxcollab as jc  # noqa: E402
 from jaxcollab import operators, sim  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -127,12 +129,12 @@ def main():
         default=60.0,
         help="skip a batch whose run is predicted to take longer",
     )
+    ap.add_argument("--singular-values", default="svd", help="comma list of svd, gram")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
 
     device = device_name()
     robot = jc.load_robot(MODEL)
-    config = jc.ControllerConfig.paper("operator")
     params = jc.ControllerParams.paper("operator", dtype=jnp.float32)
     records = []
     if not args.no_baseline:
@@ -147,7 +149,9 @@ def main():
             )
         )
         print(f"baseline MuJoCo C + NumPy controller: {rate:,.0f} steps/s", flush=True)
-    for plant_name in args.plants.split(","):
+    runs = [(p, s) for s in args.singular_values.split(",") for p in args.plants.split(",")]
+    for plant_name, method in runs:
+        config = jc.ControllerConfig.paper("operator", singular_values=method)
         plant = (
             sim.KinematicPlant()
             if plant_name == "kinematic"
@@ -177,11 +181,16 @@ def main():
             per_step = seconds / (batch * args.steps)
             records.append(
                 dict(
-                    plant=plant_name, batch=batch, dtype="float32", device=device, steps_per_s=rate
+                    plant=plant_name,
+                    batch=batch,
+                    dtype="float32",
+                    device=device,
+                    steps_per_s=rate,
+                    singular_values=method,
                 )
             )
             print(
-                f"{plant_name:>9} batch {batch:>6}: {rate:14,.0f} steps/s "
+                f"{plant_name:>9} {method} batch {batch:>6}: {rate:14,.0f} steps/s "
                 f"({seconds:.3f} s run, {compile_s:.1f} s compile)",
                 flush=True,
             )

@@ -8,14 +8,17 @@ float32; our pure-JAX kinematics against MJX's (``mjx.kinematics`` + ``com_pos``
     python benchmarks/step_timing.py --json benchmarks/results/step_timing.json
 """
 
+# isort: off
+import jaxcollab as jc  # first: it sets the CPU XLA flag before jax is imported
+# isort: on
+
+
 import argparse
 import json
 import os
 import platform
 import time
 from pathlib import Path
-
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
 
 import jax  # noqa: E402
 
@@ -24,8 +27,6 @@ import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from mujoco import mjx  # noqa: E402
-
-import jaxcollab as jc  # noqa: E402
 
 MODEL = Path(__file__).resolve().parent.parent / "models" / "mobile_lwr4.xml"
 

@@ -12,18 +12,26 @@ def step_timing():
         return []
     r = json.loads(path.read_text())
     lines = [
-        "## One controller step and its kinematics (`benchmarks/step_timing.py`)", "",
+        "## One controller step and its kinematics (`benchmarks/step_timing.py`)",
+        "",
         f"Machine: {r['machine']}, `XLA_FLAGS=--xla_cpu_use_fusion_emitters=false`.",
-        "`python benchmarks/step_timing.py --calls 3000 --scan 10000 --json benchmarks/results/step_timing.json`", "",
+        "`python benchmarks/step_timing.py --calls 3000 --scan 10000 --json benchmarks/results/step_timing.json`",
+        "",
         "| what | dtype | median from Python [µs] | p99 from Python [µs] | per step inside `lax.scan` [µs] |",
         "|---|---|---|---|---|",
     ]
-    lines += [f"| {x['what']} | {x['dtype']} | {x['median_us']:.0f} | {x['p99_us']:.0f} | {x['scan_us']:.2f} |"
-              for x in r["rows"]]
-    lines += ["", "The step's arithmetic (inside `scan`) is about 15 µs, ten times under the paper's",
-              "0.15 ms C++ step. A call from Python costs 25-30 times more: calling a jitted function",
-              "with about 50 array leaves, under jax 0.10 on this CPU (the real-time path of issue 5",
-              "addresses it).", ""]
+    lines += [
+        f"| {x['what']} | {x['dtype']} | {x['median_us']:.0f} | {x['p99_us']:.0f} | {x['scan_us']:.2f} |"
+        for x in r["rows"]
+    ]
+    lines += [
+        "",
+        "The step's arithmetic (inside `scan`) is about 15 µs, ten times under the paper's",
+        "0.15 ms C++ step. A call from Python costs 25-30 times more: calling a jitted function",
+        "with about 50 array leaves, under jax 0.10 on this CPU (the real-time path of issue 5",
+        "addresses it).",
+        "",
+    ]
     return lines
 
 
@@ -33,28 +41,43 @@ def rollout_throughput():
         return []
     recs = json.loads(path.read_text())
     base = [r for r in recs if r["plant"] == "mujoco_c_numpy"]
-    lines = ["## Closed-loop rollouts (`benchmarks/rollout_throughput.py`)", "",
-             "Controller (all four constraints, virtual arm) + plant steps per second, float32,",
-             "500-sample rollouts vmapped over parameters and initial states. Baseline: a Python",
-             "loop of MuJoCo C `mj_step` with the NumPy float64 controller of `tests/reference.py`.",
-             "`python benchmarks/rollout_throughput.py --json benchmarks/results/rollout_throughput.json`", ""]
+    lines = [
+        "## Closed-loop rollouts (`benchmarks/rollout_throughput.py`)",
+        "",
+        "Controller (all four constraints, virtual arm) + plant steps per second, float32,",
+        "500-sample rollouts vmapped over parameters and initial states. Baseline: a Python",
+        "loop of MuJoCo C `mj_step` with the NumPy float64 controller of `tests/reference.py`.",
+        "`python benchmarks/rollout_throughput.py --json benchmarks/results/rollout_throughput.json`",
+        "",
+    ]
     if base:
-        lines += [f"Baseline on {base[0]['device']}: **{base[0]['steps_per_s']:,.0f} steps/s**.", ""]
+        lines += [
+            f"Baseline on {base[0]['device']}: **{base[0]['steps_per_s']:,.0f} steps/s**.",
+            "",
+        ]
     lines += ["| device | plant | batch | steps/s | × baseline |", "|---|---|---|---|---|"]
     b = base[0]["steps_per_s"] if base else None
     for r in recs:
         if r["plant"] == "mujoco_c_numpy":
             continue
         ratio = f"{r['steps_per_s'] / b:,.0f}" if b else "-"
-        lines.append(f"| {r['device']} | {r['plant']} | {r['batch']} | {r['steps_per_s']:,.0f} | {ratio} |")
+        lines.append(
+            f"| {r['device']} | {r['plant']} | {r['batch']} | {r['steps_per_s']:,.0f} | {ratio} |"
+        )
     return lines + [""]
 
 
 def main():
-    lines = ["# Benchmarks", "", "Machines are shared and noisy: compare figures of one run only.",
-             "Regenerate this file with `python benchmarks/tables.py`.", ""]
+    lines = [
+        "# Benchmarks",
+        "",
+        "Machines are shared and noisy: compare figures of one run only.",
+        "Regenerate this file with `python benchmarks/tables.py`.",
+        "",
+    ]
     (Path(__file__).resolve().parent.parent / "BENCHMARKS.md").write_text(
-        "\n".join(lines + step_timing() + rollout_throughput()))
+        "\n".join(lines + step_timing() + rollout_throughput())
+    )
 
 
 if __name__ == "__main__":

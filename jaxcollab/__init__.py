@@ -1,15 +1,28 @@
 """jaxcollab: the comanipulation controller of Navarro et al. (IROS 2017) in JAX."""
 
+import importlib.metadata
 import os
 import sys
 
-# On CPU, XLA's fusion emitters (default since jax 0.5) made MJX ~100x slower here
-# (12 ms vs 0.1 ms for kinematics). Turn them off unless the user decided otherwise;
-# this only takes effect if jax has not been imported yet.
-if "jax" not in sys.modules and "fusion_emitters" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (
-        os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false"
-    ).strip()
+
+def _cpu_fusion_emitters_flag():
+    """On jaxlib 0.5-0.10, XLA's CPU fusion emitters made MJX ~100x slower here (12 ms
+    vs 0.1 ms for kinematics): turn them off unless the user decided otherwise. Only
+    before jax is imported, and only where the flag exists (jaxlib 0.11 aborts on it)."""
+    try:
+        major, minor = (int(x) for x in importlib.metadata.version("jaxlib").split(".")[:2])
+    except (importlib.metadata.PackageNotFoundError, ValueError):
+        return
+    flags = os.environ.get("XLA_FLAGS", "")
+    if (
+        "jax" not in sys.modules
+        and "fusion_emitters" not in flags
+        and (0, 5) <= (major, minor) < (0, 11)
+    ):
+        os.environ["XLA_FLAGS"] = (flags + " --xla_cpu_use_fusion_emitters=false").strip()
+
+
+_cpu_fusion_emitters_flag()
 
 from jaxcollab import constraints, geometry, kinematics, spatial
 from jaxcollab.config import CONSTRAINTS, ControllerConfig, InvalidConfig

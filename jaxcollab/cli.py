@@ -1,7 +1,6 @@
 """Command line: ``jaxcollab demo`` runs a short closed-loop demo on the bundled robot."""
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
@@ -134,7 +133,6 @@ def main(argv=None):
         help="where an Eq. (21) ramp starts: the last output, or a_r (SPEC)",
     )
     args = parser.parse_args(argv)
-    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
     return {"demo": _demo, "experiment": _experiment}[args.command](args)
 
 

@@ -35,6 +35,7 @@ class ControllerConfig:
         compensate_base_rotation: subtract w_z ẑ × r from the base's linear command
             so the base pivots about the TCP (extension, SPEC §3).
         limit_velocities: scale joint and base commands uniformly to their limits.
+        singular_values: ``"svd"`` or ``"gram"`` (eigenvalues of J J^T; faster on GPU).
     """
 
     constraints: tuple[str, ...] = CONSTRAINTS
@@ -45,6 +46,7 @@ class ControllerConfig:
     deactivation_start: str = "real"
     compensate_base_rotation: bool = False
     limit_velocities: bool = True
+    singular_values: str = "svd"
 
     def __post_init__(self):
         object.__setattr__(self, "constraints", tuple(self.constraints))
@@ -62,6 +64,10 @@ class ControllerConfig:
         if self.deactivation_start not in ("real", "last"):
             raise InvalidConfig(
                 f"deactivation_start must be 'real' or 'last', got {self.deactivation_start!r}"
+            )
+        if self.singular_values not in ("svd", "gram"):
+            raise InvalidConfig(
+                f"singular_values must be 'svd' or 'gram', got {self.singular_values!r}"
             )
         if not self.ts > 0:
             raise InvalidConfig(f"ts must be > 0 [s], got {self.ts}")

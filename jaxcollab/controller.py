@@ -29,7 +29,7 @@ class _Measures(NamedTuple):
 
 def constraint_values(robot, params, q, kin, objects, R_ref, config):
     """Every constraint's measure, its (k, 6) values and their Eq. (21) order."""
-    sigma = dls.singular_values(kin.J)
+    sigma = dls.singular_values(kin.J, config.singular_values)
     lambda2 = dls.damping_factor(params.dls, sigma[-1])  # Eq. (9)
     s = singularity.measure(params.dls, lambda2)  # Eq. (11)
     mu = manipulability.yoshikawa(sigma)  # Eq. (12)

@@ -1,9 +1,10 @@
 """Test configuration: dtype from JAXCOLLAB_TEST_X64 (default float64), strict ranks."""
 
-import os
+# isort: off
+import jaxcollab  # noqa: F401  (first: it sets the CPU XLA flag before jax is imported)
+# isort: on
 
-# XLA's CPU fusion emitters make MJX ~100x slower on jax 0.10 (measured); set before jax.
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+import os
 
 import jax  # noqa: E402
 

@@ -53,3 +53,16 @@ def test_singular_values_gradient_finite_at_repeated_values():
     J = jnp.zeros((6, 7), DTYPE).at[:6, :6].set(jnp.eye(6, dtype=DTYPE))  # all sigma = 1
     g = jax.grad(lambda J: jnp.prod(dls.singular_values(J)) + dls.singular_values(J)[-1])(J)
     assert np.all(np.isfinite(g))
+
+
+@pytest.mark.parametrize("nj", [2, 6, 7])
+def test_gram_singular_values_equal_svd(nj):
+    rng = np.random.default_rng(nj)
+    for _ in range(10):
+        J = jnp.asarray(rng.normal(size=(6, nj)), DTYPE)
+        np.testing.assert_allclose(
+            dls.singular_values(J, "gram"), dls.singular_values(J, "svd"), **tol(f64=1e-9, f32=1e-4)
+        )
+    J = jnp.zeros((6, 7), DTYPE).at[:3, :3].set(jnp.eye(3, dtype=DTYPE))  # rank 3, repeated
+    g = jax.grad(lambda J: jnp.sum(dls.singular_values(J, "gram")))(J)
+    assert np.all(np.isfinite(g))
