@@ -123,12 +123,8 @@ def main():
     ap.add_argument("--steps", type=int, default=500, help="samples per rollout")
     ap.add_argument("--baseline-steps", type=int, default=2000)
     ap.add_argument("--no-baseline", action="store_true")
-    ap.add_argument(
-        "--max-seconds",
-        type=float,
-        default=60.0,
-        help="skip a batch whose run is predicted to take longer",
-    )
+    ap.add_argument("--max-seconds", type=float, default=60.0,
+                    help="stop growing the batch once a run took longer")
     ap.add_argument("--singular-values", default="svd", help="comma list of svd, gram")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
@@ -162,12 +158,10 @@ def main():
                 dtype=jnp.float32,
             )
         )
-        per_step = None
+        last = 0.0
         for batch in map(int, args.batches.split(",")):
-            if per_step is not None and per_step * batch * args.steps > args.max_seconds:
-                print(
-                    f"{plant_name:>9} batch {batch:>6}: skipped (predicted > {args.max_seconds} s)"
-                )
+            if last > args.max_seconds:  # the previous batch was already slow: stop
+                print(f"{plant_name:>9} batch {batch:>6}: skipped (last run {last:.0f} s)")
                 break
             try:
                 run, inputs = batched_rollout(robot, plant, config, params, args.steps, batch)
@@ -178,7 +172,7 @@ def main():
                 )
                 break
             rate = batch * args.steps / seconds
-            per_step = seconds / (batch * args.steps)
+            last = seconds
             records.append(
                 dict(
                     plant=plant_name,
