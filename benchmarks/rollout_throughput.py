@@ -123,8 +123,12 @@ def main():
     ap.add_argument("--steps", type=int, default=500, help="samples per rollout")
     ap.add_argument("--baseline-steps", type=int, default=2000)
     ap.add_argument("--no-baseline", action="store_true")
-    ap.add_argument("--max-seconds", type=float, default=60.0,
-                    help="stop growing the batch once a run took longer")
+    ap.add_argument(
+        "--max-seconds",
+        type=float,
+        default=60.0,
+        help="stop growing the batch once a run took longer",
+    )
     ap.add_argument("--singular-values", default="svd", help="comma list of svd, gram")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
