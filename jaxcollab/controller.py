@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollab import damping, deactivation, dls, geometry, kinematics, redundancy
+from jaxcollab import damping, deactivation, dls, geometry, kinematics, redundancy, spatial
 from jaxcollab.config import ControllerConfig
 from jaxcollab.constraints import angular, distance, manipulability, merge, singularity
 from jaxcollab.params import ControllerParams, admissible, validate
@@ -134,12 +134,6 @@ def _check_shapes(robot, state, inputs, config):
         )
 
 
-def _cast(tree, dtype):
-    return jax.tree.map(
-        lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, tree
-    )
-
-
 @functools.partial(jax.jit, static_argnames="config")
 def step(
     robot: Robot,
@@ -158,8 +152,7 @@ def step(
     _check_shapes(robot, state, inputs, config)
     dtype = jnp.result_type(inputs.q, float)
     state_in = state
-    robot, params, state = (_cast(x, dtype) for x in (robot, params, state))
-    inputs = _cast(inputs, dtype)
+    robot, params, state, inputs = spatial.cast_floats((robot, params, state, inputs), dtype)
     n = state.step
     t = n.astype(dtype) * config.ts
     ok = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in inputs])) & admissible(params)

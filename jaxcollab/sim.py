@@ -118,7 +118,7 @@ class MjxPlant:
         self.model = m
         mx = mjx.put_model(m)
         if dtype is not None:
-            mx = jax.tree.map(lambda x: x.astype(dtype) if _is_float(x) else x, mx)
+            mx = spatial.cast_floats(mx, dtype)
         self.mx = mx
         self.dtype = dtype
 
@@ -129,7 +129,7 @@ class MjxPlant:
     def _init(self, q0, q_base0):
         d = mjx.make_data(self.mx)
         if self.dtype is not None:
-            d = jax.tree.map(lambda x: x.astype(self.dtype) if _is_float(x) else x, d)
+            d = spatial.cast_floats(d, self.dtype)
         qpos = d.qpos.at[self.arm_qpos].set(q0).at[self.base_qpos].set(q_base0)
         return mjx.forward(self.mx, d.replace(qpos=qpos))
 
@@ -147,10 +147,6 @@ class MjxPlant:
         xfrc = jnp.zeros_like(d.xfrc_applied).at[self.tcp_body].set(jnp.concatenate([f, tau]))
         with jax.numpy_rank_promotion("allow"):  # MJX relies on implicit rank promotion
             return mjx.step(self.mx, d.replace(ctrl=ctrl, xfrc_applied=xfrc))
-
-
-def _is_float(x):
-    return hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jnp.floating)
 
 
 def hand_wrench(gains: HandGains, p, R, v, w, p_target, R_target):

@@ -1,5 +1,6 @@
 """Rotations, frame changes and gradient-safe numerics shared by the controller."""
 
+import jax
 import jax.numpy as jnp
 
 
@@ -75,3 +76,9 @@ def rotation_vector(R):
 def twist_to_base(R_base_tool, twist_tool):
     """Map a tool-frame twist ``[v, w]`` to the base frame, Eq. (2)."""
     return jnp.concatenate([R_base_tool @ twist_tool[:3], R_base_tool @ twist_tool[3:]])
+
+
+def cast_floats(tree, dtype):
+    """``tree`` with every floating-point leaf cast to ``dtype`` (others untouched)."""
+    is_float = lambda x: hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jnp.floating)
+    return jax.tree.map(lambda x: x.astype(dtype) if is_float(x) else x, tree)

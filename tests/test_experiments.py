@@ -7,7 +7,7 @@ import pytest
 
 from jaxcollab import experiments
 
-from helpers import DTYPE, X64
+from helpers import DTYPE
 
 PLANTS = ["kinematic", "mjx"]
 SWEEPS = ["singularity", "manipulability", "distance", "angular"]
@@ -83,7 +83,6 @@ def test_operator_moves_base_only_at_constraints(plant):
     assert len(r.events["deactivations"]) >= 2
 
 
-@pytest.mark.skipif(not X64, reason="one comparison suffices: float64")
 def test_saved_files(tmp_path):
     import json
 
