@@ -75,9 +75,8 @@ def setup(
     if plant == "kinematic":
         p = sim.KinematicPlant()
     elif plant == "mjx":
-        p = sim.MjxPlant(
-            mujoco.MjModel.from_xml_path(str(model)), robot, joint_limits=False, dtype=dtype
-        )
+        m = model if isinstance(model, mujoco.MjModel) else mujoco.MjModel.from_xml_path(str(model))
+        p = sim.MjxPlant(m, robot, joint_limits=False, dtype=dtype)
     else:
         raise ValueError(f"plant must be 'kinematic' or 'mjx', got {plant!r}")
     duration = spec["duration"] if duration is None else duration
@@ -94,10 +93,18 @@ def setup(
     return robot, params, config, rollout, scenario
 
 
-def run(name, *, plant="kinematic", dtype=None, duration=None, deactivation_start="last"):
-    """Run one experiment; returns its trajectory and events."""
+def run(
+    name, *, plant="kinematic", dtype=None, duration=None, deactivation_start="last", model=MODEL
+):
+    """Run one experiment (on ``model``: a path or an ``MjModel``); returns its
+    trajectory and events."""
     robot, params, config, rollout, scenario = setup(
-        name, plant=plant, dtype=dtype, duration=duration, deactivation_start=deactivation_start
+        name,
+        plant=plant,
+        dtype=dtype,
+        duration=duration,
+        deactivation_start=deactivation_start,
+        model=model,
     )
     dtype = jnp.asarray(params.dls.eps).dtype
     traj = jax.block_until_ready(
