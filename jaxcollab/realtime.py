@@ -1,0 +1,157 @@
+"""One controller tick compiled ahead of time for the CPU, called with little overhead.
+
+``step`` is compiled once for fixed shapes, with the robot and the parameters closed
+over as constants, so only three buffers cross the Python/XLA boundary per call: a
+packed input vector, and the state as one float and one int32 vector that stay on the
+device (donated, so updated in place). See ``hardware/DESIGN.md`` for where the time
+goes and why :func:`configure_cpu` matters more than anything else.
+"""
+
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxcollab import controller
+from jaxcollab.config import ControllerConfig
+from jaxcollab.deactivation import DeactivationState
+from jaxcollab.params import ControllerParams
+from jaxcollab.robot import Robot
+from jaxcollab.types import ControllerInputs, ControllerState
+
+# XLA's CPU flags for a small program called once per tick: no Eigen thread pool (its
+# workers, woken for every dot, cost more than the dots).
+XLA_CPU_FLAGS = ("--xla_cpu_multi_thread_eigen=false",)
+
+
+def configure_cpu(core: int | None = None) -> dict:
+    """Set up this process for the real-time path; call before JAX's first computation.
+
+    Pins the process to one CPU ``core`` (every thread made afterwards, XLA's included,
+    inherits it: a wake-up across cores costs ~100 µs here), runs computations inline
+    on the calling thread (``jax_cpu_enable_async_dispatch=False``) and adds
+    :data:`XLA_CPU_FLAGS`. Returns what was applied.
+    """
+    from jax._src import xla_bridge
+
+    if xla_bridge.backends_are_initialized():
+        raise RuntimeError("configure_cpu() must run before JAX's first computation")
+    flags = os.environ.get("XLA_FLAGS", "").split()
+    os.environ["XLA_FLAGS"] = " ".join(flags + [f for f in XLA_CPU_FLAGS if f not in flags])
+    jax.config.update("jax_cpu_enable_async_dispatch", False)
+    if core is not None:
+        os.sched_setaffinity(0, {core})
+    return {
+        "pinned_core": core,
+        "async_dispatch": False,
+        "xla_flags": os.environ["XLA_FLAGS"],
+    }
+
+
+def input_size(robot: Robot) -> int:
+    """Length of the packed input: q (nj), h_ext, xdot_ref_tool, xdot_ref_base (6 each),
+    q_base (nb)."""
+    return robot.nj + 18 + robot.base.n
+
+
+def pack_inputs(robot, q, h_ext=None, xdot_ref_tool=None, xdot_ref_base=None, q_base=None):
+    """The packed input vector (float64; zeros where not given)."""
+    z = lambda x, n: np.zeros(n) if x is None else x
+    parts = [q, z(h_ext, 6), z(xdot_ref_tool, 6), z(xdot_ref_base, 6), z(q_base, robot.base.n)]
+    return np.concatenate([np.asarray(x, float).ravel() for x in parts])
+
+
+def _unpack_inputs(robot, x):
+    ends = np.cumsum([robot.nj, 6, 6, 6, robot.base.n])
+    return ControllerInputs(*(x[a:b] for a, b in zip([0, *ends[:-1]], ends)))
+
+
+def _pack_state(s: ControllerState):
+    d = s.deactivation
+    floats = jnp.concatenate(
+        [s.R_ref.ravel(), d.duration.ravel(), d.a_start.ravel(), d.a_last.ravel()]
+    )
+    ints = jnp.concatenate([s.step[None], d.n_start.ravel()])
+    return floats, ints
+
+
+def _unpack_state(floats, ints, k):
+    dur, a_start, a_last = floats[9:].reshape(3, k, 6)
+    deact = DeactivationState(ints[1:].reshape(k, 6), dur, a_start, a_last)
+    return ControllerState(ints[0], floats[:9].reshape(3, 3), deact)
+
+
+class CompiledStep:
+    """``controller.step`` for one robot, parameters and config, compiled for the CPU.
+
+    ``y = step(x)`` takes the packed inputs (:func:`pack_inputs`) and returns
+    ``[qdot (nj), xdot_base (3), a (6), ok (1)]`` as one NumPy vector; the controller
+    state advances inside. Inputs of another shape raise ``ValueError`` (never a
+    recompilation); a non-finite input gives zero commands and ``ok = 0``, as ``step``.
+
+    Args:
+        robot, params, config: as for :func:`jaxcollab.step`; baked in as constants.
+        state: the first state (:func:`jaxcollab.init`); :meth:`reset` sets another.
+        dtype: working precision; float64 (the default) needs ``jax_enable_x64``.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        params: ControllerParams,
+        state: ControllerState,
+        config: ControllerConfig = ControllerConfig(),
+        dtype=np.float64,
+    ):
+        self.dtype = np.dtype(dtype)
+        if jnp.dtype(jnp.result_type(self.dtype)) != self.dtype:
+            raise ValueError(f"{self.dtype} is not available: enable jax_enable_x64 for float64")
+        self.robot, self.config, self.k = robot, config, len(config.constraints)
+        self.shape = (input_size(robot),)
+        self.device = jax.devices("cpu")[0]
+        nj, dtype = robot.nj, self.dtype
+
+        def tick(floats, ints, x):
+            s = _unpack_state(floats, ints, self.k)
+            s, out = controller.step(robot, params, s, _unpack_inputs(robot, x), config)
+            y = jnp.concatenate([out.qdot, out.xdot_base, out.a, out.ok.astype(dtype)[None]])
+            return (*_pack_state(s), y)
+
+        self.reset(state)
+        x = jax.ShapeDtypeStruct(self.shape, dtype)
+        self._exe = jax.jit(tick, donate_argnums=(0, 1)).lower(*self._state, x).compile()
+        self.n_out = nj + 10
+        self.reset(state)
+        self(np.concatenate([robot.q_home, np.zeros(self.shape[0] - nj)]))  # warm up
+        self.reset(state)
+
+    def reset(self, state: ControllerState):
+        """Make ``state`` the current one (host -> device once, not per call)."""
+        floats, ints = _pack_state(jax.tree.map(jnp.asarray, state))
+        self._state = jax.device_put(
+            (floats.astype(self.dtype), ints.astype(jnp.int32)), self.device
+        )
+
+    @property
+    def state(self) -> ControllerState:
+        """The current state (a copy, for inspection)."""
+        return _unpack_state(*(np.asarray(a) for a in self._state), self.k)
+
+    def __call__(self, x) -> np.ndarray:
+        """One tick: packed inputs (nj + 18 + nb,) in, packed outputs (nj + 10,) out."""
+        x = np.asarray(x, self.dtype)
+        if x.shape != self.shape:
+            raise ValueError(
+                f"packed inputs have shape {x.shape}; expected {self.shape} "
+                f"(q {self.robot.nj}, h_ext 6, xdot_ref_tool 6, xdot_ref_base 6, "
+                f"q_base {self.robot.base.n})"
+            )
+        floats, ints, y = self._exe(*self._state, x)
+        self._state = (floats, ints)
+        return np.asarray(y)
+
+    def split(self, y):
+        """``(qdot, xdot_base, a, ok)`` of a packed output."""
+        nj = self.robot.nj
+        return y[:nj], y[nj : nj + 3], y[nj + 3 : nj + 9], bool(y[nj + 9])
