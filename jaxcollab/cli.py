@@ -102,6 +102,14 @@ def _experiment(args):
         start = time.perf_counter()
         result = experiments.run(name, plant=args.plant, deactivation_start=args.deactivation_start)
         summary = experiments.save(result, args.out)
+        if args.video:
+            from jaxcollab import video
+
+            try:
+                print(f"wrote {video.save_experiment(result, args.out / f'{name}.mp4')}")
+            except video.RendererUnavailable as e:
+                print(f"jaxcollab: no video: {e}", file=sys.stderr)
+                return 3
         fmt = lambda x: "-" if x is None else f"{x:.3f} s"
         print(
             f"{name:>15} ({args.plant}): activation {fmt(summary['t_activation'])}, "
@@ -131,6 +139,9 @@ def main(argv=None):
         choices=["last", "real"],
         default="last",
         help="where an Eq. (21) ramp starts: the last output, or a_r (SPEC)",
+    )
+    exp.add_argument(
+        "--video", action="store_true", help="also render DIR/NAME.mp4 offscreen (EGL/OSMesa)"
     )
     args = parser.parse_args(argv)
     return {"demo": _demo, "experiment": _experiment}[args.command](args)
