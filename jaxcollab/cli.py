@@ -120,6 +120,17 @@ def _experiment(args):
     return 0
 
 
+def _viewer(args):
+    from jaxcollab import viewer
+
+    try:
+        viewer.run(args.model, duration=args.duration)
+    except viewer.NoDisplay as e:
+        print(f"jaxcollab viewer: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="jaxcollab", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -143,7 +154,14 @@ def main(argv=None):
     exp.add_argument(
         "--video", action="store_true", help="also render DIR/NAME.mp4 offscreen (EGL/OSMesa)"
     )
+    view = sub.add_parser(
+        "viewer", help="push the simulated robot with the mouse (MuJoCo viewer, 1 kHz control)"
+    )
+    view.add_argument("--model", type=Path, default=MODELS / "mobile_lwr4.xml")
+    view.add_argument("--duration", type=float, default=None, help="[s] (default: until closed)")
     args = parser.parse_args(argv)
+    if args.command == "viewer":
+        return _viewer(args)
     return {"demo": _demo, "experiment": _experiment}[args.command](args)
 
 
