@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollab import controller
+from jaxcollab import controller, kinematics
 from jaxcollab.config import ControllerConfig
 from jaxcollab.deactivation import DeactivationState
 from jaxcollab.params import ControllerParams
@@ -107,7 +107,8 @@ class CompiledStep:
         self.dtype = np.dtype(dtype)
         if jnp.dtype(jnp.result_type(self.dtype)) != self.dtype:
             raise ValueError(f"{self.dtype} is not available: enable jax_enable_x64 for float64")
-        self.robot, self.config, self.k = robot, config, len(config.constraints)
+        self.robot, self.params, self.config = robot, params, config
+        self.k = len(config.constraints)
         self.shape = (input_size(robot),)
         self.device = jax.devices("cpu")[0]
         nj, dtype = robot.nj, self.dtype
@@ -122,6 +123,10 @@ class CompiledStep:
         x = jax.ShapeDtypeStruct(self.shape, dtype)
         self._exe = jax.jit(tick, donate_argnums=(0, 1)).lower(*self._state, x).compile()
         self.n_out = nj + 10
+        fresh = lambda q: _pack_state(
+            controller.initial_state(kinematics.tcp_pose(robot, q)[1], config, dtype)
+        )
+        self._fresh = jax.jit(fresh).lower(jax.ShapeDtypeStruct((nj,), dtype)).compile()
         self.reset(state)
         self(np.concatenate([robot.q_home, np.zeros(self.shape[0] - nj)]))  # warm up
         self.reset(state)
@@ -132,6 +137,14 @@ class CompiledStep:
         self._state = jax.device_put(
             (floats.astype(self.dtype), ints.astype(jnp.int32)), self.device
         )
+
+    def restart(self, q0):
+        """The state of :func:`jaxcollab.init` at arm joints ``q0`` (θ* = the TCP
+        orientation there), from a compiled function: fast enough inside the loop."""
+        q0 = np.asarray(q0, self.dtype)
+        if q0.shape != (self.robot.nj,) or not np.isfinite(q0).all():
+            raise ValueError(f"q0 must be {self.robot.nj} finite joint positions, got {q0}")
+        self._state = self._fresh(q0)
 
     @property
     def state(self) -> ControllerState:
