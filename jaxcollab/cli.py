@@ -159,7 +159,29 @@ def main(argv=None):
     )
     view.add_argument("--model", type=Path, default=MODELS / "mobile_lwr4.xml")
     view.add_argument("--duration", type=float, default=None, help="[s] (default: until closed)")
+    sim = sub.add_parser("robot-sim", help="loopback robot: MuJoCo C at 1 kHz over UDP")
+    sim.add_argument("--model", type=Path, default=MODELS / "mobile_lwr4.xml")
+    sim.add_argument("--host", default="127.0.0.1")
+    sim.add_argument("--port", type=int, default=0, help="UDP port (0: any free one)")
+    sim.add_argument("--duration", type=float, default=60.0, help="after the first command [s]")
+    sim.add_argument("--faults", default="", help="e.g. corrupt_every=40,silent_after=2.5")
+    sim.add_argument("--summary", type=Path, help="also write the JSON summary here")
+    run = sub.add_parser("run", help="the 1 kHz control loop against a robot over UDP")
+    run.add_argument("--robot", default="127.0.0.1:5005", help="the robot's HOST:PORT")
+    run.add_argument("--model", type=Path, default=MODELS / "mobile_lwr4.xml")
+    run.add_argument("--duration", type=float, default=60.0, help="[s]")
+    run.add_argument("--dtype", choices=["float64", "float32"], default="float64")
+    run.add_argument("--core", type=int, default=-1, help="pin to this CPU core (-1: none)")
+    run.add_argument("--json", type=Path, help="write the timing summary here")
+    run.add_argument("--plot", type=Path, help="write timing histograms (PNG) here")
+    view = sub.add_parser(
+        "viewer", help="push the simulated robot with the mouse (MuJoCo viewer, 1 kHz control)"
+    )
+    view.add_argument("--model", type=Path, default=MODELS / "mobile_lwr4.xml")
+    view.add_argument("--duration", type=float, default=None, help="[s] (default: until closed)")
     args = parser.parse_args(argv)
+    if args.command in ("robot-sim", "run"):
+        from jaxcollab import loop, loopback
     if args.command == "viewer":
         return _viewer(args)
     return {"demo": _demo, "experiment": _experiment}[args.command](args)
