@@ -174,16 +174,13 @@ def main(argv=None):
     run.add_argument("--core", type=int, default=-1, help="pin to this CPU core (-1: none)")
     run.add_argument("--json", type=Path, help="write the timing summary here")
     run.add_argument("--plot", type=Path, help="write timing histograms (PNG) here")
-    view = sub.add_parser(
-        "viewer", help="push the simulated robot with the mouse (MuJoCo viewer, 1 kHz control)"
-    )
-    view.add_argument("--model", type=Path, default=MODELS / "mobile_lwr4.xml")
-    view.add_argument("--duration", type=float, default=None, help="[s] (default: until closed)")
     args = parser.parse_args(argv)
-    if args.command in ("robot-sim", "run"):
-        from jaxcollab import loop, loopback
     if args.command == "viewer":
         return _viewer(args)
+    if args.command in ("robot-sim", "run"):
+        from jaxcollab import loop, loopback
+
+        return {"robot-sim": loopback.main, "run": loop.main}[args.command](args)
     return {"demo": _demo, "experiment": _experiment}[args.command](args)
 
 
