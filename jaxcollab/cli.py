@@ -120,6 +120,36 @@ def _experiment(args):
     return 0
 
 
+def _sweep(args):
+    from jaxcollab import studies
+
+    path, meta, plots = studies.run_sweep(studies.load(args.config), args.out)
+    best = ", ".join(f"{k}={v:.4g}" for k, v in meta["best"].items())
+    print(
+        f"sweep: {meta['points']} points x {meta['rollouts'] // meta['points']} scenarios "
+        f"in {meta['seconds']:.1f} s; best {best}"
+    )
+    for p in [path, *plots]:
+        print(f"wrote {p}")
+    return 0
+
+
+def _tune(args):
+    from jaxcollab import studies
+
+    out, summary = studies.run_tune(studies.load(args.config), args.out)
+    c = summary["check"]
+    best = ", ".join(f"{k}={v:.4g}" for k, v in summary["best_params"].items())
+    print(
+        f"tune: best loss {summary['best_loss']:.5g} ({best}) after {summary['rollouts']} "
+        f"rollouts in {summary['seconds']:.1f} s; the preset's loss {c['loss_preset']:.5g}; "
+        f"on the paper's Algorithm 1: {c['paper_rules_loss_preset']:.5g} -> "
+        f"{c['paper_rules_loss_best']:.5g}"
+    )
+    print(f"wrote {out}/params.json, history.npz, loss.png, summary.json")
+    return 0
+
+
 def _viewer(args):
     from jaxcollab import viewer
 
@@ -154,11 +184,13 @@ def main(argv=None):
     exp.add_argument(
         "--video", action="store_true", help="also render DIR/NAME.mp4 offscreen (EGL/OSMesa)"
     )
-    view = sub.add_parser(
-        "viewer", help="push the simulated robot with the mouse (MuJoCo viewer, 1 kHz control)"
-    )
-    view.add_argument("--model", type=Path, default=MODELS / "mobile_lwr4.xml")
-    view.add_argument("--duration", type=float, default=None, help="[s] (default: until closed)")
+    for name, run_help in (
+        ("sweep", "batched parameter sweep from a TOML study config (tuning/mth_dth.toml)"),
+        ("tune", "gradient tuning with optax from a TOML study config"),
+    ):
+        p = sub.add_parser(name, help=run_help)
+        p.add_argument("config", type=Path)
+        p.add_argument("--out", type=Path, default=None, help="overrides the config's out")
     sim = sub.add_parser("robot-sim", help="loopback robot: MuJoCo C at 1 kHz over UDP")
     sim.add_argument("--model", type=Path, default=MODELS / "mobile_lwr4.xml")
     sim.add_argument("--host", default="127.0.0.1")
@@ -174,6 +206,11 @@ def main(argv=None):
     run.add_argument("--core", type=int, default=-1, help="pin to this CPU core (-1: none)")
     run.add_argument("--json", type=Path, help="write the timing summary here")
     run.add_argument("--plot", type=Path, help="write timing histograms (PNG) here")
+    view = sub.add_parser(
+        "viewer", help="push the simulated robot with the mouse (MuJoCo viewer, 1 kHz control)"
+    )
+    view.add_argument("--model", type=Path, default=MODELS / "mobile_lwr4.xml")
+    view.add_argument("--duration", type=float, default=None, help="[s] (default: until closed)")
     args = parser.parse_args(argv)
     if args.command == "viewer":
         return _viewer(args)
@@ -181,7 +218,9 @@ def main(argv=None):
         from jaxcollab import loop, loopback
 
         return {"robot-sim": loopback.main, "run": loop.main}[args.command](args)
-    return {"demo": _demo, "experiment": _experiment}[args.command](args)
+    return {"demo": _demo, "experiment": _experiment, "sweep": _sweep, "tune": _tune}[args.command](
+        args
+    )
 
 
 if __name__ == "__main__":

@@ -114,3 +114,44 @@ def random_scenario(key, n, ts, p_start, *, reach=1.5, segments=6):
         path[:, 3],
         hand,
     )
+
+
+def reach_scenario(key, n, ts, p_start, toward_base, *, local=0.08, reach=(0.45, 0.8)):
+    """A random hand scenario for tuning (pure function of ``key``; ``vmap`` it).
+
+    The hand works locally for the first third of the horizon (two targets within
+    ``local`` [m] of the start), then pulls the TCP out of the arm's reach: forward or
+    sideways by ``reach`` [m] (singularity, manipulability), or, if ``toward_base``,
+    back toward the base body (the distance constraint); from 0.6 of the horizon it
+    steps partway back (the virtual arm frees the directions, Eq. 21).
+    """
+    k = jax.random.split(key, 4)
+    T = n * ts
+    wiggle = jax.random.uniform(k[0], (2, 3), minval=-local, maxval=local)
+    wiggle = wiggle.at[:, 2].multiply(0.5)
+    angle = jax.random.uniform(k[1], (), minval=-1.0, maxval=1.0)
+    dist = jax.random.uniform(k[2], (), minval=reach[0], maxval=reach[1])
+    out = dist * jnp.stack([jnp.cos(angle), jnp.sin(angle), 0.0])
+    back = jnp.stack([-jax.random.uniform(k[3], (), minval=0.3, maxval=0.45), 0.0, 0.0])
+    far = jnp.where(toward_base, back, out)
+    targets = jnp.stack([jnp.zeros(3), wiggle[0], wiggle[1], far, 0.6 * far])
+    switch = jnp.array([0.0, 0.02, 0.17, 0.33, 0.6]) * T
+    t = jnp.arange(n) * ts
+    i = jnp.searchsorted(switch, t, side="right") - 1
+    u = jnp.clip((t - switch[i]) / (0.15 * T), 0, 1)  # each move takes 0.15 T
+    s = (u**3 * (10 - 15 * u + 6 * u**2))[:, None]
+    path = targets[jnp.maximum(i - 1, 0)] + (targets[i] - targets[jnp.maximum(i - 1, 0)]) * s
+    return Scenario(
+        jnp.zeros((n, 6)),
+        jnp.zeros((n, 6)),
+        jnp.asarray(p_start)[None, :] + path,
+        jnp.zeros(n),
+        jax.tree.map(jnp.asarray, HAND),
+    )
+
+
+def local_work(scenario: Scenario, p_start, radius=0.15):
+    """(n,) 1.0 where the hand's target is within ``radius`` [m] of the TCP's start
+    (the operator works locally, Sec. IV-C), else 0.0."""
+    gap = jnp.linalg.norm(scenario.target_pos - jnp.asarray(p_start), axis=-1)
+    return (gap <= radius).astype(scenario.target_pos.dtype)

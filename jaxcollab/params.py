@@ -5,6 +5,8 @@ Anything that changes the program (which constraints, options) lives in
 """
 
 import dataclasses
+import json
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -166,6 +168,26 @@ class ControllerParams:
             self,
             **{g: dataclasses.replace(getattr(self, g), **kw) for g, kw in new.items()},
         )
+
+    def save(self, path):
+        """Write the leaves as JSON ``{name: value}`` (what :meth:`load` reads)."""
+        values = {k: np.asarray(v).tolist() for k, v in self.flat().items()}
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(values, indent=2) + "\n")
+        return path
+
+    @classmethod
+    def load(cls, path, *, experiment="operator", dtype=None):
+        """Parameters from a JSON file of ``{name: value}`` (e.g. from ``jaxcollab
+        tune``) over the preset ``experiment``; validated like :meth:`paper`."""
+        try:
+            values = json.loads(Path(path).read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise InvalidParams(f"cannot read parameters from {path}: {e}") from None
+        if not isinstance(values, dict):
+            raise InvalidParams(f"{path} must hold a JSON object {{name: value}}")
+        return cls.paper(experiment, dtype=dtype, **values)
 
     def flat(self):
         """The leaves as a ``{name: array}`` dict (names as in :meth:`replace`)."""

@@ -49,13 +49,13 @@ def scale_base_to_limits(xdot_base, base_vel_max):
 
 
 def scale_to_limits(v, v_max):
-    """Scale ``v`` uniformly (direction kept) so that ``|v_i| <= v_max_i``.
+    """Scale ``v`` uniformly (direction kept) so that ``|v_i| <= v_max_i`` (> 0).
+
+    Written as ``1 / max(1, max_i |v_i| / v_max_i)`` so that no tiny ``|v_i|`` is ever
+    a divisor (its derivative would overflow in float32).
 
     Returns:
         ``(scaled v, scale)`` with ``scale`` in (0, 1]; 1 when within limits.
     """
-    av = jnp.abs(v)
-    moving = av > 0
-    ratio = jnp.where(moving, v_max / jnp.where(moving, av, 1), jnp.inf)
-    scale = jnp.minimum(1, jnp.min(ratio, initial=jnp.inf))
+    scale = 1 / jnp.maximum(1, jnp.max(jnp.abs(v) / v_max, initial=0))
     return v * scale, scale

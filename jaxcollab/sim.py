@@ -157,7 +157,14 @@ def hand_wrench(gains: HandGains, p, R, v, w, p_target, R_target):
 
 
 def make_rollout(
-    robot: Robot, config: ControllerConfig, plant=KinematicPlant(), *, base_period=1e-3
+    robot: Robot,
+    config: ControllerConfig,
+    plant=KinematicPlant(),
+    *,
+    base_period=1e-3,
+    record=None,
+    checkpoint=None,
+    jit=True,
 ):
     """A jitted closed-loop rollout ``(params, scenario, q0, q_base0) -> Trajectory``.
 
@@ -165,8 +172,21 @@ def make_rollout(
     ``step``, hold the base command for ``base_period`` [s], apply both to the plant.
     ``vmap`` the returned function over parameters, scenarios or initial states; it
     compiles once per structure (robot, config, plant, horizon).
+
+    Args:
+        record: ``Trajectory -> pytree`` applied to each sample before it is stored
+            (default: keep everything); e.g. :func:`jaxcollab.metrics.record` keeps
+            only what the metrics read, so long rollouts store little.
+        checkpoint: segment length [samples] for ``jax.checkpoint``: reverse mode
+            then stores the carry once per segment and recomputes each segment's
+            samples, so memory grows like ``n / L + L`` instead of ``n``
+            (``L ~ sqrt(n)`` is best). ``None``: no rematerialization.
+        jit: return the function jitted (``False`` to compose it inside your own jit).
     """
     hold = max(1, int(round(base_period / config.ts)))
+    if checkpoint is not None and not (isinstance(checkpoint, int) and checkpoint > 0):
+        raise ValueError(f"checkpoint must be a positive number of samples, got {checkpoint!r}")
+    keep = (lambda sample: sample) if record is None else record
 
     def rollout(params, scenario: Scenario, q0, q_base0):
         dtype = jnp.result_type(q0, float)
@@ -195,8 +215,8 @@ def make_rollout(
             state, out = controller.step(robot, params, state, inputs, config)
             base_cmd = jnp.where(k % hold == 0, out.xdot_base, base_cmd)  # zero-order hold
             plant_state = plant.apply(plant_state, out.qdot, base_cmd, h_world, config.ts)
-            record = Trajectory(out, q, q_base, h_tool, p, base_cmd)
-            return (k + 1, state, plant_state, base_cmd, p, R), record
+            sample = keep(Trajectory(out, q, q_base, h_tool, p, base_cmd))
+            return (k + 1, state, plant_state, base_cmd, p, R), sample
 
         p0 = p_wb + R_wb @ p_bt
         carry = (jnp.zeros((), jnp.int32), state, plant_state, jnp.zeros(3, dtype), p0, R_tool0)
@@ -205,7 +225,15 @@ def make_rollout(
         per_step = steps._replace(
             hand=jax.tree.map(lambda g: jnp.broadcast_to(g, (n,)), steps.hand)
         )
-        _, traj = jax.lax.scan(tick, carry, (per_step, jnp.arange(n)))
-        return traj
+        xs = (per_step, jnp.arange(n))
+        if checkpoint is None or checkpoint >= n:
+            return jax.lax.scan(tick, carry, xs)[1]
+        m = n // checkpoint  # whole segments, then the remainder unsegmented
+        head = jax.tree.map(lambda x: x[: m * checkpoint].reshape(m, checkpoint, *x.shape[1:]), xs)
+        segment = jax.checkpoint(lambda c, x: jax.lax.scan(tick, c, x), prevent_cse=False)
+        carry, ys = jax.lax.scan(segment, carry, head)
+        ys = jax.tree.map(lambda y: y.reshape(m * checkpoint, *y.shape[2:]), ys)
+        _, tail = jax.lax.scan(tick, carry, jax.tree.map(lambda x: x[m * checkpoint :], xs))
+        return jax.tree.map(lambda a, b: jnp.concatenate([a, b]), ys, tail)
 
-    return jax.jit(rollout)
+    return jax.jit(rollout) if jit else rollout

@@ -1,0 +1,180 @@
+"""Metrics of a rollout: what the paper cares about, as differentiable functions.
+
+Intuitiveness (Sec. I, IV-C: the base stays still while the operator works locally),
+tracking (the TCP does what the operator asks, Eq. 2), safety margins (Eqs. 9, 14,
+Alg. 1, joint limits), smoothness (the base "takes over smoothly", Sec. III) and the
+activation/deactivation events (Eqs. 10, 21). Each function reads a
+:class:`jaxcollab.sim.Trajectory` (time-major, one sample per ``ts``); :func:`record`
+trims a trajectory to what they read. :func:`evaluate` gathers them in :class:`Metrics`.
+
+Gradients: sums and RMS values are smooth; minima pass their gradient to the worst
+sample; counts of base starts use a smooth "moving" indicator; the event figures
+(``t_activation``, ``n_activations``, ``n_deactivations``) are piecewise constant in the
+parameters and carry no gradient (``stop_gradient``): report them, don't tune on them.
+"""
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxcollab import kinematics, spatial
+from jaxcollab.robot import Robot
+from jaxcollab.sim import Trajectory
+from jaxcollab.types import Diagnostics
+
+ACTIVE_TOL = 1e-6  # a < 1 - ACTIVE_TOL counts as "constraint active"
+V_MOVING = 1e-3  # [m/s or rad/s] speed scale of the smooth "base moving" indicator
+
+
+class Metrics(NamedTuple):
+    """Per-rollout figures (scalars unless noted). Lower is better except margins."""
+
+    base_travel: jax.Array  # path length of the base [m]
+    base_turn: jax.Array  # total base rotation [rad]
+    base_travel_local: jax.Array  # base path length while the operator works locally [m]
+    base_switches: jax.Array  # starts + stops of the base (smooth count) [-]
+    tracking_rms: jax.Array  # RMS |v_tcp - v_asked| in the world [m/s]
+    tracking_rms_angular: jax.Array  # RMS |w_tcp - w_asked| in the world [rad/s]
+    sigma_min: jax.Array  # smallest sigma_m, Eq. (9)
+    manipulability_min: jax.Array  # smallest m, Eq. (14)
+    distance_min: jax.Array  # (n_objects,) smallest TCP-sphere distance, Alg. 1 [m]
+    joint_margin: jax.Array  # smallest joint-limit margin, fraction of the range [-]
+    base_acc_rms: jax.Array  # RMS base acceleration [m/s^2 and rad/s^2 together]
+    base_jerk_rms: jax.Array  # RMS base jerk [m/s^3 and rad/s^3 together]
+    arm_jerk_rms: jax.Array  # RMS joint jerk [rad/s^3]
+    t_activation: jax.Array  # first time a leaves 1 (horizon if never) [s]; no gradient
+    n_activations: jax.Array  # times a leaves 1 [-]; no gradient
+    n_deactivations: jax.Array  # Eq. (21) ramps started [-]; no gradient
+    ok: jax.Array  # every sample had valid inputs and parameters (else commands were 0)
+
+
+_DIAG_KEPT = ("xdot", "sigma_m", "m", "distance", "ramping")
+
+
+def record(traj: Trajectory) -> Trajectory:
+    """Keep only what the metrics read (pass as ``make_rollout(record=...)``)."""
+    d = traj.out.diag
+    diag = Diagnostics(**{f: getattr(d, f) if f in _DIAG_KEPT else None for f in d._fields})
+    out = traj.out._replace(diag=diag)
+    return traj._replace(out=out, h_ext=None)
+
+
+def _rms(x):
+    return jnp.sqrt(jnp.mean(jnp.sum(x * x, axis=-1)) + 1e-30)
+
+
+def base_travel(traj: Trajectory, ts, weight=None):
+    """Base path length ``ts sum_k w_k |v_xy,k|`` [m] and rotation ``ts sum_k w_k |w_z,k|``."""
+    v = traj.out.xdot_base
+    w = jnp.ones(v.shape[0], v.dtype) if weight is None else weight
+    return ts * jnp.sum(w * spatial.safe_norm(v[:, :2])), ts * jnp.sum(w * jnp.abs(v[:, 2]))
+
+
+def base_switches(traj: Trajectory, v_moving=V_MOVING):
+    """How often the base starts or stops: total variation of ``1 - exp(-(|v|/v0)^2)``."""
+    v = traj.out.xdot_base
+    moving = 1 - jnp.exp(-jnp.sum(v * v, axis=-1) / v_moving**2)
+    return jnp.sum(jnp.abs(jnp.diff(moving)))
+
+
+def tcp_twist_error(robot: Robot, traj: Trajectory, ts):
+    """Per sample, the TCP's world twist (finite differences of the next pose) minus the
+    twist the operator asks for, ``R_world_base xdot`` (Eq. 2 in B). Shapes (n-1, 3) x2."""
+
+    def pose(q, q_base):
+        p_wb, R_wb = kinematics.base_pose(robot, q_base)
+        p_bt, R_bt = kinematics.tcp_pose(robot, q)
+        return p_wb + R_wb @ p_bt, R_wb @ R_bt, R_wb
+
+    p, R, R_wb = jax.vmap(pose)(traj.q, traj.q_base)
+    v = (p[1:] - p[:-1]) / ts
+    w = jax.vmap(lambda a, b: spatial.rotation_vector(b @ a.T))(R[:-1], R[1:]) / ts
+    xdot = traj.out.diag.xdot[:-1]
+    v_asked = jnp.einsum("nij,nj->ni", R_wb[:-1], xdot[:, :3])
+    w_asked = jnp.einsum("nij,nj->ni", R_wb[:-1], xdot[:, 3:])
+    return v - v_asked, w - w_asked
+
+
+def joint_margin(robot: Robot, q):
+    """Smallest distance to a joint limit over samples and limited joints, as a
+    fraction of the joint's range (0.5 at mid-range; 0.5 if no joint is limited)."""
+    span = jnp.where(robot.limited, robot.q_hi - robot.q_lo, 1)
+    margin = jnp.minimum(q - robot.q_lo, robot.q_hi - q) / span
+    return jnp.min(jnp.where(robot.limited, margin, 0.5))
+
+
+def smoothness(traj: Trajectory, ts):
+    """RMS base acceleration and jerk (of the controller's base command, before any
+    hold) and RMS joint jerk, by finite differences."""
+    vb, qdot = traj.out.xdot_base, traj.out.qdot
+    acc = jnp.diff(vb, axis=0) / ts
+    jerk = jnp.diff(vb, 2, axis=0) / ts**2
+    arm_jerk = jnp.diff(qdot, 2, axis=0) / ts**2
+    return _rms(acc), _rms(jerk), _rms(arm_jerk)
+
+
+def events(traj: Trajectory, ts):
+    """First activation time [s] (the horizon if none), activations (a leaves 1 in any
+    direction) and Eq. (21) ramps started; piecewise constant, so no gradient."""
+    a = jax.lax.stop_gradient(traj.out.a)
+    active = jnp.any(a < 1 - ACTIVE_TOL, axis=-1)
+    n = active.shape[0]
+    t_first = jnp.where(jnp.any(active), jnp.argmax(active), n) * ts
+    rises = lambda x: jnp.sum(x[1:] & ~x[:-1]) + x[0]
+    ramping = jnp.any(traj.out.diag.ramping, axis=(-2, -1))
+    return t_first.astype(a.dtype), rises(active).astype(a.dtype), rises(ramping).astype(a.dtype)
+
+
+def evaluate(robot: Robot, traj: Trajectory, ts, local=None) -> Metrics:
+    """All metrics of one rollout.
+
+    Args:
+        robot: the robot the rollout ran.
+        traj: its trajectory (full, or trimmed by :func:`record`).
+        ts: sample time [s].
+        local: (n,) weights in [0, 1]: 1 where the operator works locally (e.g.
+            :func:`jaxcollab.operators.local_work`); ``None`` counts no sample as local.
+    """
+    n = traj.q.shape[0]
+    local = jnp.zeros(n, traj.q.dtype) if local is None else local
+    travel, turn = base_travel(traj, ts)
+    travel_local, _ = base_travel(traj, ts, local)
+    dv, dw = tcp_twist_error(robot, traj, ts)
+    acc, jerk, arm_jerk = smoothness(traj, ts)
+    t_act, n_act, n_deact = events(traj, ts)
+    d = traj.out.diag
+    return Metrics(
+        base_travel=travel,
+        base_turn=turn,
+        base_travel_local=travel_local,
+        base_switches=base_switches(traj),
+        tracking_rms=_rms(dv),
+        tracking_rms_angular=_rms(dw),
+        sigma_min=jnp.min(d.sigma_m),
+        manipulability_min=jnp.min(d.m),
+        distance_min=jnp.min(d.distance, axis=0),
+        joint_margin=joint_margin(robot, traj.q),
+        base_acc_rms=acc,
+        base_jerk_rms=jerk,
+        arm_jerk_rms=arm_jerk,
+        t_activation=t_act,
+        n_activations=n_act,
+        n_deactivations=n_deact,
+        ok=jnp.all(traj.out.ok),
+    )
+
+
+def check_weights(weights: dict) -> dict:
+    """Raise ``KeyError`` naming the metrics if ``weights`` names an unknown one."""
+    unknown = set(weights) - set(Metrics._fields)
+    if unknown:
+        raise KeyError(f"unknown metric(s) {sorted(unknown)}; expected some of {Metrics._fields}")
+    return dict(weights)
+
+
+def weighted(metrics: Metrics, weights: dict):
+    """``sum_name weights[name] * sum(metrics.name)``: a scalar loss (negative weights
+    reward margins)."""
+    check_weights(weights)
+    return sum(w * jnp.sum(getattr(metrics, name)) for name, w in weights.items())
