@@ -105,7 +105,7 @@ class CompiledStep:
         dtype=np.float64,
     ):
         self.dtype = np.dtype(dtype)
-        if jnp.dtype(jnp.result_type(self.dtype)) != self.dtype:
+        if self.dtype == np.float64 and not jax.config.jax_enable_x64:
             raise ValueError(f"{self.dtype} is not available: enable jax_enable_x64 for float64")
         self.robot, self.params, self.config = robot, params, config
         self.k = len(config.constraints)
