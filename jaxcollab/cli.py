@@ -204,6 +204,7 @@ def main(argv=None):
     run.add_argument("--duration", type=float, default=60.0, help="[s]")
     run.add_argument("--dtype", choices=["float64", "float32"], default="float64")
     run.add_argument("--core", type=int, default=-1, help="pin to this CPU core (-1: none)")
+    run.add_argument("--fifo", type=int, default=0, help="SCHED_FIFO priority (0: none)")
     run.add_argument("--json", type=Path, help="write the timing summary here")
     run.add_argument("--plot", type=Path, help="write timing histograms (PNG) here")
     view = sub.add_parser(

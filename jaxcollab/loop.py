@@ -273,6 +273,7 @@ def main(args):
     step = realtime.CompiledStep(robot, params, state, config, dtype=args.dtype)
     host, port = args.robot.rsplit(":", 1)
     bridge = UdpBridge((host, int(port)), robot.nj, robot.base.n)
+    applied["fifo"] = args.fifo > 0 and realtime.fifo(args.fifo)
     try:
         rec = run(bridge, step, duration=args.duration)
     finally:

@@ -49,6 +49,16 @@ def configure_cpu(core: int | None = None) -> dict:
     }
 
 
+def fifo(priority: int = 50) -> bool:
+    """Run the calling thread under ``SCHED_FIFO`` at ``priority`` (threads made later
+    keep the default policy). Call after compiling. False where not permitted."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority))
+    except (PermissionError, OSError):
+        return False
+    return True
+
+
 def input_size(robot: Robot) -> int:
     """Length of the packed input: q (nj), h_ext, xdot_ref_tool, xdot_ref_base (6 each),
     q_base (nb)."""
