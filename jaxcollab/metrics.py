@@ -99,9 +99,9 @@ def tcp_twist_error(robot: Robot, traj: Trajectory, ts):
 def joint_margin(robot: Robot, q):
     """Smallest distance to a joint limit over samples and limited joints, as a
     fraction of the joint's range (0.5 at mid-range; 0.5 if no joint is limited)."""
-    span = jnp.where(robot.limited, robot.q_hi - robot.q_lo, 1)
-    margin = jnp.minimum(q - robot.q_lo, robot.q_hi - q) / span
-    return jnp.min(jnp.where(robot.limited, margin, 0.5))
+    lo, hi, limited = robot.q_lo[None], robot.q_hi[None], robot.limited[None]
+    margin = jnp.minimum(q - lo, hi - q) / jnp.where(limited, hi - lo, 1)
+    return jnp.min(jnp.where(limited, margin, 0.5))
 
 
 def smoothness(traj: Trajectory, ts):

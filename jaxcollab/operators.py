@@ -153,5 +153,5 @@ def reach_scenario(key, n, ts, p_start, toward_base, *, local=0.08, reach=(0.45,
 def local_work(scenario: Scenario, p_start, radius=0.15):
     """(n,) 1.0 where the hand's target is within ``radius`` [m] of the TCP's start
     (the operator works locally, Sec. IV-C), else 0.0."""
-    gap = jnp.linalg.norm(scenario.target_pos - jnp.asarray(p_start), axis=-1)
+    gap = jnp.linalg.norm(scenario.target_pos - jnp.asarray(p_start)[None], axis=-1)
     return (gap <= radius).astype(scenario.target_pos.dtype)

@@ -45,8 +45,9 @@ def run(evaluate, points, *, chunk=256, devices=None, progress=True):
     Args:
         evaluate: a pure function of one point, ``{name: value}`` -> pytree of arrays.
         points: ``{name: (N, ...)}`` as from :func:`grid` or :func:`sample`.
-        chunk: points per call (rounded up to a multiple of the device count); memory
-            is bounded by one chunk whatever N. Chunks are padded with the last point.
+        chunk: points per device per call; memory is bounded by one chunk whatever
+            N. Every call has the same shape (the last is padded with the last point),
+            so the results are bitwise the same on 1 or D devices.
         devices: the devices of the mesh (default: all local devices).
         progress: show a progress bar (``tqdm``).
 
@@ -60,7 +61,9 @@ def run(evaluate, points, *, chunk=256, devices=None, progress=True):
         raise ValueError(f"every parameter needs the same number of points, got {sizes}")
     (n,) = sizes
     devices = jax.local_devices() if devices is None else list(devices)
-    size = -(-max(1, min(chunk, n)) // len(devices)) * len(devices)
+    if not (isinstance(chunk, int) and chunk > 0):
+        raise ValueError(f"chunk must be a positive number of points per device, got {chunk!r}")
+    size = chunk * len(devices)
     mesh = Mesh(np.asarray(devices), ("points",))
     shard = NamedSharding(mesh, PartitionSpec("points"))
     batched = jax.jit(jax.vmap(evaluate), in_shardings=(shard,), out_shardings=shard)

@@ -1,0 +1,147 @@
+"""Rollout metrics on trajectories whose answers are known in closed form, and on real
+rollouts (trimmed and full trajectories agree; gradients are finite)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxcollab as jc
+from jaxcollab import metrics, operators, sim
+
+from helpers import DTYPE, MODELS, tol
+
+TS = 1e-3
+
+
+@pytest.fixture(scope="module")
+def lwr():
+    return jc.load_robot(MODELS / "mobile_lwr4.xml").astype(DTYPE)
+
+
+def synthetic(n, *, xdot_base=None, a=None, qdot=None, q=None, ramping=None, nj=7):
+    """A Trajectory with the given series and zeros (or ones for ``a``) elsewhere."""
+    z = lambda shape: jnp.zeros(shape, DTYPE)
+    diag = jc.Diagnostics(**{f: None for f in jc.Diagnostics._fields})._replace(
+        xdot=z((n, 6)),
+        sigma_m=jnp.ones(n, DTYPE),
+        m=jnp.ones(n, DTYPE),
+        distance=jnp.ones((n, 1), DTYPE),
+        ramping=jnp.zeros((n, 2, 6), bool) if ramping is None else ramping,
+    )
+    out = jc.ControllerOutputs(
+        qdot=z((n, nj)) if qdot is None else jnp.asarray(qdot, DTYPE),
+        xdot_base=z((n, 3)) if xdot_base is None else jnp.asarray(xdot_base, DTYPE),
+        a=jnp.ones((n, 6), DTYPE) if a is None else jnp.asarray(a, DTYPE),
+        ok=jnp.ones(n, bool),
+        diag=diag,
+    )
+    return sim.Trajectory(
+        out, z((n, nj)) if q is None else q, z((n, 3)), None, z((n, 3)), z((n, 3))
+    )
+
+
+def test_base_travel_of_constant_velocity():
+    n, v = 1000, np.array([0.3, -0.4, 0.2])
+    traj = synthetic(n, xdot_base=np.tile(v, (n, 1)))
+    travel, turn = metrics.base_travel(traj, TS)
+    np.testing.assert_allclose(travel, 0.5 * n * TS, **tol())  # |(0.3, -0.4)| = 0.5 m/s
+    np.testing.assert_allclose(turn, 0.2 * n * TS, **tol())
+    local = jnp.asarray(np.arange(n) < n // 4, DTYPE)
+    np.testing.assert_allclose(metrics.base_travel(traj, TS, local)[0], 0.5 * n // 4 * TS, **tol())
+
+
+def test_base_switches_counts_starts_and_stops():
+    n = 4000
+    moving = ((np.arange(n) // 1000) % 2 == 1).astype(float)  # moves in 1-2 s and 3-4 s
+    traj = synthetic(n, xdot_base=np.stack([0.1 * moving, 0 * moving, 0 * moving], 1))
+    np.testing.assert_allclose(metrics.base_switches(traj), 3.0, atol=1e-3)  # start, stop, start
+
+
+def test_smoothness_of_a_constant_acceleration():
+    n, acc = 500, 0.8
+    t = np.arange(n) * TS
+    traj = synthetic(n, xdot_base=np.stack([acc * t, 0 * t, 0 * t], 1))
+    base_acc, base_jerk, arm_jerk = metrics.smoothness(traj, TS)
+    np.testing.assert_allclose(base_acc, acc, rtol=1e-4)
+    assert base_jerk < 1e-2 and arm_jerk < 1e-6
+
+
+def test_joint_margin_is_the_closest_limit_as_a_fraction(lwr):
+    lo, hi = np.asarray(lwr.q_lo), np.asarray(lwr.q_hi)
+    q = (lo + hi) / 2 + np.zeros((3, lwr.nj))
+    q[1, 2] = lo[2] + 0.1 * (hi[2] - lo[2])
+    np.testing.assert_allclose(metrics.joint_margin(lwr, jnp.asarray(q, DTYPE)), 0.1, **tol())
+
+
+def test_events():
+    n = 1000
+    a = np.ones((n, 6))
+    a[200:300, 0] = 0.5  # active 0.2-0.3 s
+    a[600:700, 5] = 0.9  # and 0.6-0.7 s
+    ramping = np.zeros((n, 2, 6), bool)
+    ramping[250:300, 1, 0] = True
+    t_act, n_act, n_deact = metrics.events(synthetic(n, a=a, ramping=ramping), TS)
+    np.testing.assert_allclose([t_act, n_act, n_deact], [0.2, 2, 1], atol=1e-6)
+    t_act, n_act, _ = metrics.events(synthetic(n), TS)
+    np.testing.assert_allclose([t_act, n_act], [n * TS, 0], atol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def reach(lwr):
+    """A real rollout: local work, then out of reach (the base takes over)."""
+    config = jc.ControllerConfig.paper("operator")
+    params = jc.ControllerParams.paper("operator", dtype=DTYPE)
+    n = 4000
+    p_bt, _ = jc.tcp_pose(lwr, lwr.q_home)
+    p_wb, R_wb = jc.base_pose(lwr, jnp.zeros(3, DTYPE))
+    p_start = p_wb + R_wb @ p_bt
+    scenario = operators.reach_scenario(jax.random.key(0), n, TS, p_start, False)
+    scenario = jax.tree.map(lambda x: jnp.asarray(x, DTYPE), scenario)
+    local = operators.local_work(scenario, p_start)
+    return lwr, config, params, scenario, local
+
+
+def test_record_keeps_what_the_metrics_read(reach):
+    robot, config, params, scenario, local = reach
+    q0, qb0 = jnp.asarray(robot.q_home, DTYPE), jnp.zeros(3, DTYPE)
+    full = sim.make_rollout(robot, config)(params, scenario, q0, qb0)
+    trimmed = sim.make_rollout(robot, config, record=metrics.record)(params, scenario, q0, qb0)
+    assert trimmed.out.diag.sigma is None and trimmed.h_ext is None
+    m_full = metrics.evaluate(robot, full, TS, local)
+    m_trim = metrics.evaluate(robot, trimmed, TS, local)
+    jax.tree.map(lambda a, b: np.testing.assert_array_equal(a, b), m_full, m_trim)
+    # The base takes over (the target is out of reach), after the local work.
+    assert m_full.base_travel > 0.05 and m_full.n_activations >= 1
+    assert 0.3 * n_seconds(scenario) < m_full.t_activation
+    assert m_full.base_travel_local < 0.1 * m_full.base_travel
+    assert bool(m_full.ok)
+
+
+def n_seconds(scenario):
+    return scenario.target_pos.shape[0] * TS
+
+
+def test_tracking_error_is_round_off_while_nothing_limits_and_grows_with_a_held_base(reach):
+    """While the operator works locally nothing limits the TCP and it moves as asked
+    (Euler: an O(Ts) error); holding the base command for 25 ms (the paper's base)
+    adds tracking error once the base moves."""
+    robot, config, params, scenario, local = reach
+    q0, qb0 = jnp.asarray(robot.q_home, DTYPE), jnp.zeros(3, DTYPE)
+    errs = []
+    for period in (1e-3, 25e-3):
+        traj = sim.make_rollout(robot, config, base_period=period)(params, scenario, q0, qb0)
+        dv, _ = metrics.tcp_twist_error(robot, traj, TS)
+        speed = jnp.linalg.norm(traj.out.diag.xdot[:-1, :3], axis=-1)
+        quiet = np.asarray(local[:-1] > 0)
+        assert float(jnp.max(speed[quiet])) > 0.01  # the TCP does move locally
+        assert float(jnp.max(jnp.linalg.norm(dv[quiet], axis=-1))) < 2e-3
+        errs.append(float(metrics.evaluate(robot, traj, TS, local).tracking_rms))
+    assert errs[1] > errs[0], errs
+
+
+def test_weighted_rejects_unknown_metrics():
+    m = metrics.Metrics(*[jnp.ones(())] * len(metrics.Metrics._fields))
+    assert float(metrics.weighted(m, {"base_travel": 2.0, "tracking_rms": 3.0})) == 5.0
+    with pytest.raises(KeyError, match="unknown metric.*base_travle"):
+        metrics.weighted(m, {"base_travle": 1.0})

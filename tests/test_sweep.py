@@ -1,0 +1,113 @@
+"""Sweeps: grids and samples, chunked and sharded evaluation equal to a plain loop,
+identical on 1 and 4 (forced CPU) devices, files a notebook can open."""
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxcollab import sweep
+
+from helpers import DTYPE, X64, count_compilations
+
+
+def test_grid_is_the_cartesian_product_first_name_slowest():
+    g = sweep.grid(a=[1, 2], b=[10, 20, 30])
+    np.testing.assert_array_equal(g["a"], [1, 1, 1, 2, 2, 2])
+    np.testing.assert_array_equal(g["b"], [10, 20, 30, 10, 20, 30])
+    with pytest.raises(ValueError, match="axis 'b' must be a non-empty 1-D list"):
+        sweep.grid(a=[1], b=[])
+    with pytest.raises(ValueError, match="at least one parameter axis"):
+        sweep.grid()
+
+
+def test_sample_is_reproducible_and_in_range():
+    s = sweep.sample(3, 500, log=("b",), a=(0.1, 0.2), b=(1e-3, 1.0))
+    assert s["a"].min() >= 0.1 and s["a"].max() <= 0.2
+    assert s["b"].min() >= 1e-3 and np.median(s["b"]) < 0.1  # log-uniform: median 0.03
+    np.testing.assert_array_equal(
+        s["a"], sweep.sample(3, 500, log=("b",), a=(0.1, 0.2), b=(1e-3, 1.0))["a"]
+    )
+    with pytest.raises(ValueError, match="range of 'a'"):
+        sweep.sample(0, 3, a=(1.0, 0.5))
+
+
+def toy(values):
+    """A small nonlinear function of two parameters with a scan inside."""
+    x, y = values["x"], values["y"]
+    c = jax.lax.scan(lambda c, _: (jnp.sin(c) * x + y, c), jnp.asarray(0.3, x.dtype), None, 20)[0]
+    return {"f": c, "pair": jnp.stack([x * y, x - y])}
+
+
+@pytest.mark.parametrize("chunk", [1, 4, 7, 100])
+def test_run_equals_a_loop_whatever_the_chunk(chunk):
+    points = {
+        k: v.astype(DTYPE)
+        for k, v in sweep.grid(x=np.linspace(0.1, 1, 5), y=[0.0, 0.5, 1.0]).items()
+    }
+    out = sweep.run(toy, points, chunk=chunk, progress=False)
+    assert out["f"].shape == (15,) and out["pair"].shape == (15, 2)
+    for i in range(15):
+        ref = toy({k: jnp.asarray(v[i]) for k, v in points.items()})
+        np.testing.assert_allclose(out["f"][i], ref["f"], rtol=1e-6 if not X64 else 1e-12)
+        np.testing.assert_allclose(out["pair"][i], ref["pair"], rtol=1e-6 if not X64 else 1e-12)
+
+
+def test_run_compiles_once_for_many_chunks():
+    points = {k: v.astype(DTYPE) for k, v in sweep.grid(x=np.linspace(0.1, 1, 9), y=[0.2]).items()}
+    sweep.run(toy, points, chunk=2, progress=False)  # warm
+    with count_compilations() as n:
+        sweep.run(toy, points, chunk=2, progress=False)
+    assert n["n"] <= 1  # one program for all five chunks (jit caches across calls)
+
+
+def test_save_load_and_heatmap(tmp_path):
+    points = sweep.grid(x=np.linspace(0.1, 1, 4), y=[0.0, 0.5, 1.0])
+    out = sweep.run(toy, {k: v.astype(DTYPE) for k, v in points.items()}, progress=False)
+    path = sweep.save(tmp_path / "s", points, out, {"note": "test"})
+    p2, r2, meta = sweep.load(path)
+    np.testing.assert_array_equal(p2["x"], points["x"])
+    np.testing.assert_array_equal(r2["pair"], out["pair"])
+    assert meta == {"note": "test"}
+    png = sweep.heatmap(tmp_path / "f.png", points, out["f"], x="x", y="y")
+    assert png.stat().st_size > 5000
+    with pytest.raises(ValueError, match="full grid"):
+        sweep.heatmap(tmp_path / "g.png", points, out["f"][:5], x="x", y="y")
+
+
+SHARDED = textwrap.dedent(
+    """
+    import jaxcollab
+    import jax, numpy as np
+    jax.config.update("jax_enable_x64", {x64})
+    from jaxcollab import studies, sweep, tuning
+    assert len(jax.devices()) == 4, jax.devices()
+    prob = tuning.reach_problem(dict(base_travel_local=20.0, tracking_rms=10.0, base_jerk_rms=2e-4),
+                                scenarios=2, duration=0.15)
+    points = sweep.grid(m_th=np.linspace(0.05, 0.1, 3), d_th=np.linspace(0.15, 0.3, 3))
+    ev = studies.evaluator(prob)
+    one = sweep.run(ev, points, chunk=2, devices=jax.devices()[:1], progress=False)
+    four = sweep.run(ev, points, chunk=2, progress=False)
+    for k in one:
+        np.testing.assert_array_equal(one[k], four[k], err_msg=k)
+    assert np.ptp(one["loss"]) > 0, one["loss"]
+    print("IDENTICAL", len(one["loss"]))
+    """
+)
+
+
+def test_sweep_is_identical_on_one_and_four_devices():
+    env = dict(
+        os.environ,
+        XLA_FLAGS=os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4",
+    )
+    code = SHARDED.format(x64=X64)
+    r = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600
+    )
+    assert r.returncode == 0 and "IDENTICAL 9" in r.stdout, r.stderr[-3000:]
