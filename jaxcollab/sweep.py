@@ -48,7 +48,9 @@ def run(evaluate, points, *, chunk=256, devices=None, progress=True):
         chunk: points per device per call; memory is bounded by one chunk whatever
             N. Every call has the same shape (the last is padded with the last point),
             so the results are bitwise the same on 1 or D devices.
-        devices: the devices of the mesh (default: all local devices).
+        devices: the devices of the mesh (default: ``jax.devices()``, every device of
+            every process after ``jax.distributed.initialize``; each process then
+            evaluates its devices' share and all get the whole result).
         progress: show a progress bar (``tqdm``).
 
     Returns:
@@ -60,22 +62,35 @@ def run(evaluate, points, *, chunk=256, devices=None, progress=True):
     if len(sizes) != 1:
         raise ValueError(f"every parameter needs the same number of points, got {sizes}")
     (n,) = sizes
-    devices = jax.local_devices() if devices is None else list(devices)
     if not (isinstance(chunk, int) and chunk > 0):
         raise ValueError(f"chunk must be a positive number of points per device, got {chunk!r}")
+    devices = jax.devices() if devices is None else list(devices)
     size = chunk * len(devices)
-    mesh = Mesh(np.asarray(devices), ("points",))
-    shard = NamedSharding(mesh, PartitionSpec("points"))
+    shard = NamedSharding(Mesh(np.asarray(devices), ("points",)), PartitionSpec("points"))
     batched = jax.jit(jax.vmap(evaluate), in_shardings=(shard,), out_shardings=shard)
     chunks = []
     with tqdm(total=n, disable=not progress, unit="pt", desc="sweep") as bar:
         for start in range(0, n, size):
             idx = np.minimum(np.arange(start, start + size), n - 1)  # pad with the last point
-            values = jax.device_put({k: v[idx] for k, v in points.items()}, shard)
-            out = jax.tree.map(np.asarray, batched(values))
+            values = {k: _global(v[idx], shard) for k, v in points.items()}
+            out = jax.tree.map(_gather, batched(values))
             chunks.append(jax.tree.map(lambda x: x[: min(size, n - start)], out))
             bar.update(min(size, n - start))
     return jax.tree.map(lambda *xs: np.concatenate(xs), *chunks)
+
+
+def _global(x, sharding):
+    """A global array from ``x``, which every process holds whole (multi-host safe)."""
+    return jax.make_array_from_callback(x.shape, sharding, lambda index: x[index])
+
+
+def _gather(x):
+    """The whole of a sharded result on this host (all processes take part)."""
+    if jax.process_count() == 1:
+        return np.asarray(x)
+    from jax.experimental import multihost_utils
+
+    return np.asarray(multihost_utils.process_allgather(x, tiled=True))
 
 
 def save(path, points, results, meta=None):

@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxcollab import kinematics, metrics, operators, sim
 from jaxcollab.config import ControllerConfig
@@ -72,6 +73,24 @@ class Problem:
         if isinstance(changes.get("config"), dict):
             changes["config"] = dataclasses.replace(self.config, **changes["config"])
         return dataclasses.replace(self, **changes)
+
+    def shard(self, devices=None):
+        """This problem with its scenarios split over ``devices`` (mesh axis
+        ``"scenarios"``; default every device of every process): the loss, its mean
+        and its gradient then run data-parallel, reduced across devices by XLA.
+        S must be a multiple of the number of devices."""
+        devices = jax.devices() if devices is None else list(devices)
+        if self.n_scenarios % len(devices):
+            raise ValueError(
+                f"{self.n_scenarios} scenarios do not split over {len(devices)} devices; "
+                "use a multiple of the device count"
+            )
+        mesh = Mesh(np.asarray(devices), ("scenarios",))
+        sharding = NamedSharding(mesh, PartitionSpec("scenarios"))
+        put = lambda x: jax.make_array_from_callback(
+            x.shape, sharding, lambda index: np.asarray(x)[index]
+        )
+        return self.replace(scenarios=jax.tree.map(put, self.scenarios), local=put(self.local))
 
     def metrics(self, params) -> metrics.Metrics:
         """Metrics of every scenario (leading axis S) under ``params``."""

@@ -96,17 +96,23 @@ SHARDED = textwrap.dedent(
     for k in one:
         np.testing.assert_array_equal(one[k], four[k], err_msg=k)
     assert np.ptp(one["loss"]) > 0, one["loss"]
+    # The tuning step with the scenario batch split over two devices.
+    grad = lambda p: jax.jit(jax.value_and_grad(lambda x: p.loss(p.params.replace(m_th=x))[0]))
+    x = jax.numpy.asarray(0.09, prob.local.dtype)
+    (l1, g1), (l2, g2) = grad(prob)(x), grad(prob.shard(jax.devices()[:2]))(x)
+    np.testing.assert_allclose([l2, g2], [l1, g1], rtol={rtol})
+    assert abs(float(g1)) > 0
     print("IDENTICAL", len(one["loss"]))
     """
 )
 
 
-def test_sweep_is_identical_on_one_and_four_devices():
+def test_sweep_is_identical_on_one_and_four_devices_and_tuning_shards():
     env = dict(
         os.environ,
         XLA_FLAGS=os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4",
     )
-    code = SHARDED.format(x64=X64)
+    code = SHARDED.format(x64=X64, rtol=1e-10 if X64 else 1e-4)
     r = subprocess.run(
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600
     )
