@@ -40,8 +40,10 @@ class LoopConfig:
 
     period: float = 1e-3  # Ts, the paper's controller sample time
     stale_after: float = 5e-3  # a measurement older than this gives zero commands
-    overrun_after: float = 0.5e-3  # a step longer than this gives zero commands
-    spin: float = 0.2e-3  # sleep until this long before a deadline, then spin
+    overrun_after: float = 0.8e-3  # a step longer than this gives zero commands
+    # Busy-wait this long before a deadline (sleep before): a step right after a sleep
+    # took 4x longer here (the core idled or ran others), so by default never sleep.
+    spin: float = 1e-3
     connect_timeout: float = 30.0  # wait this long for the robot's first measurement
 
 

@@ -1,10 +1,10 @@
 """One controller tick compiled ahead of time for the CPU, called with little overhead.
 
 ``step`` is compiled once for fixed shapes, with the robot and the parameters closed
-over as constants, so only three buffers cross the Python/XLA boundary per call: a
-packed input vector, and the state as one float and one int32 vector that stay on the
-device (donated, so updated in place). See ``hardware/DESIGN.md`` for where the time
-goes and why :func:`configure_cpu` matters more than anything else.
+over as constants, so few buffers cross the Python/XLA boundary per call: a packed
+input vector in, a packed output vector out, and the state in three vectors of at most
+:data:`BUFFER_BYTES` that stay on the device (donated, so updated in place). See
+``hardware/DESIGN.md`` for where the time goes and why :func:`configure_cpu` matters.
 """
 
 import os
@@ -77,19 +77,54 @@ def _unpack_inputs(robot, x):
     return ControllerInputs(*(x[a:b] for a, b in zip([0, *ends[:-1]], ends)))
 
 
-def _pack_state(s: ControllerState):
+# XLA's CPU runtime runs a program on the calling thread only while every buffer is at
+# most this large; one larger buffer hands work to its thread pool, a wake-up per call.
+BUFFER_BYTES = 512
+
+
+def _fields(s: ControllerState):
     d = s.deactivation
-    floats = jnp.concatenate(
-        [s.R_ref.ravel(), d.duration.ravel(), d.a_start.ravel(), d.a_last.ravel()]
+    return [s.R_ref, d.duration, d.a_start, d.a_last], [s.step, d.n_start]
+
+
+def _groups(sizes, limit):
+    """Consecutive fields grouped greedily into chunks of at most ``limit`` elements."""
+    groups, n = [[]], 0
+    for i, size in enumerate(sizes):
+        if groups[-1] and n + size > limit:
+            groups, n = groups + [[]], 0
+        groups[-1].append(i)
+        n += size
+    return groups
+
+
+def _layout(template, dtype):
+    """Per chunk: (dtype, [(field index, size, shape)]), floats then ints."""
+    out = []
+    for base, (fields, dt) in zip((0, 4), zip(_fields(template), (dtype, np.int32))):
+        sizes = [int(np.size(f)) for f in fields]
+        for g in _groups(sizes, BUFFER_BYTES // np.dtype(dt).itemsize):
+            out.append((dt, [(base + i, sizes[i], np.shape(fields[i])) for i in g]))
+    return out
+
+
+def _pack_state(s, layout):
+    fields = sum(_fields(s), [])
+    return tuple(
+        jnp.concatenate([jnp.ravel(fields[i]).astype(dt) for i, _, _ in chunk])
+        for dt, chunk in layout
     )
-    ints = jnp.concatenate([s.step[None], d.n_start.ravel()])
-    return floats, ints
 
 
-def _unpack_state(floats, ints, k):
-    dur, a_start, a_last = floats[9:].reshape(3, k, 6)
-    deact = DeactivationState(ints[1:].reshape(k, 6), dur, a_start, a_last)
-    return ControllerState(ints[0], floats[:9].reshape(3, 3), deact)
+def _unpack_state(chunks, layout):
+    fields = [None] * 6
+    for c, (_, chunk) in zip(chunks, layout):
+        start = 0
+        for i, size, shape in chunk:
+            fields[i] = c[start : start + size].reshape(shape)
+            start += size
+    R, duration, a_start, a_last, step, n_start = fields
+    return ControllerState(step, R, DeactivationState(n_start, duration, a_start, a_last))
 
 
 class CompiledStep:
@@ -122,19 +157,21 @@ class CompiledStep:
         self.shape = (input_size(robot),)
         self.device = jax.devices("cpu")[0]
         nj, dtype = robot.nj, self.dtype
+        layout = self._layout = _layout(state, dtype)
 
-        def tick(floats, ints, x):
-            s = _unpack_state(floats, ints, self.k)
+        def tick(x, *chunks):
+            s = _unpack_state(chunks, layout)
             s, out = controller.step(robot, params, s, _unpack_inputs(robot, x), config)
             y = jnp.concatenate([out.qdot, out.xdot_base, out.a, out.ok.astype(dtype)[None]])
-            return (*_pack_state(s), y)
+            return y, *_pack_state(s, layout)
 
         self.reset(state)
         x = jax.ShapeDtypeStruct(self.shape, dtype)
-        self._exe = jax.jit(tick, donate_argnums=(0, 1)).lower(*self._state, x).compile()
+        donate = tuple(range(1, 1 + len(layout)))
+        self._exe = jax.jit(tick, donate_argnums=donate).lower(x, *self._state).compile()
         self.n_out = nj + 10
         fresh = lambda q: _pack_state(
-            controller.initial_state(kinematics.tcp_pose(robot, q)[1], config, dtype)
+            controller.initial_state(kinematics.tcp_pose(robot, q)[1], config, dtype), layout
         )
         self._fresh = jax.jit(fresh).lower(jax.ShapeDtypeStruct((nj,), dtype)).compile()
         self.reset(state)
@@ -143,10 +180,7 @@ class CompiledStep:
 
     def reset(self, state: ControllerState):
         """Make ``state`` the current one (host -> device once, not per call)."""
-        floats, ints = _pack_state(jax.tree.map(jnp.asarray, state))
-        self._state = jax.device_put(
-            (floats.astype(self.dtype), ints.astype(jnp.int32)), self.device
-        )
+        self._state = jax.device_put(_pack_state(state, self._layout), self.device)
 
     def restart(self, q0):
         """The state of :func:`jaxcollab.init` at arm joints ``q0`` (θ* = the TCP
@@ -159,7 +193,7 @@ class CompiledStep:
     @property
     def state(self) -> ControllerState:
         """The current state (a copy, for inspection)."""
-        return _unpack_state(*(np.asarray(a) for a in self._state), self.k)
+        return _unpack_state([np.asarray(a) for a in self._state], self._layout)
 
     def __call__(self, x) -> np.ndarray:
         """One tick: packed inputs (nj + 18 + nb,) in, packed outputs (nj + 10,) out."""
@@ -170,8 +204,7 @@ class CompiledStep:
                 f"(q {self.robot.nj}, h_ext 6, xdot_ref_tool 6, xdot_ref_base 6, "
                 f"q_base {self.robot.base.n})"
             )
-        floats, ints, y = self._exe(*self._state, x)
-        self._state = (floats, ints)
+        y, *self._state = self._exe(x, *self._state)
         return np.asarray(y)
 
     def split(self, y):

@@ -93,6 +93,7 @@ def test_bad_inputs_refused_without_recompiling(setup):
         after = compiled.state
         compiled(x.astype(np.float32))  # another dtype is cast, not recompiled
     assert n["n"] == 0
+    assert all(a.nbytes <= realtime.BUFFER_BYTES for a in compiled._state)  # runs inline
     assert not ok and not qdot.any() and not xdot_base.any()
     np.testing.assert_array_equal(after.deactivation.a_last, before.deactivation.a_last)
     assert int(after.step) == int(before.step) + 1
