@@ -80,12 +80,12 @@ def breakdown(compiled, xs):
     import jax
 
     empty = jax.jit(lambda x: x).lower(xs[0]).compile()
-    ident = jax.jit(lambda f, i, x: (f, i, x[:1])).lower(*compiled._state, xs[0]).compile()
+    ident = jax.jit(lambda x, *s: (x[:17], *s)).lower(xs[0], *compiled._state).compile()
     state = compiled._state
     return {
         "empty_call_median_us": float(np.median(timed(lambda x: np.asarray(empty(x)), xs, 20000))),
         "same_arguments_median_us": float(
-            np.median(timed(lambda x: np.asarray(ident(*state, x)[2]), xs, 20000))
+            np.median(timed(lambda x: np.asarray(ident(x, *state)[0]), xs, 20000))
         ),
         "in_scan_per_step_us": _scan_per_step(compiled, np.stack(xs[:2000])),
     }
@@ -147,8 +147,9 @@ def run_loop(compiled, duration, core, priority):
     host, port = proc.stdout.readline().split()[-1].rsplit(":", 1)
     bridge = UdpBridge((host, int(port)), compiled.robot.nj)
     fifo = bool(priority) and realtime.fifo(priority)
+    cfg = loop.LoopConfig(spin=0.2e-3) if fifo else loop.LoopConfig()  # as jaxcollab run
     try:
-        rec = loop.run(bridge, compiled, duration=duration)
+        rec = loop.run(bridge, compiled, duration=duration, config=cfg)
     finally:
         bridge.close()
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
@@ -167,7 +168,7 @@ def main():
     ap.add_argument("--numpy-calls", type=int, default=5000)
     ap.add_argument("--loop-duration", type=float, default=60.0, help="[s]; 0: no loop")
     ap.add_argument("--core", type=int, default=(os.cpu_count() or 1) - 1, help="-1: no pinning")
-    ap.add_argument("--fifo", type=int, default=50, help="loop's SCHED_FIFO priority; 0: none")
+    ap.add_argument("--fifo", type=int, default=0, help="loop's SCHED_FIFO priority; 0: none")
     ap.add_argument("--defaults", action="store_true", help="JAX defaults, step only (child)")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--plot", type=Path, help="loop timing histograms (PNG)")

@@ -276,8 +276,11 @@ def main(args):
     host, port = args.robot.rsplit(":", 1)
     bridge = UdpBridge((host, int(port)), robot.nj, robot.base.n)
     applied["fifo"] = args.fifo > 0 and realtime.fifo(args.fifo)
+    # Under SCHED_FIFO, sleep most of each period: a thread spinning 100% of the time is
+    # throttled by the kernel (sched_rt_runtime_us: 50 ms stalls every second here).
+    cfg = LoopConfig(spin=0.2e-3) if applied["fifo"] else LoopConfig()
     try:
-        rec = run(bridge, step, duration=args.duration)
+        rec = run(bridge, step, duration=args.duration, config=cfg)
     finally:
         bridge.close()
     report = summary(rec) | {
