@@ -6,7 +6,8 @@ beside the same step in plain NumPy float64 (``tests/reference.py``); where the 
 goes (an empty AOT call, the same arguments through an identity, the step inside
 ``lax.scan``); the same compiled step in a child process left at JAX's defaults; and
 the loop at 1 kHz for 60 s against the loopback robot (a separate process pinned to
-another core). Records the load average. About 2 minutes.
+the other core), both under SCHED_FIFO where permitted (``--fifo 0``: not). Records
+the load average. About 90 s.
 
     python benchmarks/step_latency.py --json benchmarks/results/step_latency.json
 """
@@ -136,14 +137,10 @@ def run_loop(compiled, duration, core, priority):
 
     cmd = [sys.executable, "-m", "jaxcollab.cli", "robot-sim", "--port", "0"]
     cmd += ["--duration", str(duration + 1.0)]
-
-    def child():
-        if core is not None:
-            os.sched_setaffinity(0, {core})
-        if priority:
-            realtime.fifo(priority)
-
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, preexec_fn=child)
+    # taskset/chrt rather than a preexec_fn: no fork of this multithreaded process.
+    cmd = (["chrt", "-f", str(priority)] if priority else []) + cmd
+    cmd = (["taskset", "-c", str(core)] if core is not None else []) + cmd
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
     host, port = proc.stdout.readline().split()[-1].rsplit(":", 1)
     bridge = UdpBridge((host, int(port)), compiled.robot.nj)
     fifo = bool(priority) and realtime.fifo(priority)
@@ -168,7 +165,7 @@ def main():
     ap.add_argument("--numpy-calls", type=int, default=5000)
     ap.add_argument("--loop-duration", type=float, default=60.0, help="[s]; 0: no loop")
     ap.add_argument("--core", type=int, default=(os.cpu_count() or 1) - 1, help="-1: no pinning")
-    ap.add_argument("--fifo", type=int, default=0, help="loop's SCHED_FIFO priority; 0: none")
+    ap.add_argument("--fifo", type=int, default=50, help="loop's SCHED_FIFO priority; 0: none")
     ap.add_argument("--defaults", action="store_true", help="JAX defaults, step only (child)")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--plot", type=Path, help="loop timing histograms (PNG)")

@@ -54,7 +54,7 @@ def test_loop_moves_the_robot_as_the_operator_pushes(compiled):
     bridge = UdpBridge(address, compiled.robot.nj)
     try:
         # Generous watchdog bounds: this machine may be busy with other tests.
-        cfg = loop.LoopConfig(stale_after=0.05, overrun_after=0.02)
+        cfg = loop.LoopConfig(stale_after=0.05, overrun_after=0.02, spin=2e-4)
         rec = loop.run(bridge, compiled, duration=3.0, config=cfg)
     finally:
         bridge.close()
@@ -95,7 +95,7 @@ def test_injected_faults_give_zero_commands(compiled, caplog):
     faults = "corrupt_every=23,nan_wrench=0.8:0.9,garbage=1.3:1.45,silent_after=2.0"
     proc, address = start_robot(duration=3.0, faults=faults)
     bridge = UdpBridge(address, compiled.robot.nj)
-    cfg = loop.LoopConfig(stale_after=0.02, overrun_after=0.02)
+    cfg = loop.LoopConfig(stale_after=0.02, overrun_after=0.02, spin=2e-4)
     step = OverrunOnce(compiled, at=500, extra=0.05)
     try:
         with caplog.at_level(logging.WARNING, logger="jaxcollab.loop"):
