@@ -73,7 +73,7 @@ def rollout_throughput():
         "GPU rows: one NVIDIA H100 80GB (jax 0.11, CUDA), `--no-baseline`, two calls:",
         "`--batches 1` and `--batches 1024,16384,65536 --singular-values gram,svd` (log in",
         "`results/rollout_throughput_gpu.log`). Larger batches were not tried (device time).",
-        "On the GPU, `singular_values=\"gram\"` (eigvalsh of J J^T) is 8-12x faster than",
+        'On the GPU, `singular_values="gram"` (eigvalsh of J J^T) is 8-12x faster than',
         "`jnp.linalg.svd`. Batched MJX reaches 13.3M steps/s at batch 65536: 5,400x the",
         "baseline. The kinematic plant is only 1.6x batched MJX there (21.7M): the",
         "controller (two eigendecompositions, real and virtual arm) costs more than an MJX",
@@ -81,6 +81,58 @@ def rollout_throughput():
         "environment-step), so a 10x ratio would need a controller 14x cheaper.",
         "",
     ]
+
+
+def step_latency():
+    path = RESULTS / "step_latency.json"
+    if not path.exists():
+        return []
+    r = json.loads(path.read_text())
+    d = r["jax_defaults"]
+    load = lambda x: "/".join(f"{v:.1f}" for v in x)
+    us = lambda x: "-" if x is None else f"{x:.0f}"
+    lines = [
+        "## The real-time step and the 1 kHz loop (`benchmarks/step_latency.py`)",
+        "",
+        f"Machine: {r['machine']}; pinned to core {r['pinned_core']}, inline dispatch,",
+        f"`XLA_FLAGS={r['xla_flags']}`; load average {load(r['loadavg_before'])} before,",
+        f"{load(r['loadavg_after'])} after (1/5/15 min); {r['runtime_s']:.0f} s.",
+        "`python benchmarks/step_latency.py --json benchmarks/results/step_latency.json`",
+        "(design and breakdown: `hardware/DESIGN.md`).",
+        "",
+        "| per call from Python, float64 | calls | median [µs] | p99 [µs] | p99.9 [µs] | max [µs] |",
+        "|---|---|---|---|---|---|",
+        f"| `realtime.CompiledStep` | {r['calls']:,} | {r['median_us']:.1f} | {r['p99_us']:.0f} "
+        f"| {r['p999_us']:.0f} | {r['max_us']:.0f} |",
+        f"| same, JAX defaults (child process) | {d['calls']:,} | {d['median_us']:.1f} "
+        f"| {d['p99_us']:.0f} | {d['p999_us']:.0f} | {d['max_us']:.0f} |",
+        f"| same step, plain NumPy float64 (`tests/reference.py`) | {r['numpy_calls']:,} "
+        f"| {r['numpy_median_us']:.0f} | | | |",
+        "",
+        f"NumPy / compiled: **{r['numpy_over_compiled']:.1f}x**. Breakdown of the median: an empty",
+        f"AOT call {r['empty_call_median_us']:.1f} µs, the same buffers through an identity",
+        f"{r['same_arguments_median_us']:.1f} µs, the tick inside `lax.scan` {r['in_scan_per_step_us']:.1f} µs.",
+        "Targets: median ≤ 50 µs, p99.9 ≤ 150 µs (the paper's C++ step: 0.15 ms on average).",
+        "",
+    ]
+    if "loop_ticks" in r:
+        fifo = r["loop_fifo_priority"]
+        lines += [
+            f"Loop: {r['loop_duration_s']:.0f} s at 1 kHz against `jaxcollab robot-sim` (other core), "
+            + (f"SCHED_FIFO {fifo}." if fifo else "default scheduling, busy-waiting."),
+            "",
+            "| ticks | missed deadlines | period mean / std [µs] | jitter p99 / p99.9 / max [µs] "
+            "| step in loop median / p99.9 [µs] | watchdog | packets lost or dropped |",
+            "|---|---|---|---|---|---|---|",
+            f"| {r['loop_ticks']:,} | {r['loop_missed_deadlines']:,} "
+            f"| {r['loop_period_mean_us']:.0f} / {r['loop_period_std_us']:.0f} "
+            f"| {us(r['loop_jitter_p99_us'])} / {us(r['loop_jitter_p999_us'])} / {us(r['loop_jitter_max_us'])} "
+            f"| {us(r['loop_compute_median_us'])} / {us(r['loop_compute_p999_us'])} "
+            f"| {', '.join(f'{k} {v}' for k, v in r['loop_faults'].items() if v) or 'none'} "
+            f"| {r['loop_robot']['commands_lost'] + sum(r['loop_robot']['commands_dropped'].values()) + sum(r['loop_measurements_dropped'].values())} |",
+            "",
+        ]
+    return lines
 
 
 def main():
@@ -92,7 +144,7 @@ def main():
         "",
     ]
     (Path(__file__).resolve().parent.parent / "BENCHMARKS.md").write_text(
-        "\n".join(lines + step_timing() + rollout_throughput())
+        "\n".join(lines + step_timing() + step_latency() + rollout_throughput())
     )
 
 
