@@ -3,7 +3,7 @@
 Each tick starts on a monotonic-clock deadline (sleep, then spin), reads the newest
 measurement, runs :class:`jaxcollab.realtime.CompiledStep`, clamps the commands to the
 robot's velocity limits and sends them. The watchdog sends zero velocity to arm and
-base instead, and logs one line when the condition starts, if
+base instead, and logs one line when the condition starts (at most one a second per condition), if
 
 - ``stale``: no valid measurement read for more than ``stale_after`` [s] (the robot
   stopped sending, or only corrupt packets arrive), or none yet;
@@ -89,7 +89,7 @@ def clamp(qdot, xdot_base, qdot_max, base_max):
     return np.clip(qdot, -qdot_max, qdot_max), np.clip(xdot_base, -base_max, base_max)
 
 
-class _Stop:
+class SignalStop:
     """Set by SIGINT/SIGTERM (main thread only) or by ``stop()``."""
 
     def __init__(self):
@@ -128,13 +128,16 @@ def run(
         robot_io.send(zero_q, zero_b)
         wait_until(time.monotonic() + cfg.period, cfg.spin)
     step.restart(m.q)
+    log.info(
+        "loop: running %.1f s at %.0f Hz from measurement seq %d", duration, 1 / cfg.period, m.seq
+    )
     n_max = int(duration / cfg.period) + 1
     rec = Record.empty(n_max, robot.nj + 3, cfg.period)
     t0 = deadline = time.monotonic() + cfg.period
-    fault, gc_was_enabled = 0, gc.isenabled()
+    fault, gc_was_enabled, logged = 0, gc.isenabled(), {}
     gc.collect()
     gc.disable()  # no collector pauses inside the loop (reference counting still frees)
-    with _Stop() as stop:
+    with SignalStop() as stop:
         for k in range(n_max):
             if stop.flag:
                 log.warning("stop requested at t=%.3f s: zero commands", deadline - t0)
@@ -155,7 +158,7 @@ def run(
                 qdot, xdot_base = clamp(qdot, xdot_base, qdot_max, base_max)
             robot_io.send(qdot, xdot_base)
             if new != fault:
-                _log_fault(new, fault, start - t0, m, start, robot_io, compute)
+                _log_fault(new, fault, start - t0, m, start, robot_io, compute, logged)
                 fault = new
             end = time.monotonic()
             rec.start[k], rec.late[k], rec.compute[k] = start - t0, start - deadline, compute
@@ -185,9 +188,14 @@ def _check(m, now, cfg):
     return 0 if finite else 2
 
 
-def _log_fault(new, old, t, m, now, robot_io, compute):
+def _log_fault(new, old, t, m, now, robot_io, compute, logged):
+    """One line per fault kind and second at most (``logged``: kind -> [t, suppressed])."""
     if new == 0:
-        log.warning("watchdog: %s cleared at t=%.3f s: commands resume", FAULTS[old], t)
+        log.info("watchdog: %s cleared at t=%.3f s: commands resume", FAULTS[old], t)
+        return
+    last = logged.setdefault(new, [-np.inf, 0])
+    if t - last[0] < 1.0:
+        last[1] += 1
         return
     if new == 1:
         why = (
@@ -203,7 +211,11 @@ def _log_fault(new, old, t, m, now, robot_io, compute):
             3: lambda: f"the step took {1e3 * compute:.2f} ms",
             4: lambda: "the step refused its inputs, ok = 0",
         }[new]()
-    log.warning("watchdog: %s at t=%.3f s (%s): zero commands to arm and base", FAULTS[new], t, why)
+    more = f"; {last[1]} more in the last {t - last[0]:.1f} s" if last[1] else ""
+    log.warning(
+        "watchdog: %s at t=%.3f s (%s): zero commands to arm and base%s", FAULTS[new], t, why, more
+    )
+    logged[new] = [t, 0]
 
 
 def summary(rec: Record) -> dict:

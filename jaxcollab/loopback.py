@@ -18,7 +18,7 @@ import mujoco
 import numpy as np
 
 from jaxcollab import protocol
-from jaxcollab.loop import _Stop, wait_until
+from jaxcollab.loop import SignalStop, wait_until
 from jaxcollab.robot import load_robot
 
 # The operator: a spring-damper hand pulling the TCP toward a target that moves, in
@@ -44,7 +44,9 @@ class Faults:
         for item in filter(None, text.split(",")):
             name, _, value = item.partition("=")
             if name not in {f.name for f in dataclasses.fields(cls)}:
-                raise ValueError(f"unknown fault {name!r}; expected one of {cls.__annotations__}")
+                raise ValueError(
+                    f"unknown fault {name!r}; expected one of {list(cls.__annotations__)}"
+                )
             kw[name] = (
                 tuple(float(v) for v in value.split(":"))
                 if ":" in value
@@ -92,6 +94,7 @@ class LoopbackRobot:
         self.timeouts = 0  # ticks with no valid command for cmd_timeout
         self.cmd = np.zeros(self.nj + 3)
         self.cmd_time = -np.inf
+        self.last_received = None  # the newest valid command's values
 
     def target(self, t):
         """The operator's target position in the world at operator time ``t``."""
@@ -126,7 +129,7 @@ class LoopbackRobot:
             if last is not None:
                 self.lost += (p.seq - last - 1) % 2**32
             self.peer = self.peer or addr
-            self.cmd, self.cmd_time = p.values, now
+            self.cmd, self.cmd_time, self.last_received = p.values, now, p.values
 
     def apply(self, t, now):
         """Commands and the operator's wrench into the model; one mj_step."""
@@ -187,7 +190,7 @@ class LoopbackRobot:
         start = time.monotonic()
         t_op, t_first = 0.0, None
         deadline, overruns = start, 0
-        with _Stop() as stop:
+        with SignalStop() as stop:
             while not stop.flag:
                 deadline += period
                 wait_until(deadline, 2e-4)
@@ -222,6 +225,7 @@ class LoopbackRobot:
             "commands_accepted": self.receiver.accepted,
             "commands_dropped": self.receiver.dropped,
             "commands_lost": self.lost,
+            "last_command": None if self.last_received is None else self.last_received.tolist(),
             "command_timeouts": self.timeouts,
             "sim_overruns": overruns,
             "injected": self.injected,

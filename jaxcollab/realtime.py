@@ -169,12 +169,10 @@ class CompiledStep:
         x = jax.ShapeDtypeStruct(self.shape, dtype)
         donate = tuple(range(1, 1 + len(layout)))
         self._exe = jax.jit(tick, donate_argnums=donate).lower(x, *self._state).compile()
-        self.n_out = nj + 10
         fresh = lambda q: _pack_state(
             controller.initial_state(kinematics.tcp_pose(robot, q)[1], config, dtype), layout
         )
         self._fresh = jax.jit(fresh).lower(jax.ShapeDtypeStruct((nj,), dtype)).compile()
-        self.reset(state)
         self(np.concatenate([robot.q_home, np.zeros(self.shape[0] - nj)]))  # warm up
         self.reset(state)
 

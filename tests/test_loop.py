@@ -7,6 +7,7 @@ change what is tested here). Timing is not asserted beyond the watchdog's bounds
 
 import json
 import logging
+import signal
 import subprocess
 import sys
 import time
@@ -135,3 +136,31 @@ def test_injected_faults_give_zero_commands(compiled, caplog):
     assert "watchdog: stale" in log and "'corrupt'" in log
     # Outside the faults, commands flowed (the robot was moving).
     assert (~zero[rec.start < 0.7]).mean() > 0.9
+
+
+def test_cli_run_stops_cleanly_on_sigterm(tmp_path):
+    """``jaxcollab run`` against ``jaxcollab robot-sim``: SIGTERM mid-run ends the loop
+    with zero commands, exit status 0 and the timing summary."""
+    proc, (host, port) = start_robot(duration=60.0)
+    cmd = [sys.executable, "-m", "jaxcollab.cli", "run", "--robot", f"{host}:{port}"]
+    log = tmp_path / "run.log"
+    with open(log, "w") as err:
+        run = subprocess.Popen(
+            cmd + ["--duration", "30"], stdout=subprocess.PIPE, stderr=err, text=True
+        )
+    try:
+        deadline = time.monotonic() + 60
+        while "loop: running" not in log.read_text() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.5)
+        run.send_signal(signal.SIGTERM)
+        out, _ = run.communicate(timeout=30)
+    finally:
+        run.kill()
+    proc.send_signal(signal.SIGTERM)
+    robot = finish(proc)
+    assert run.returncode == 0, log.read_text()
+    report = json.loads(out.strip().splitlines()[-1])
+    assert 0 < report["ticks"] < 20000 and report["commands_sent"] == robot["commands_accepted"]
+    assert "stop requested" in log.read_text()
+    assert robot["last_command"] == [0.0] * 10
