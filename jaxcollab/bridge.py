@@ -49,6 +49,7 @@ class UdpBridge:
         self.nj, self.nb = nj, nb
         self.receiver = protocol.Receiver(protocol.STATE, nj + nb + 6)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)  # ride out stalls
         self.sock.bind(bind)
         self.sock.connect(address)
         self.sock.setblocking(False)

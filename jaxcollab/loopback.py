@@ -82,6 +82,7 @@ class LoopbackRobot:
         self.R0 = self.d.site_xmat[self.site].reshape(3, 3).copy()
         self.nj, self.faults, self.cmd_timeout = self.robot.nj, faults, cmd_timeout
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)  # ride out stalls
         self.sock.bind((host, port))
         self.sock.setblocking(False)
         self.address = self.sock.getsockname()

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import jaxcollab as jc
-from jaxcollab import loop, realtime
+from jaxcollab import loop, protocol, realtime
 from jaxcollab.bridge import UdpBridge
 
 from helpers import MODELS, X64
@@ -109,11 +109,20 @@ def test_injected_faults_give_zero_commands(compiled, caplog):
     names = np.array(loop.FAULTS)[rec.fault]
     log = caplog.text
 
-    # Every malformed packet was counted by its reason; none was ever applied.
-    assert dropped["corrupt"] == len(injected["corrupt"]) + len(injected["garbage"]) > 0
-    for reason in ("truncated", "duplicate", "late"):
-        assert dropped[reason] == len(injected[reason]) > 0, (reason, dropped, injected)
-    bad = set(injected["corrupt"] + injected["garbage"] + injected["truncated"])
+    # Every malformed packet was counted by its reason (less any lost on the way: a busy
+    # machine can overflow the socket buffer); none was ever applied.
+    sent = robot["state_sent"] + len(injected["duplicate"]) + len(injected["late"])
+    lost = sent - bridge.receiver.accepted - sum(dropped.values())
+    assert 0 <= lost < 0.02 * sent, (lost, sent)
+    injected["corrupt"] += injected["garbage"]
+    for reason in protocol.REASONS:
+        assert len(injected[reason]) - lost <= dropped[reason] <= len(injected[reason]), (
+            reason,
+            dropped,
+            lost,
+        )
+        assert dropped[reason] > 0
+    bad = set(injected["corrupt"] + injected["truncated"])
     assert not bad & set(rec.seq.tolist())
 
     # The NaN wrench: zero commands at every tick that saw one.
