@@ -120,7 +120,6 @@ def run(
     """
     robot, cfg = step.robot, config
     zero_q, zero_b = np.zeros(robot.nj), np.zeros(3)
-    qdot_max, base_max = np.asarray(robot.qdot_max), np.asarray(robot.base_vel_max)
     give_up = time.monotonic() + cfg.connect_timeout
     while (m := robot_io.read()) is None:  # say hello (zero commands) until the robot answers
         if time.monotonic() > give_up:
@@ -131,14 +130,29 @@ def run(
     log.info(
         "loop: running %.1f s at %.0f Hz from measurement seq %d", duration, 1 / cfg.period, m.seq
     )
-    n_max = int(duration / cfg.period) + 1
-    rec = Record.empty(n_max, robot.nj + 3, cfg.period)
-    t0 = deadline = time.monotonic() + cfg.period
-    fault, gc_was_enabled, logged = 0, gc.isenabled(), {}
+    rec = Record.empty(int(duration / cfg.period) + 1, robot.nj + 3, cfg.period)
+    t0 = time.monotonic() + cfg.period
+    gc_was_enabled, logged = gc.isenabled(), {}
     gc.collect()
     gc.disable()  # no collector pauses inside the loop (reference counting still frees)
+    try:
+        _ticks(robot_io, step, rec, t0, duration, cfg, logged)
+    finally:  # whatever happened: zero commands, collector back
+        for _ in range(3):
+            robot_io.send(zero_q, zero_b)
+        if gc_was_enabled:
+            gc.enable()
+    return rec.trim()
+
+
+def _ticks(robot_io, step, rec, t0, duration, cfg, logged):
+    """The ticks themselves, recorded into ``rec``."""
+    robot = step.robot
+    zero_q, zero_b = np.zeros(robot.nj), np.zeros(3)
+    qdot_max, base_max = np.asarray(robot.qdot_max), np.asarray(robot.base_vel_max)
+    deadline, fault = t0, 0
     with SignalStop() as stop:
-        for k in range(n_max):
+        for k in range(len(rec.start)):
             if stop.flag:
                 log.warning("stop requested at t=%.3f s: zero commands", deadline - t0)
                 break
@@ -148,8 +162,9 @@ def run(
             new, compute = _check(m, start, cfg), 0.0
             if new == 0:
                 x = realtime.pack_inputs(robot, m.q, h_ext=m.h_ext, q_base=m.q_base)
+                t_step = time.monotonic()
                 y = step(x)
-                compute = time.monotonic() - start
+                compute = time.monotonic() - t_step
                 qdot, xdot_base, _, ok = step.split(y)
                 new = 3 if compute > cfg.overrun_after else (0 if ok else 4)
             if new:
@@ -173,11 +188,6 @@ def run(
                 deadline += missed * cfg.period
             if deadline - t0 > duration:
                 break
-    for _ in range(3):
-        robot_io.send(zero_q, zero_b)
-    if gc_was_enabled:
-        gc.enable()
-    return rec.trim()
 
 
 def _check(m, now, cfg):
