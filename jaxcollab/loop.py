@@ -53,6 +53,7 @@ class Record:
 
     start: np.ndarray  # when the tick began
     late: np.ndarray  # start - its deadline
+    age: np.ndarray  # start - when the measurement used was read (inf: none yet)
     compute: np.ndarray  # time in the compiled step (0 where not called)
     busy: np.ndarray  # read + step + send
     fault: np.ndarray  # index into FAULTS
@@ -66,7 +67,7 @@ class Record:
     def empty(cls, n, n_cmd, period):
         z = lambda *s: np.zeros(s)
         i = lambda: np.full(n, -1, np.int64)
-        return cls(z(n), z(n), z(n), z(n), i(), i(), z(n, n_cmd), period=period)
+        return cls(z(n), z(n), z(n), z(n), z(n), i(), i(), z(n, n_cmd), period=period)
 
     def trim(self):
         """The valid part, as a new record."""
@@ -178,7 +179,7 @@ def _ticks(robot_io, step, rec, t0, duration, cfg, logged):
             end = time.monotonic()
             rec.start[k], rec.late[k], rec.compute[k] = start - t0, start - deadline, compute
             rec.busy[k], rec.fault[k] = end - start, new
-            rec.seq[k] = -1 if m is None else m.seq
+            rec.seq[k], rec.age[k] = (-1, np.inf) if m is None else (m.seq, start - m.received)
             rec.command[k, : robot.nj], rec.command[k, robot.nj :] = qdot, xdot_base
             rec.n = k + 1
             deadline += cfg.period

@@ -135,13 +135,12 @@ def test_injected_faults_give_zero_commands(compiled, caplog):
     assert over.sum() >= 1 and zero[over].all()
     assert "watchdog: overrun" in log and "the step took" in log
 
-    # Garbage only, then silence: stale within stale_after (+ one period), then zero.
-    stale = names == "stale"
-    t_garbage, t_silent = 1.3, 2.0
-    in_garbage = (rec.start > t_garbage + 2 * cfg.stale_after) & (rec.start < 1.43)
-    after_silent = rec.start > t_silent + 2 * cfg.stale_after
-    assert in_garbage.any() and stale[in_garbage].all() and zero[in_garbage].all()
-    assert after_silent.any() and stale[after_silent].all() and zero[after_silent].all()
+    # Garbage only, then silence: zero commands from stale_after on, at every tick.
+    stale = rec.age > cfg.stale_after
+    assert np.all(names[stale] == "stale") and zero[stale].all()
+    g0, g1 = min(injected["garbage"]), max(injected["garbage"])
+    assert (stale & (rec.seq < g0) & (rec.seq >= g0 - 5)).any(), "garbage window not stale"
+    assert (stale & (rec.seq > g1)).any() and stale[-10:].all() and zero[-10:].all()
     assert "watchdog: stale" in log and "'corrupt'" in log
     # Outside the faults, commands flowed (the robot was moving).
     assert (~zero[rec.start < 0.7]).mean() > 0.9
