@@ -3,8 +3,9 @@ without ``jax.checkpoint`` (issue 4).
 
 The step is ``jax.value_and_grad`` of the loss of ``tuning/mth_dth.toml`` with respect to
 ``m_th`` and ``d_th`` over its scenarios, at Ts = 1 ms. Memory is XLA's own account of
-the compiled program (``memory_analysis``: temporaries + arguments + outputs) and, on a
-GPU, the device's peak bytes in use; time is the median of a few warm calls. Prints a
+the compiled program (``memory_analysis``: temporaries + arguments + outputs), also for
+the rollout's gradient alone (without the trajectory the metrics read, which is stored
+whole: about 300 bytes per sample); time is the median of a few warm calls. Prints a
 table and writes a JSON list of records.
 
     python benchmarks/tuning_step.py --json benchmarks/results/tuning_step.json
@@ -24,9 +25,28 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollab import studies
+from jaxcollab import sim, studies
 
 ROOT = Path(__file__).resolve().parent.parent
+
+
+def rollout_memory(prob):
+    """Temporaries of the gradient of the rollout alone (one float kept per sample):
+    what checkpointing bounds, without the trajectory the metrics read."""
+    rollout = sim.make_rollout(
+        prob.robot,
+        prob.config,
+        base_period=prob.base_period,
+        record=lambda s: s.q[0],
+        checkpoint=prob.checkpoint,
+        jit=False,
+    )
+    scenario = jax.tree.map(lambda x: x[0], prob.scenarios)
+    dtype = prob.local.dtype
+    q0, qb0 = jnp.asarray(prob.robot.q_home, dtype), jnp.zeros(3, dtype)
+    f = lambda x: rollout(prob.params.replace(m_th=x), scenario, q0, qb0)[-1]
+    compiled = jax.jit(jax.grad(f)).lower(jnp.asarray(0.06, dtype)).compile()
+    return compiled.memory_analysis().temp_size_in_bytes / 1e6
 
 
 def measure(prob, calls):
@@ -76,11 +96,13 @@ def main():
             problem["checkpoint"] = segment
             prob = studies.problem(dict(cfg, problem=problem))
             r = measure(prob, args.calls)
+            r["rollout_only_temp_mb"] = rollout_memory(prob)
             r |= {"device": device, "horizon_s": horizon, "samples": n, "checkpoint": segment}
             r |= {"scenarios": args.scenarios, "dtype": str(prob.local.dtype)}
             rows.append(r)
             print(
                 f"{horizon:11.1f} {segment or '-':>10} {r['temp_mb']:9.1f} {r['total_mb']:9.1f} "
+                f"{r['rollout_only_temp_mb']:10.2f} "
                 f"{r['step_s']:8.3f} {r['compile_s']:9.1f}",
                 flush=True,
             )

@@ -78,22 +78,18 @@ def base_switches(traj: Trajectory, v_moving=V_MOVING):
     return jnp.sum(jnp.abs(jnp.diff(moving)))
 
 
-def tcp_twist_error(robot: Robot, traj: Trajectory, ts):
-    """Per sample, the TCP's world twist (finite differences of the next pose) minus the
-    twist the operator asks for, ``R_world_base xdot`` (Eq. 2 in B). Shapes (n-1, 3) x2."""
-
-    def pose(q, q_base):
-        p_wb, R_wb = kinematics.base_pose(robot, q_base)
-        p_bt, R_bt = kinematics.tcp_pose(robot, q)
-        return p_wb + R_wb @ p_bt, R_wb @ R_bt, R_wb
-
-    p, R, R_wb = jax.vmap(pose)(traj.q, traj.q_base)
-    v = (p[1:] - p[:-1]) / ts
-    w = jax.vmap(lambda a, b: spatial.rotation_vector(b @ a.T))(R[:-1], R[1:]) / ts
+def tcp_twist_error(robot: Robot, traj: Trajectory):
+    """Per sample, the TCP's world twist over the next sample (finite differences,
+    recorded by the rollout) minus the twist the operator asks for, ``R_world_base xdot``
+    (Eq. 2 in B). Shapes (n-1, 3) x2."""
+    R_wb = jax.vmap(lambda qb: kinematics.base_pose(robot, qb)[1])(traj.q_base[:-1])
     xdot = traj.out.diag.xdot[:-1]
-    v_asked = jnp.einsum("nij,nj->ni", R_wb[:-1], xdot[:, :3])
-    w_asked = jnp.einsum("nij,nj->ni", R_wb[:-1], xdot[:, 3:])
-    return v - v_asked, w - w_asked
+    asked = jnp.concatenate(
+        [jnp.einsum("nij,nj->ni", R_wb, xdot[:, :3]), jnp.einsum("nij,nj->ni", R_wb, xdot[:, 3:])],
+        axis=-1,
+    )
+    err = traj.twist_tcp_world[1:] - asked
+    return err[:, :3], err[:, 3:]
 
 
 def joint_margin(robot: Robot, q):
@@ -140,7 +136,7 @@ def evaluate(robot: Robot, traj: Trajectory, ts, local=None) -> Metrics:
     local = jnp.zeros(n, traj.q.dtype) if local is None else local
     travel, turn = base_travel(traj, ts)
     travel_local, _ = base_travel(traj, ts, local)
-    dv, dw = tcp_twist_error(robot, traj, ts)
+    dv, dw = tcp_twist_error(robot, traj)
     acc, jerk, arm_jerk = smoothness(traj, ts)
     t_act, n_act, n_deact = events(traj, ts)
     d = traj.out.diag

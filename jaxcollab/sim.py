@@ -54,6 +54,7 @@ class Trajectory(NamedTuple):
     h_ext: jax.Array  # (n, 6) operator wrench at the TCP, tool frame
     p_tcp_world: jax.Array  # (n, 3) TCP position in the world
     base_cmd: jax.Array  # (n, 3) base twist (vx, vy, wz) in B actually applied (held)
+    twist_tcp_world: jax.Array  # (n, 6) TCP twist in the world over the previous sample
 
 
 def base_twist_world(q_base, xdot_base):
@@ -215,7 +216,7 @@ def make_rollout(
             state, out = controller.step(robot, params, state, inputs, config)
             base_cmd = jnp.where(k % hold == 0, out.xdot_base, base_cmd)  # zero-order hold
             plant_state = plant.apply(plant_state, out.qdot, base_cmd, h_world, config.ts)
-            sample = keep(Trajectory(out, q, q_base, h_tool, p, base_cmd))
+            sample = keep(Trajectory(out, q, q_base, h_tool, p, base_cmd, jnp.concatenate([v, w])))
             return (k + 1, state, plant_state, base_cmd, p, R), sample
 
         p0 = p_wb + R_wb @ p_bt

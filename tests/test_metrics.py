@@ -9,7 +9,7 @@ import pytest
 import jaxcollab as jc
 from jaxcollab import metrics, operators, sim
 
-from helpers import DTYPE, MODELS, tol
+from helpers import DTYPE, MODELS, X64, tol
 
 TS = 1e-3
 
@@ -36,9 +36,8 @@ def synthetic(n, *, xdot_base=None, a=None, qdot=None, q=None, ramping=None, nj=
         ok=jnp.ones(n, bool),
         diag=diag,
     )
-    return sim.Trajectory(
-        out, z((n, nj)) if q is None else q, z((n, 3)), None, z((n, 3)), z((n, 3))
-    )
+    q = z((n, nj)) if q is None else q
+    return sim.Trajectory(out, q, z((n, 3)), None, z((n, 3)), z((n, 3)), z((n, 6)))
 
 
 def test_base_travel_of_constant_velocity():
@@ -64,7 +63,8 @@ def test_smoothness_of_a_constant_acceleration():
     traj = synthetic(n, xdot_base=np.stack([acc * t, 0 * t, 0 * t], 1))
     base_acc, base_jerk, arm_jerk = metrics.smoothness(traj, TS)
     np.testing.assert_allclose(base_acc, acc, rtol=1e-4)
-    assert base_jerk < 1e-2 and arm_jerk < 1e-6
+    # Second differences of float32 velocities over Ts^2 amplify round-off: ~eps |v| / Ts^2.
+    assert base_jerk < (1e-2 if X64 else 0.5) and arm_jerk < 1e-6
 
 
 def test_joint_margin_is_the_closest_limit_as_a_fraction(lwr):
@@ -131,7 +131,7 @@ def test_tracking_error_is_round_off_while_nothing_limits_and_grows_with_a_held_
     errs = []
     for period in (1e-3, 25e-3):
         traj = sim.make_rollout(robot, config, base_period=period)(params, scenario, q0, qb0)
-        dv, _ = metrics.tcp_twist_error(robot, traj, TS)
+        dv, _ = metrics.tcp_twist_error(robot, traj)
         speed = jnp.linalg.norm(traj.out.diag.xdot[:-1, :3], axis=-1)
         quiet = np.asarray(local[:-1] > 0)
         assert float(jnp.max(speed[quiet])) > 0.01  # the TCP does move locally

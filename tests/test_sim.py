@@ -37,9 +37,13 @@ def test_vmap_over_params_scenarios_and_states_equals_loop(setup):
     assert float(jnp.min(batched.out.a[:, :, 0])) < 0.9, "the constraint is exercised"
     for i in range(3):
         one = rollout(params.replace(m_th=m_th[i]), scen[i], q0[i], qb0[i])
-        for a, b in zip(
-            jax.tree.leaves(one), jax.tree.leaves(jax.tree.map(lambda x: x[i], batched))
-        ):
+        other = jax.tree.map(lambda x: x[i], batched)
+        # Finite differences of the TCP position over Ts: round-off ~ 2 ulp(|p| ~ 4 m) / Ts.
+        np.testing.assert_allclose(
+            one.twist_tcp_world, other.twist_tcp_world, atol=1e-9 if X64 else 1e-3
+        )
+        one, other = one._replace(twist_tcp_world=None), other._replace(twist_tcp_world=None)
+        for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(other)):
             np.testing.assert_allclose(a, b, rtol=1e-9 if X64 else 1e-4, atol=1e-9 if X64 else 1e-5)
 
 
