@@ -135,6 +135,92 @@ def step_latency():
     return lines
 
 
+def _load(name):
+    path = RESULTS / name
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def grid_vs_gradient():
+    lines = []
+    for name, where in (
+        ("grid_vs_gradient.json", "this CPU"),
+        ("gpu/grid_vs_gradient.json", "GPU"),
+    ):
+        r = _load(name)
+        if r is None:
+            continue
+        lines += [
+            f"## Grid versus gradient on {where} (`tuning/grid_vs_gradient.py`)",
+            "",
+            f"`m_th` × `d_th` on the loss of `tuning/mth_dth.toml`: {r['scenarios']} scenarios of "
+            f"{r['horizon_s']:g} s; {r['machine']}.",
+            "",
+            "| way | best loss | rollouts | seconds (compilation included) | best m_th | best d_th |",
+            "|---|---|---|---|---|---|",
+        ]
+        for way, label in (
+            ("grid", f"grid {r['grid']}"),
+            ("grad", f"gradient, {r['starts']} starts × {r['steps']} steps"),
+        ):
+            p = r[f"{way}_best_params"]
+            lines.append(
+                f"| {label} | {r[f'{way}_best_loss']:.5f} | {r[f'{way}_rollouts']} | "
+                f"{r[f'{way}_seconds']:.1f} | {p['m_th']:.4f} | {p['d_th']:.4f} |"
+            )
+        pr = r["paper_rules"]
+        lines += [
+            "",
+            f"Gradient/grid: loss {r['loss_gap']:+.2%}, rollouts {r['rollout_ratio']:.3f}. On the "
+            f"paper's Algorithm 1: the paper's values {pr['preset']:.4f}, grid best "
+            f"{pr['grid_best']:.4f}, gradient best {pr['grad_best']:.4f}.",
+            "",
+        ]
+    return lines
+
+
+def tuning_step():
+    recs = (_load("tuning_step.json") or []) + (_load("gpu/tuning_step.json") or [])
+    if not recs:
+        return []
+    lines = [
+        "## One tuning step (`benchmarks/tuning_step.py`)",
+        "",
+        "`value_and_grad` of the loss of `tuning/mth_dth.toml` in `m_th`, `d_th` over one scenario at",
+        "Ts = 1 ms. Temporaries as XLA accounts them (`memory_analysis`); the rollout column is the",
+        "gradient of the rollout alone, without the per-sample trajectory the metrics read.",
+        "",
+        "| device | horizon [s] | checkpoint segment | temporaries [MB] | rollout only [MB] | step [s] |",
+        "|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {r['device']} | {r['horizon_s']:g} | {r['checkpoint'] or '-'} | {r['temp_mb']:.1f} | "
+        f"{r.get('rollout_only_temp_mb', float('nan')):.2f} | {r['step_s']:.2f} |"
+        for r in recs
+    ]
+    return lines + [""]
+
+
+def sharded_sweep():
+    recs = (_load("sharded_sweep.json") or []) + (_load("gpu/sharded_sweep.json") or [])
+    if not recs:
+        return []
+    lines = [
+        "## Sharded sweep (`benchmarks/sharded_sweep.py`)",
+        "",
+        "Rollouts per second of the `tuning/mth_dth.toml` sweep against the number of devices, the",
+        "same points per device in every run; efficiency = throughput / (N × one device's).",
+        "",
+        "| device | devices | horizon [s] | rollouts/s | efficiency |",
+        "|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {r['device']} | {r['devices']} | {r['horizon_s']:g} | {r['rollouts_per_s']:.1f} | "
+        f"{r['efficiency']:.0%} |"
+        for r in recs
+    ]
+    return lines + [""]
+
+
 def main():
     lines = [
         "# Benchmarks",
@@ -144,7 +230,15 @@ def main():
         "",
     ]
     (Path(__file__).resolve().parent.parent / "BENCHMARKS.md").write_text(
-        "\n".join(lines + step_timing() + step_latency() + rollout_throughput())
+        "\n".join(
+            lines
+            + step_timing()
+            + step_latency()
+            + rollout_throughput()
+            + grid_vs_gradient()
+            + tuning_step()
+            + sharded_sweep()
+        )
     )
 
 
