@@ -11,6 +11,7 @@ import time
 import tomllib
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -142,13 +143,16 @@ def run_tune(cfg, out=None, *, progress=print):
     ``steps``, ``learning_rate``. Writes ``out/``: ``params.json`` (the best parameters,
     :meth:`ControllerParams.load` reads it), ``history.npz`` (loss and parameter values
     per step and start), ``loss.png`` and ``summary.json``, which also gives the loss of
-    the preset's values and of the result under both rules of Algorithm 1."""
+    the preset's values and of the result under both rules of Algorithm 1. With several
+    devices and S a multiple of their number, the scenarios are split over them."""
     if "tune" not in cfg:
         raise InvalidStudy("the config has no [tune] section")
     t = cfg["tune"]
     out = Path(out or t.get("out", "results/tune"))
     names = tuple(t["params"])
     prob = problem(cfg)
+    if jax.device_count() > 1 and prob.n_scenarios % jax.device_count() == 0:
+        prob = prob.shard()  # data-parallel over every device (of every host)
     result = tuning.tune(
         prob,
         names,
