@@ -87,7 +87,8 @@ def main():
     device = f"{jax.devices()[0].platform}:{jax.devices()[0].device_kind}"
     rows = []
     print(
-        f"{'horizon [s]':>11} {'checkpoint':>10} {'temp MB':>9} {'total MB':>9} {'step s':>8} {'compile s':>9}"
+        f"{'horizon [s]':>11} {'checkpoint':>10} {'temp MB':>9} {'total MB':>9} "
+        f"{'rollout MB':>10} {'step s':>8} {'compile s':>9}"
     )
     for horizon in args.horizons:
         n = int(round(horizon / 1e-3))

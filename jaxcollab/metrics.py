@@ -36,6 +36,7 @@ class Metrics(NamedTuple):
     base_switches: jax.Array  # starts + stops of the base (smooth count) [-]
     tracking_rms: jax.Array  # RMS |v_tcp - v_asked| in the world [m/s]
     tracking_rms_angular: jax.Array  # RMS |w_tcp - w_asked| in the world [rad/s]
+    target_gap_rms: jax.Array  # RMS |p_tcp - p_target| to the hand's target [m] (0: none)
     sigma_min: jax.Array  # smallest sigma_m, Eq. (9)
     manipulability_min: jax.Array  # smallest m, Eq. (14)
     distance_min: jax.Array  # (n_objects,) smallest TCP-sphere distance, Alg. 1 [m]
@@ -65,7 +66,9 @@ def _rms(x):
 
 
 def base_travel(traj: Trajectory, ts, weight=None):
-    """Base path length ``ts sum_k w_k |v_xy,k|`` [m] and rotation ``ts sum_k w_k |w_z,k|``."""
+    """Base path length ``ts sum_k w_k |v_xy,k|`` [m] and rotation ``ts sum_k w_k |w_z,k|``
+    of the controller's base command (before any hold; the held command the plant
+    applies differs by the hold's lag)."""
     v = traj.out.xdot_base
     w = jnp.ones(v.shape[0], v.dtype) if weight is None else weight
     return ts * jnp.sum(w * spatial.safe_norm(v[:, :2])), ts * jnp.sum(w * jnp.abs(v[:, 2]))
@@ -122,7 +125,7 @@ def events(traj: Trajectory, ts):
     return t_first.astype(a.dtype), rises(active).astype(a.dtype), rises(ramping).astype(a.dtype)
 
 
-def evaluate(robot: Robot, traj: Trajectory, ts, local=None) -> Metrics:
+def evaluate(robot: Robot, traj: Trajectory, ts, local=None, target=None) -> Metrics:
     """All metrics of one rollout.
 
     Args:
@@ -131,6 +134,10 @@ def evaluate(robot: Robot, traj: Trajectory, ts, local=None) -> Metrics:
         ts: sample time [s].
         local: (n,) weights in [0, 1]: 1 where the operator works locally (e.g.
             :func:`jaxcollab.operators.local_work`); ``None`` counts no sample as local.
+        target: (n, 3) where the operator wants the TCP (the hand's target, world
+            frame) for ``target_gap_rms``. Tracking alone is relative to what the
+            controller asks (Eq. 2), so a stiffer damping ``B`` that barely moves scores
+            well on it: weight ``target_gap_rms`` whenever ``B`` is tuned.
     """
     n = traj.q.shape[0]
     local = jnp.zeros(n, traj.q.dtype) if local is None else local
@@ -147,6 +154,9 @@ def evaluate(robot: Robot, traj: Trajectory, ts, local=None) -> Metrics:
         base_switches=base_switches(traj),
         tracking_rms=_rms(dv),
         tracking_rms_angular=_rms(dw),
+        target_gap_rms=jnp.zeros((), traj.q.dtype)
+        if target is None
+        else _rms(traj.p_tcp_world - target),
         sigma_min=jnp.min(d.sigma_m),
         manipulability_min=jnp.min(d.m),
         distance_min=jnp.min(d.distance, axis=0),

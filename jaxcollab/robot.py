@@ -358,6 +358,10 @@ def load_robot(
         raise InvalidModel(f"qdot_max must be {len(arm_ids)} positive values, got {qdot_max}")
     # (vx, vy, wz) limits; a base of other than three joints gets none.
     base_vel_max = _velocity_limits(m, base_ids) if len(base_ids) == 3 else np.full(3, np.inf)
+    if not np.all(base_vel_max > 0):
+        raise InvalidModel(
+            f"base velocity limits {base_vel_max} (|ctrlrange| of the base actuators) must be > 0"
+        )
 
     home = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home")
     qpos = m.key_qpos[home] if home >= 0 else m.qpos0

@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcollab import metrics, sweep, tuning
+from jaxcollab.params import validate
 
 PROBLEM_KEYS = {
     "model",
@@ -27,6 +28,10 @@ PROBLEM_KEYS = {
     "controller",
     "params",
     "checkpoint",
+}
+SECTION_KEYS = {
+    "sweep": {"chunk", "out", "grid", "samples", "ranges", "seed"},
+    "tune": {"params", "starts", "steps", "learning_rate", "out"},
 }
 
 
@@ -48,11 +53,31 @@ def load(path):
         raise InvalidStudy(
             f"{path}: unknown [problem] key(s) {sorted(unknown)}; expected {sorted(PROBLEM_KEYS)}"
         )
+    for section, keys in SECTION_KEYS.items():
+        unknown = set(cfg.get(section, {})) - keys
+        if unknown:
+            raise InvalidStudy(
+                f"{path}: unknown [{section}] key(s) {sorted(unknown)}; expected {sorted(keys)}"
+            )
+    missing = {"params", "starts"} - set(cfg.get("tune", {"params": 0, "starts": 0}))
+    if missing:
+        raise InvalidStudy(f"{path}: [tune] needs {sorted(missing)}")
     try:
         metrics.check_weights(cfg["loss"])
     except KeyError as e:
         raise InvalidStudy(f"{path}: [loss] {e.args[0]}") from None
     return cfg
+
+
+def check_points(prob, points):
+    """Validate every sweep point on the host (:func:`jaxcollab.validate`), before
+    anything compiles, so no point is silently evaluated with zero commands."""
+    n = len(next(iter(points.values())))
+    flat = {
+        k: np.broadcast_to(np.asarray(v), (n, *np.shape(v))) for k, v in prob.params.flat().items()
+    }
+    flat |= {k: np.asarray(v) for k, v in points.items()}
+    validate(prob.params.replace(**flat))
 
 
 def problem(cfg) -> tuning.Problem:
@@ -103,12 +128,13 @@ def run_sweep(cfg, out=None, *, devices=None, progress=True):
     else:
         raise InvalidStudy("[sweep] needs a [sweep.grid] or [sweep.ranges] table")
     prob = problem(cfg)
+    check_points(prob, points)
     start = time.perf_counter()
     results = sweep.run(
         evaluator(prob), points, chunk=int(s.get("chunk", 64)), devices=devices, progress=progress
     )
     seconds = time.perf_counter() - start
-    best = int(np.argmin(results["loss"]))
+    best = int(np.nanargmin(results["loss"]))
     meta = {
         "config": cfg,
         "points": len(results["loss"]),

@@ -36,6 +36,7 @@ MODELS = Path(__file__).resolve().parent.parent / "models"
 
 # The leaf a leaf must stay above (the paper's x- < x+ orderings), else 0.
 LOWER = {"m_th": "m_min", "d_th": "d_min", "dtheta_max": "dtheta_th"}
+UPPER = {low: high for high, low in LOWER.items()}
 UNIT = ("alpha",)  # leaves in [0, 1]
 
 
@@ -108,7 +109,7 @@ class Problem:
 
         def one(scenario, local):
             traj = rollout(params, scenario, q0, qb0)
-            return metrics.evaluate(self.robot, traj, self.config.ts, local)
+            return metrics.evaluate(self.robot, traj, self.config.ts, local, scenario.target_pos)
 
         return jax.vmap(one)(self.scenarios, self.local)
 
@@ -171,8 +172,9 @@ def reach_problem(
 class Reparam:
     """Unconstrained coordinates ``u`` of the tuned leaves ``names`` (the rest frozen
     at ``params``): ``value = lower + scale * softplus(u)``, with ``lower`` the leaf it
-    must exceed (``LOWER``; 0 otherwise) and ``scale`` its initial gap; ``alpha`` =
-    sigmoid(u). ``u = 0.5413`` (softplus = 1) is the initial value."""
+    must exceed (``LOWER``; 0 otherwise) and ``scale`` its initial gap. ``alpha`` =
+    sigmoid(u); a lower leaf whose upper one is frozen (``m_min`` with ``m_th`` not
+    tuned) is ``upper * sigmoid(u)``. Every ``u`` gives admissible orderings."""
 
     names: tuple
     params: ControllerParams
@@ -188,15 +190,30 @@ class Reparam:
         validate(params)
         scale = {}
         for name in names:
+            if name in UNIT or (name in UPPER and UPPER[name] not in names):
+                scale[name] = None  # a sigmoid: bounded on both sides
+                continue
             lower = flat[LOWER[name]] if name in LOWER else 0.0
-            scale[name] = None if name in UNIT else jnp.asarray(flat[name] - lower)
+            scale[name] = jnp.asarray(flat[name] - lower)
+            if not np.all(np.asarray(scale[name]) > 0):
+                raise InvalidParams(
+                    f"cannot tune {name} from {np.asarray(flat[name])}: it sits on its lower "
+                    f"bound ({np.asarray(lower)}); start above it"
+                )
         return cls(names, params, scale)
+
+    def _upper(self, name, values):
+        """The frozen upper leaf bounding ``name``, or None (then bounded below only)."""
+        if name in UPPER and UPPER[name] not in self.names:
+            return values[UPPER[name]]
+        return 1.0 if name in UNIT else None
 
     def to_params(self, u: dict) -> ControllerParams:
         values = dict(self.params.flat())
         for name in sorted(self.names, key=lambda n: n in LOWER):  # lowers first
-            if name in UNIT:
-                values[name] = jax.nn.sigmoid(u[name])
+            upper = self._upper(name, values)
+            if upper is not None:
+                values[name] = upper * jax.nn.sigmoid(u[name])
             else:
                 lower = values[LOWER[name]] if name in LOWER else 0.0
                 values[name] = lower + self.scale[name] * jax.nn.softplus(u[name])
@@ -205,8 +222,10 @@ class Reparam:
     def from_params(self, params: ControllerParams) -> dict:
         flat, u = params.flat(), {}
         for name in self.names:
-            if name in UNIT:
-                u[name] = jnp.log(flat[name]) - jnp.log1p(-flat[name])
+            upper = self._upper(name, flat)
+            if upper is not None:
+                x = flat[name] / upper
+                u[name] = jnp.log(x) - jnp.log1p(-x)
             else:
                 lower = flat[LOWER[name]] if name in LOWER else 0.0
                 x = (flat[name] - lower) / self.scale[name]

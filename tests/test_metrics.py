@@ -115,7 +115,22 @@ def test_record_keeps_what_the_metrics_read(reach):
     assert m_full.base_travel > 0.05 and m_full.n_activations >= 1
     assert 0.3 * n_seconds(scenario) < m_full.t_activation
     assert m_full.base_travel_local < 0.1 * m_full.base_travel
-    assert bool(m_full.ok)
+    assert bool(m_full.ok) and float(m_full.target_gap_rms) == 0  # no target given
+
+
+def test_a_stiff_damping_that_barely_moves_shows_in_the_target_gap(reach):
+    """Tracking is relative to Eq. (2)'s twist; the gap to the hand's target is not."""
+    robot, config, params, scenario, local = reach
+    q0, qb0 = jnp.asarray(robot.q_home, DTYPE), jnp.zeros(3, DTYPE)
+    rollout = sim.make_rollout(robot, config, record=metrics.record)
+    gaps, tracking = [], []
+    for scale in (1.0, 20.0):
+        p = params.replace(B=params.damping.B * scale)
+        m = metrics.evaluate(robot, rollout(p, scenario, q0, qb0), TS, local, scenario.target_pos)
+        gaps.append(float(m.target_gap_rms))
+        tracking.append(float(m.tracking_rms))
+    assert tracking[1] < tracking[0], tracking  # tracking alone rewards not moving
+    assert gaps[1] > 2 * gaps[0] > 0, gaps
 
 
 def n_seconds(scenario):
@@ -135,7 +150,8 @@ def test_tracking_error_is_round_off_while_nothing_limits_and_grows_with_a_held_
         speed = jnp.linalg.norm(traj.out.diag.xdot[:-1, :3], axis=-1)
         quiet = np.asarray(local[:-1] > 0)
         assert float(jnp.max(speed[quiet])) > 0.01  # the TCP does move locally
-        assert float(jnp.max(jnp.linalg.norm(dv[quiet], axis=-1))) < 2e-3
+        # 1e-3: a one-sample misalignment of the recorded twist gives ~2e-3 here.
+        assert float(jnp.max(jnp.linalg.norm(dv[quiet], axis=-1))) < 1e-3
         errs.append(float(metrics.evaluate(robot, traj, TS, local).tracking_rms))
     assert errs[1] > errs[0], errs
 

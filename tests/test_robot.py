@@ -7,7 +7,7 @@ import pytest
 
 import jaxcollab as jc
 
-from helpers import PLANAR_2R
+from helpers import MODELS, PLANAR_2R
 from test_kinematics import TRICKY
 
 
@@ -27,6 +27,14 @@ def test_velocity_limits_from_actuators():
     robot = jc.load_robot(PLANAR_2R, base_joints=())
     np.testing.assert_allclose(robot.qdot_max, [2, 3])
     assert robot.base.n == 0 and np.all(np.isinf(robot.base_vel_max))
+    xml = (MODELS / "mobile_lwr4.xml").read_text()
+    stuck = xml.replace(
+        'joint="base_yaw" kv="5000"\n              ctrlrange="-1 1"',
+        'joint="base_yaw" kv="5000"\n              ctrlrange="0 1"',
+    )
+    assert stuck != xml
+    with pytest.raises(jc.InvalidModel, match="base velocity limits .* must be > 0"):
+        jc.load_robot(stuck)
 
 
 WORLD_WALL = TRICKY.replace(

@@ -43,6 +43,23 @@ def test_reparam_round_trip_and_orderings():
         tuning.Reparam.create(("m_thr",), p)
 
 
+@pytest.mark.parametrize("name", ["m_min", "d_min", "dtheta_th"])
+def test_a_lower_leaf_tuned_alone_stays_below_its_frozen_upper(name):
+    p = jc.ControllerParams.paper(dtype=DTYPE)
+    r = tuning.Reparam.create((name,), p)
+    np.testing.assert_allclose(
+        r.to_params(r.from_params(p)).flat()[name], p.flat()[name], rtol=1e-5
+    )
+    for u in (-8.0, 0.0, 3.0, 8.0):
+        assert bool(jc.params.admissible(r.to_params({name: jnp.asarray(u, DTYPE)}))), (name, u)
+
+
+def test_a_leaf_on_its_lower_bound_cannot_be_tuned():
+    p = jc.ControllerParams.paper(dtype=DTYPE, dtheta_th=0.0)
+    with pytest.raises(jc.InvalidParams, match="cannot tune dtheta_th .* sits on its lower bound"):
+        tuning.Reparam.create(("dtheta_th", "dtheta_max"), p)
+
+
 def test_rollout_gradient_matches_finite_differences(problem):
     if not X64:
         pytest.skip("finite differences need float64 (the float32 check is the next test)")
@@ -161,3 +178,20 @@ def test_study_config_errors(tmp_path):
     path.write_text("[problem]\n[loss]\ntracking = 1.0\n")
     with pytest.raises(studies.InvalidStudy, match="unknown metric"):
         studies.load(path)
+    path.write_text(
+        "[problem]\n[loss]\ntracking_rms = 1.0\n[tune]\nparams = ['m_th']\nstarts = {m_th = [0.05]}\nstep = 50\n"
+    )
+    with pytest.raises(studies.InvalidStudy, match=r"unknown \[tune\] key\(s\) \['step'\]"):
+        studies.load(path)
+    path.write_text("[problem]\n[loss]\ntracking_rms = 1.0\n[tune]\nsteps = 5\n")
+    with pytest.raises(studies.InvalidStudy, match=r"\[tune\] needs \['params', 'starts'\]"):
+        studies.load(path)
+
+
+def test_inadmissible_sweep_points_are_refused_on_the_host(problem):
+    from jaxcollab import sweep
+
+    points = sweep.grid(m_th=[0.01, 0.05], d_th=[0.2])  # 0.01 < m_min
+    with pytest.raises(jc.InvalidParams, match="m_min .* must be < m_th"):
+        studies.check_points(problem, points)
+    studies.check_points(problem, sweep.grid(m_th=[0.03, 0.05], d_th=[0.2]))

@@ -41,11 +41,12 @@ def main():
         k: np.linspace(v["start"], v["stop"], args.grid) for k, v in g_cfg.items()
     }  # the example's box, denser
     points = sweep.grid(**axes)
+    studies.check_points(prob, points)
 
     start = time.perf_counter()
     results = sweep.run(studies.evaluator(prob), points, chunk=int(cfg["sweep"]["chunk"]))
     grid_seconds = time.perf_counter() - start
-    i = int(np.argmin(results["loss"]))
+    i = int(np.nanargmin(results["loss"]))
     grid_best = {k: float(v[i]) for k, v in points.items()}
     sweep.save(Path(args.json).with_name("grid_vs_gradient_grid"), points, results, {"config": cfg})
 
