@@ -146,6 +146,7 @@ def reach_problem(
         dtype: float dtype of parameters and rollouts (default: JAX's default).
         controller: ``ControllerConfig`` options (default: ``axis_distance="ray"``).
         params: parameter overrides of the preset.
+        checkpoint: ``jax.checkpoint`` segment [samples] for gradients (``None``: none).
     """
     robot = load_robot(model)
     dtype = jnp.dtype(dtype) if dtype is not None else jnp.result_type(float)

@@ -101,7 +101,7 @@ def test_bad_inputs_refused_without_recompiling(setup):
         compiled.restart(np.full(7, np.nan))
 
 
-@pytest.mark.skipif(X64, reason="float64 is available when x64 is on")
+@pytest.mark.skipif(X64, reason="checks the error float64 gives when x64 is off (float32 pass)")
 def test_float64_needs_x64(setup):
     robot, params, config, state, _ = setup
     with pytest.raises(ValueError, match="enable jax_enable_x64 for float64"):
