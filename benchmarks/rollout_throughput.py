@@ -26,7 +26,8 @@ import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxcollab import operators, sim  # noqa: E402
+from jaxcollab import sim
+from jaxcollab.sim import operators  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 MODEL = ROOT / "models" / "mobile_lwr4.xml"

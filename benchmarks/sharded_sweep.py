@@ -43,12 +43,12 @@ def main():
     import jax
     import numpy as np
 
-    from jaxcollab import studies, sweep
+    from jaxcollab.studies import study_file, sweep
 
-    cfg = studies.load(args.config)
+    cfg = study_file.load(args.config)
     cfg = dict(cfg, problem=dict(cfg["problem"], duration=args.duration))
-    prob = studies.problem(cfg)
-    evaluate = studies.evaluator(prob)
+    prob = study_file.problem(cfg)
+    evaluate = study_file.evaluator(prob)
     devices = jax.local_devices()
     counts = [n for n in (1, 2, 4, 8, 16) if n <= len(devices)]
     kind = f"{devices[0].platform}:{devices[0].device_kind}"

@@ -1,7 +1,7 @@
 """Latency of the AOT-compiled controller step from Python, and the 1 kHz loop.
 
-In one run: >= 100,000 calls of ``realtime.CompiledStep`` (float64, the process set up
-by ``realtime.configure_cpu``: pinned to one core, inline dispatch, no Eigen pool)
+In one run: >= 100,000 calls of ``compiled_step.CompiledStep`` (float64, the process set up
+by ``compiled_step.configure_cpu``: pinned to one core, inline dispatch, no Eigen pool)
 beside the same step in plain NumPy float64 (``tests/reference.py``); where the time
 goes (an empty AOT call, the same arguments through an identity, the step inside
 ``lax.scan``); the same compiled step in a child process left at JAX's defaults; and
@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxcollab import realtime  # imports jax without starting its backend
+from jaxcollab.realtime import compiled_step  # imports jax without starting its backend
 
 ROOT = Path(__file__).resolve().parent.parent
 MODEL = ROOT / "models" / "mobile_lwr4.xml"
@@ -63,7 +63,7 @@ def inputs(robot, n, seed=0):
     t = np.arange(n)[:, None] * 1e-3
     q = np.asarray(robot.q_home) + 0.2 * np.sin(2 * np.pi * 0.5 * t + rng.uniform(0, 6, 7))
     h = np.concatenate([5 * np.cos(t + rng.uniform(0, 6, 3)), 0.5 * np.sin(t) * np.ones(3)], 1)
-    return [realtime.pack_inputs(robot, q[i], h_ext=h[i]) for i in range(n)]
+    return [compiled_step.pack_inputs(robot, q[i], h_ext=h[i]) for i in range(n)]
 
 
 def setup():
@@ -73,7 +73,7 @@ def setup():
     params = jc.ControllerParams.paper("operator")
     config = jc.ControllerConfig.paper("operator", deactivation_start="last")
     state = jc.init(robot, params, robot.q_home, config)
-    return robot, params, config, realtime.CompiledStep(robot, params, state, config)
+    return robot, params, config, compiled_step.CompiledStep(robot, params, state, config)
 
 
 def breakdown(compiled, xs):
@@ -101,7 +101,7 @@ def _scan_per_step(compiled, X):
     robot, params, config = compiled.robot, compiled.params, compiled.config
 
     def body(s, x):
-        s, out = controller.step(robot, params, s, realtime._unpack_inputs(robot, x), config)
+        s, out = controller.step(robot, params, s, compiled_step._unpack_inputs(robot, x), config)
         return s, out.qdot
 
     run = jax.jit(lambda s, X: jax.lax.scan(body, s, X)[1])
@@ -130,10 +130,10 @@ def numpy_step(robot, params, config):
 def run_loop(compiled, duration, core, priority):
     """The 1 kHz loop for ``duration`` s against ``jaxcollab robot-sim`` on ``core``,
     both under SCHED_FIFO at ``priority`` where permitted (0: not)."""
-    from jaxcollab import loop
-    from jaxcollab.bridge import UdpBridge
+    from jaxcollab.realtime import loop
+    from jaxcollab.realtime.bridge import UdpBridge
 
-    logging.getLogger("jaxcollab.loop").setLevel(logging.ERROR)  # counted in the summary
+    logging.getLogger("jaxcollab.realtime.loop").setLevel(logging.ERROR)  # counted in the summary
 
     cmd = [sys.executable, "-m", "jaxcollab.cli", "robot-sim", "--port", "0"]
     cmd += ["--duration", str(duration + 1.0)]
@@ -143,7 +143,7 @@ def run_loop(compiled, duration, core, priority):
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
     host, port = proc.stdout.readline().split()[-1].rsplit(":", 1)
     bridge = UdpBridge((host, int(port)), compiled.robot.nj)
-    fifo = bool(priority) and realtime.fifo(priority)
+    fifo = bool(priority) and compiled_step.fifo(priority)
     cfg = loop.LoopConfig(spin=0.2e-3) if fifo else loop.LoopConfig()  # as jaxcollab run
     try:
         rec = loop.run(bridge, compiled, duration=duration, config=cfg)
@@ -172,7 +172,7 @@ def main():
     args = ap.parse_args()
     began, load_before = time.perf_counter(), os.getloadavg()
     core = None if args.core < 0 or args.defaults else args.core
-    applied = {"pinned_core": None} if args.defaults else realtime.configure_cpu(core)
+    applied = {"pinned_core": None} if args.defaults else compiled_step.configure_cpu(core)
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -198,7 +198,7 @@ def main():
         loop_result, rec = run_loop(compiled, args.loop_duration, other, args.fifo)
         result |= loop_result
         if args.plot:
-            from jaxcollab import loop
+            from jaxcollab.realtime import loop
 
             loop.plot(rec, args.plot)
     result |= {

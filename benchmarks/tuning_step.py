@@ -25,7 +25,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollab import sim, studies
+from jaxcollab import sim
+from jaxcollab.studies import study_file
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -83,7 +84,7 @@ def main():
     ap.add_argument("--calls", type=int, default=3)
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
-    cfg = studies.load(args.config)
+    cfg = study_file.load(args.config)
     device = f"{jax.devices()[0].platform}:{jax.devices()[0].device_kind}"
     rows = []
     print(
@@ -95,7 +96,7 @@ def main():
         for segment in (None, int(math.sqrt(n))):
             problem = dict(cfg["problem"], duration=horizon, scenarios=args.scenarios)
             problem["checkpoint"] = segment
-            prob = studies.problem(dict(cfg, problem=problem))
+            prob = study_file.problem(dict(cfg, problem=problem))
             r = measure(prob, args.calls)
             r["rollout_only_temp_mb"] = rollout_memory(prob)
             r |= {"device": device, "horizon_s": horizon, "samples": n, "checkpoint": segment}

@@ -24,7 +24,7 @@ def _cpu_fusion_emitters_flag():
 
 _cpu_fusion_emitters_flag()
 
-from jaxcollab import constraints, geometry, kinematics, spatial
+from jaxcollab import constraints, geometry, kinematics, models, spatial
 from jaxcollab.config import CONSTRAINTS, ControllerConfig, InvalidConfig
 from jaxcollab.controller import init, step
 from jaxcollab.interpolation import quintic
@@ -51,6 +51,7 @@ __all__ = [
     "init",
     "kinematics",
     "load_robot",
+    "models",
     "quintic",
     "spatial",
     "step",

@@ -5,7 +5,14 @@ import sys
 import time
 from pathlib import Path
 
-MODELS = Path(__file__).resolve().parent.parent / "models"
+from jaxcollab import models
+
+_MODEL_HELP = f"a bundled model ({', '.join(models.ROBOTS)}) or an MJCF file"
+
+
+def _model(text):
+    return models.resolve(text)
+
 
 
 def _demo(args):
@@ -46,7 +53,7 @@ def _demo(args):
     d = out.diag
     print(
         f"jaxcollab demo: {n} samples of {config.ts * 1e3:g} ms on {robot.nj}-joint arm "
-        f"'{args.model.name}', constraints {config.constraints}, {wall:.2f} s (with compile)"
+        f"'{args.model.stem}', constraints {config.constraints}, {wall:.2f} s (with compile)"
     )
     print(
         f"{'t [s]':>6} {'sigma_m':>8} {'m':>7} {'a_vx':>6} {'vx':>7} {'v_arm_x':>8} {'v_base_x':>9}"
@@ -95,7 +102,7 @@ def _demo(args):
 def _experiment(args):
     import time
 
-    from jaxcollab import experiments
+    from jaxcollab.studies import experiments
 
     names = experiments.NAMES if args.name == "all" else (args.name,)
     for name in names:
@@ -103,7 +110,7 @@ def _experiment(args):
         result = experiments.run(name, plant=args.plant, deactivation_start=args.deactivation_start)
         summary = experiments.save(result, args.out)
         if args.video:
-            from jaxcollab import video
+            from jaxcollab.tools import video
 
             try:
                 print(f"wrote {video.save_experiment(result, args.out / f'{name}.mp4')}")
@@ -121,9 +128,9 @@ def _experiment(args):
 
 
 def _sweep(args):
-    from jaxcollab import studies
+    from jaxcollab.studies import study_file
 
-    path, meta, plots = studies.run_sweep(studies.load(args.config), args.out)
+    path, meta, plots = study_file.run_sweep(study_file.load(args.config), args.out)
     best = ", ".join(f"{k}={v:.4g}" for k, v in meta["best"].items())
     print(
         f"sweep: {meta['points']} points x {meta['rollouts'] // meta['points']} scenarios "
@@ -135,9 +142,9 @@ def _sweep(args):
 
 
 def _tune(args):
-    from jaxcollab import studies
+    from jaxcollab.studies import study_file
 
-    out, summary = studies.run_tune(studies.load(args.config), args.out)
+    out, summary = study_file.run_tune(study_file.load(args.config), args.out)
     c = summary["check"]
     best = ", ".join(f"{k}={v:.4g}" for k, v in summary["best_params"].items())
     print(
@@ -151,7 +158,7 @@ def _tune(args):
 
 
 def _viewer(args):
-    from jaxcollab import viewer
+    from jaxcollab.tools import viewer
 
     try:
         viewer.run(args.model, duration=args.duration)
@@ -165,7 +172,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(prog="jaxcollab", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="closed-loop demo of the controller (kinematic plant)")
-    demo.add_argument("--model", type=Path, default=MODELS / "mobile_lwr4.xml")
+    demo.add_argument("--model", type=_model, default=models.DEFAULT, help=_MODEL_HELP)
     demo.add_argument("--duration", type=float, default=16.0, help="[s]")
     demo.add_argument("--speed", type=float, default=0.1, help="reference speed along +x [m/s]")
     demo.add_argument("--out", type=Path, default=Path("results"), help="folder for demo.png")
@@ -192,7 +199,7 @@ def main(argv=None):
         p.add_argument("config", type=Path)
         p.add_argument("--out", type=Path, default=None, help="overrides the config's out")
     sim = sub.add_parser("robot-sim", help="loopback robot: MuJoCo C at 1 kHz over UDP")
-    sim.add_argument("--model", type=Path, default=MODELS / "mobile_lwr4.xml")
+    sim.add_argument("--model", type=_model, default=models.DEFAULT, help=_MODEL_HELP)
     sim.add_argument("--host", default="127.0.0.1")
     sim.add_argument("--port", type=int, default=0, help="UDP port (0: any free one)")
     sim.add_argument("--duration", type=float, default=60.0, help="after the first command [s]")
@@ -200,7 +207,7 @@ def main(argv=None):
     sim.add_argument("--summary", type=Path, help="also write the JSON summary here")
     run = sub.add_parser("run", help="the 1 kHz control loop against a robot over UDP")
     run.add_argument("--robot", default="127.0.0.1:5005", help="the robot's HOST:PORT")
-    run.add_argument("--model", type=Path, default=MODELS / "mobile_lwr4.xml")
+    run.add_argument("--model", type=_model, default=models.DEFAULT, help=_MODEL_HELP)
     run.add_argument("--duration", type=float, default=60.0, help="[s]")
     run.add_argument("--dtype", choices=["float64", "float32"], default="float64")
     run.add_argument("--core", type=int, default=-1, help="pin to this CPU core (-1: none)")
@@ -210,13 +217,13 @@ def main(argv=None):
     view = sub.add_parser(
         "viewer", help="push the simulated robot with the mouse (MuJoCo viewer, 1 kHz control)"
     )
-    view.add_argument("--model", type=Path, default=MODELS / "mobile_lwr4.xml")
+    view.add_argument("--model", type=_model, default=models.DEFAULT, help=_MODEL_HELP)
     view.add_argument("--duration", type=float, default=None, help="[s] (default: until closed)")
     args = parser.parse_args(argv)
     if args.command == "viewer":
         return _viewer(args)
     if args.command in ("robot-sim", "run"):
-        from jaxcollab import loop, loopback
+        from jaxcollab.realtime import loop, loopback
 
         return {"robot-sim": loopback.main, "run": loop.main}[args.command](args)
     return {"demo": _demo, "experiment": _experiment, "sweep": _sweep, "tune": _tune}[args.command](

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from jaxcollab import geometry
+from jaxcollab import geometry, models
 
 
 class InvalidModel(ValueError):
@@ -191,7 +191,7 @@ def _load_model(mjcf):
     try:
         if isinstance(mjcf, str) and mjcf.lstrip().startswith("<"):
             return mujoco.MjModel.from_xml_string(mjcf)
-        path = os.fspath(mjcf)
+        path = os.fspath(models.resolve(mjcf))
         if not os.path.exists(path):
             raise InvalidModel(f"MJCF file {path!r} does not exist")
         return mujoco.MjModel.from_xml_path(path)
@@ -257,7 +257,8 @@ def load_robot(
     object_geoms: Sequence[str] | None = None,
     qdot_max=None,
 ) -> Robot:
-    """Read a mobile manipulator from MJCF (a path, an XML string or an ``MjModel``).
+    """Read a mobile manipulator from MJCF: a bundled model's name (``"mobile_lwr4"``,
+    see :mod:`jaxcollab.models`), a path, an XML string or an ``MjModel``.
 
     Args:
         mjcf: the model.

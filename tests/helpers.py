@@ -7,7 +7,9 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
-MODELS = Path(__file__).resolve().parent.parent / "models"
+from jaxcollab import models
+
+MODELS = models.root()
 X64 = jax.config.jax_enable_x64
 DTYPE = jnp.float64 if X64 else jnp.float32
 

@@ -5,7 +5,7 @@ import functools
 import numpy as np
 import pytest
 
-from jaxcollab import experiments
+from jaxcollab.studies import experiments
 
 from helpers import DTYPE
 

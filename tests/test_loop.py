@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 import jaxcollab as jc
-from jaxcollab import loop, protocol, realtime
-from jaxcollab.bridge import UdpBridge
+from jaxcollab.realtime import compiled_step, loop, protocol
+from jaxcollab.realtime.bridge import UdpBridge
 
 from helpers import MODELS, X64
 
@@ -47,7 +47,7 @@ def compiled():
     params = jc.ControllerParams.paper("operator")
     config = jc.ControllerConfig.paper("operator", deactivation_start="last")
     state = jc.init(robot, params, robot.q_home, config)
-    return realtime.CompiledStep(robot, params, state, config)
+    return compiled_step.CompiledStep(robot, params, state, config)
 
 
 def test_loop_moves_the_robot_as_the_operator_pushes(compiled):
@@ -99,7 +99,7 @@ def test_injected_faults_give_zero_commands(compiled, caplog):
     cfg = loop.LoopConfig(stale_after=0.02, overrun_after=0.02, spin=2e-4)
     step = OverrunOnce(compiled, at=500, extra=0.05)
     try:
-        with caplog.at_level(logging.WARNING, logger="jaxcollab.loop"):
+        with caplog.at_level(logging.WARNING, logger="jaxcollab.realtime.loop"):
             rec = loop.run(bridge, step, duration=2.5, config=cfg)
     finally:
         bridge.close()

@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 
 import jaxcollab as jc
-from jaxcollab import metrics, operators, sim
+from jaxcollab import sim
+from jaxcollab.studies import metrics
+from jaxcollab.sim import operators
 
 from helpers import DTYPE, MODELS, X64, tol
 

@@ -4,7 +4,7 @@ import jax
 import mujoco
 import numpy as np
 import pytest
-from mujoco import mjx
+from jaxcollab.sim._mjx import mjx
 
 import jaxcollab as jc
 

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import jaxcollab as jc
-from jaxcollab import experiments, mounting
+from jaxcollab.studies import experiments
+from jaxcollab.tools import mounting
 
 from helpers import DTYPE, MODELS, tol
 from test_kinematics import mujoco_reference

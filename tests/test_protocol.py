@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from jaxcollab import protocol
+from jaxcollab.realtime import protocol
 
 N = 16  # a state of the 7-joint robot: q (7), q_base (3), h_ext (6)
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import jaxcollab as jc
-from jaxcollab import realtime
+from jaxcollab.realtime import compiled_step
 
 from helpers import DTYPE, MODELS, X64, count_compilations, tol
 from scenarios import extend_then_retract, reference_for
@@ -21,7 +21,7 @@ def setup():
     config = jc.ControllerConfig(ts=5e-3)
     params = jc.ControllerParams.paper("operator", dtype=DTYPE, **WIDE)
     state = jc.init(robot, params, robot.q_home, config)
-    return robot, params, config, state, realtime.CompiledStep(robot, params, state, config, DTYPE)
+    return robot, params, config, state, compiled_step.CompiledStep(robot, params, state, config, DTYPE)
 
 
 def test_equals_step_and_reference_in_closed_loop(setup):
@@ -37,7 +37,7 @@ def test_equals_step_and_reference_in_closed_loop(setup):
     ref = reference_for(LWR, robot, params, config, q)
     deactivated = False
     for i in range(n):
-        x = realtime.pack_inputs(robot, q, h_ext=h, xdot_ref_base=twists[i], q_base=q_base)
+        x = compiled_step.pack_inputs(robot, q, h_ext=h, xdot_ref_base=twists[i], q_base=q_base)
         qdot, xdot_base, a, ok = compiled.split(compiled(x))
         inputs = jc.ControllerInputs.create(
             jnp.asarray(q, DTYPE), h_ext=h, xdot_ref_base=twists[i], q_base=q_base, robot=robot
@@ -67,7 +67,7 @@ def test_single_samples_equal_reference(setup):
         q, h, qb = rng.uniform(lo + 0.2, hi - 0.2), rng.normal(0, 10, 6), rng.uniform(-1, 1, 3)
         compiled.restart(robot.q_home)
         qdot, xdot_base, a, ok = compiled.split(
-            compiled(realtime.pack_inputs(robot, q, h_ext=h, q_base=qb))
+            compiled(compiled_step.pack_inputs(robot, q, h_ext=h, q_base=qb))
         )
         want = reference_for(LWR, robot, params, config, np.asarray(robot.q_home)).step(
             q, h_ext=h, base_pose=qb
@@ -80,7 +80,7 @@ def test_single_samples_equal_reference(setup):
 
 def test_bad_inputs_refused_without_recompiling(setup):
     robot, params, config, state, compiled = setup
-    x = realtime.pack_inputs(robot, robot.q_home)
+    x = compiled_step.pack_inputs(robot, robot.q_home)
     compiled(x)
     with count_compilations() as n:
         for bad in (x[:-1], np.concatenate([x, [0.0]]), x.reshape(1, -1)):
@@ -93,7 +93,7 @@ def test_bad_inputs_refused_without_recompiling(setup):
         after = compiled.state
         compiled(x.astype(np.float32))  # another dtype is cast, not recompiled
     assert n["n"] == 0
-    assert all(a.nbytes <= realtime.BUFFER_BYTES for a in compiled._state)  # runs inline
+    assert all(a.nbytes <= compiled_step.BUFFER_BYTES for a in compiled._state)  # runs inline
     assert not ok and not qdot.any() and not xdot_base.any()
     np.testing.assert_array_equal(after.deactivation.a_last, before.deactivation.a_last)
     assert int(after.step) == int(before.step) + 1
@@ -105,4 +105,4 @@ def test_bad_inputs_refused_without_recompiling(setup):
 def test_float64_needs_x64(setup):
     robot, params, config, state, _ = setup
     with pytest.raises(ValueError, match="enable jax_enable_x64 for float64"):
-        realtime.CompiledStep(robot, params, state, config, np.float64)
+        compiled_step.CompiledStep(robot, params, state, config, np.float64)

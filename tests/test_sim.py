@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 import jaxcollab as jc
-from jaxcollab import operators, sim
+from jaxcollab import sim
+from jaxcollab.sim import operators
 
 from helpers import DTYPE, MODELS, X64
 

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxcollab import sweep
+from jaxcollab.studies import sweep
 
 from helpers import DTYPE, X64, count_compilations
 
@@ -85,12 +85,12 @@ SHARDED = textwrap.dedent(
     import jaxcollab
     import jax, numpy as np
     jax.config.update("jax_enable_x64", {x64})
-    from jaxcollab import studies, sweep, tuning
+    from jaxcollab.studies import study_file, sweep, tuning
     assert len(jax.devices()) == 4, jax.devices()
     prob = tuning.reach_problem(dict(base_travel_local=20.0, tracking_rms=10.0, base_jerk_rms=2e-4),
                                 scenarios=2, duration=0.15)
     points = sweep.grid(m_th=np.linspace(0.05, 0.1, 3), d_th=np.linspace(0.15, 0.3, 3))
-    ev = studies.evaluator(prob)
+    ev = study_file.evaluator(prob)
     one = sweep.run(ev, points, chunk=2, devices=jax.devices()[:1], progress=False)
     four = sweep.run(ev, points, chunk=2, progress=False)
     for k in one:

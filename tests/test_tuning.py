@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 import jaxcollab as jc
-from jaxcollab import cli, studies, tuning
+from jaxcollab import cli
+from jaxcollab.studies import study_file, tuning
 
 from helpers import DTYPE, X64
 
@@ -162,7 +163,7 @@ def test_cli_sweep_and_tune(tmp_path, capsys):
 
 
 def jc_sweep_load(path):
-    from jaxcollab import sweep
+    from jaxcollab.studies import sweep
 
     return sweep.load(path)
 
@@ -170,28 +171,28 @@ def jc_sweep_load(path):
 def test_study_config_errors(tmp_path):
     path = tmp_path / "s.toml"
     path.write_text("[problem]\nscenarios = 2\n")
-    with pytest.raises(studies.InvalidStudy, match=r"missing the \[loss\] section"):
-        studies.load(path)
+    with pytest.raises(study_file.InvalidStudy, match=r"missing the \[loss\] section"):
+        study_file.load(path)
     path.write_text("[problem]\nscenarios = 2\nhorizon = 3\n[loss]\ntracking_rms = 1.0\n")
-    with pytest.raises(studies.InvalidStudy, match=r"unknown \[problem\] key\(s\) \['horizon'\]"):
-        studies.load(path)
+    with pytest.raises(study_file.InvalidStudy, match=r"unknown \[problem\] key\(s\) \['horizon'\]"):
+        study_file.load(path)
     path.write_text("[problem]\n[loss]\ntracking = 1.0\n")
-    with pytest.raises(studies.InvalidStudy, match="unknown metric"):
-        studies.load(path)
+    with pytest.raises(study_file.InvalidStudy, match="unknown metric"):
+        study_file.load(path)
     path.write_text(
         "[problem]\n[loss]\ntracking_rms = 1.0\n[tune]\nparams = ['m_th']\nstarts = {m_th = [0.05]}\nstep = 50\n"
     )
-    with pytest.raises(studies.InvalidStudy, match=r"unknown \[tune\] key\(s\) \['step'\]"):
-        studies.load(path)
+    with pytest.raises(study_file.InvalidStudy, match=r"unknown \[tune\] key\(s\) \['step'\]"):
+        study_file.load(path)
     path.write_text("[problem]\n[loss]\ntracking_rms = 1.0\n[tune]\nsteps = 5\n")
-    with pytest.raises(studies.InvalidStudy, match=r"\[tune\] needs \['params', 'starts'\]"):
-        studies.load(path)
+    with pytest.raises(study_file.InvalidStudy, match=r"\[tune\] needs \['params', 'starts'\]"):
+        study_file.load(path)
 
 
 def test_inadmissible_sweep_points_are_refused_on_the_host(problem):
-    from jaxcollab import sweep
+    from jaxcollab.studies import sweep
 
     points = sweep.grid(m_th=[0.01, 0.05], d_th=[0.2])  # 0.01 < m_min
     with pytest.raises(jc.InvalidParams, match="m_min .* must be < m_th"):
-        studies.check_points(problem, points)
-    studies.check_points(problem, sweep.grid(m_th=[0.03, 0.05], d_th=[0.2]))
+        study_file.check_points(problem, points)
+    study_file.check_points(problem, sweep.grid(m_th=[0.03, 0.05], d_th=[0.2]))

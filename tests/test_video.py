@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from jaxcollab import experiments, video
+from jaxcollab.studies import experiments
+from jaxcollab.tools import video
 
 from helpers import DTYPE
 

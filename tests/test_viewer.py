@@ -5,7 +5,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from jaxcollab import experiments, viewer
+from jaxcollab.studies import experiments
+from jaxcollab.tools import viewer
 
 from helpers import DTYPE
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from jaxcollab import studies, sweep, tuning
+from jaxcollab.studies import study_file, sweep, tuning
 
 HERE = Path(__file__).resolve().parent
 
@@ -34,17 +34,17 @@ def main():
     ap.add_argument("--steps", type=int, default=None, help="default: the config's")
     ap.add_argument("--json", type=Path, default=Path("benchmarks/results/grid_vs_gradient.json"))
     args = ap.parse_args()
-    cfg = studies.load(args.config)
-    prob = studies.problem(cfg)
+    cfg = study_file.load(args.config)
+    prob = study_file.problem(cfg)
     t_cfg, g_cfg = cfg["tune"], cfg["sweep"]["grid"]
     axes = {
         k: np.linspace(v["start"], v["stop"], args.grid) for k, v in g_cfg.items()
     }  # the example's box, denser
     points = sweep.grid(**axes)
-    studies.check_points(prob, points)
+    study_file.check_points(prob, points)
 
     start = time.perf_counter()
-    results = sweep.run(studies.evaluator(prob), points, chunk=int(cfg["sweep"]["chunk"]))
+    results = sweep.run(study_file.evaluator(prob), points, chunk=int(cfg["sweep"]["chunk"]))
     grid_seconds = time.perf_counter() - start
     i = int(np.nanargmin(results["loss"]))
     grid_best = {k: float(v[i]) for k, v in points.items()}

@@ -1,8 +1,8 @@
 """What the 1 kHz loop talks to: a robot that is read and commanded, here over UDP.
 
 :class:`RobotInterface` is the whole contract; :class:`UdpBridge` implements it with
-the packets of :mod:`jaxcollab.protocol` (the loopback robot of
-:mod:`jaxcollab.loopback` is its peer; a real driver speaks the same protocol).
+the packets of :mod:`jaxcollab.realtime.protocol` (the loopback robot of
+:mod:`jaxcollab.realtime.loopback` is its peer; a real driver speaks the same protocol).
 """
 
 import socket
@@ -11,7 +11,7 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from jaxcollab import protocol
+from jaxcollab.realtime import protocol
 
 
 class Measurement(NamedTuple):

@@ -1,7 +1,7 @@
 """The 1 kHz hardware loop: read the robot, one compiled step, command; with a watchdog.
 
 Each tick starts on a monotonic-clock deadline (sleep, then spin), reads the newest
-measurement, runs :class:`jaxcollab.realtime.CompiledStep`, clamps the commands to the
+measurement, runs :class:`jaxcollab.realtime.compiled_step.CompiledStep`, clamps the commands to the
 robot's velocity limits and sends them. The watchdog sends zero velocity to arm and
 base instead, and logs one line when the condition starts (at most one a second per condition), if
 
@@ -26,8 +26,8 @@ import time
 
 import numpy as np
 
-from jaxcollab import realtime
-from jaxcollab.bridge import RobotInterface, UdpBridge
+from jaxcollab.realtime import compiled_step
+from jaxcollab.realtime.bridge import RobotInterface, UdpBridge
 
 log = logging.getLogger(__name__)
 
@@ -111,7 +111,7 @@ class SignalStop:
 
 
 def run(
-    robot_io: RobotInterface, step: realtime.CompiledStep, *, duration: float, config=LoopConfig()
+    robot_io: RobotInterface, step: compiled_step.CompiledStep, *, duration: float, config=LoopConfig()
 ) -> Record:
     """Run the loop for ``duration`` seconds after the robot's first measurement.
 
@@ -162,7 +162,7 @@ def _ticks(robot_io, step, rec, t0, duration, cfg, logged):
             m = robot_io.read()
             new, compute = _check(m, start, cfg), 0.0
             if new == 0:
-                x = realtime.pack_inputs(robot, m.q, h_ext=m.h_ext, q_base=m.q_base)
+                x = compiled_step.pack_inputs(robot, m.q, h_ext=m.h_ext, q_base=m.q_base)
                 t_step = time.monotonic()
                 y = step(x)
                 compute = time.monotonic() - t_step
@@ -284,7 +284,7 @@ def plot(rec: Record, path):
 
 def main(args):
     """``jaxcollab run``: the loop against the robot at ``args.robot`` (host:port)."""
-    applied = realtime.configure_cpu(None if args.core < 0 else args.core)
+    applied = compiled_step.configure_cpu(None if args.core < 0 else args.core)
     import jax
 
     jax.config.update("jax_enable_x64", args.dtype == "float64")
@@ -295,10 +295,10 @@ def main(args):
     params = jc.ControllerParams.paper("operator", dtype=args.dtype)
     config = jc.ControllerConfig.paper("operator", deactivation_start="last")
     state = jc.init(robot, params, robot.q_home, config)
-    step = realtime.CompiledStep(robot, params, state, config, dtype=args.dtype)
+    step = compiled_step.CompiledStep(robot, params, state, config, dtype=args.dtype)
     host, port = args.robot.rsplit(":", 1)
     bridge = UdpBridge((host, int(port)), robot.nj, robot.base.n)
-    applied["fifo"] = args.fifo > 0 and realtime.fifo(args.fifo)
+    applied["fifo"] = args.fifo > 0 and compiled_step.fifo(args.fifo)
     # Under SCHED_FIFO, sleep most of each period: a thread spinning 100% of the time is
     # throttled by the kernel (sched_rt_runtime_us: 50 ms stalls every second here).
     cfg = LoopConfig(spin=0.2e-3) if applied["fifo"] else LoopConfig()

@@ -17,8 +17,8 @@ import time
 import mujoco
 import numpy as np
 
-from jaxcollab import protocol
-from jaxcollab.loop import SignalStop, wait_until
+from jaxcollab.realtime import protocol
+from jaxcollab.realtime.loop import SignalStop, wait_until
 from jaxcollab.robot import load_robot
 
 # The operator: a spring-damper hand pulling the TCP toward a target that moves, in

@@ -5,7 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollab.sim import HandGains, Scenario
+from jaxcollab.sim.rollout import HandGains, Scenario
 
 NO_HAND = HandGains(*(np.zeros(()) for _ in range(4)))
 HAND = HandGains(

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
+from jaxcollab.sim._mjx import mjx
 
 from jaxcollab import controller, kinematics, spatial
 from jaxcollab.config import ControllerConfig
@@ -176,7 +176,7 @@ def make_rollout(
 
     Args:
         record: ``Trajectory -> pytree`` applied to each sample before it is stored
-            (default: keep everything); e.g. :func:`jaxcollab.metrics.record` keeps
+            (default: keep everything); e.g. :func:`jaxcollab.studies.metrics.record` keeps
             only what the metrics read, so long rollouts store little.
         checkpoint: segment length [samples] for ``jax.checkpoint``: reverse mode
             then stores the carry once per segment and recomputes each segment's

@@ -10,12 +10,13 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from jaxcollab import kinematics, operators, sim
+from jaxcollab import kinematics, models, sim
+from jaxcollab.sim import operators
 from jaxcollab.config import ControllerConfig
 from jaxcollab.params import ControllerParams
 from jaxcollab.robot import load_robot
 
-MODEL = Path(__file__).resolve().parent.parent / "models" / "mobile_lwr4.xml"
+MODEL = models.path()
 NAMES = ("singularity", "manipulability", "distance", "angular", "operator")
 SPEED, YAW_RATE = 0.05, 0.15  # Sec. IV-A reference magnitudes [m/s, rad/s] (ours)
 T_REVERSE = 9.5  # [s] the Sec. IV-A reference reverses here (the paper's Fig. 2: ~9.75 s)

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 
 from jaxcollab import kinematics, spatial
 from jaxcollab.robot import Robot
-from jaxcollab.sim import Trajectory
+from jaxcollab.sim.rollout import Trajectory
 from jaxcollab.types import Diagnostics
 
 ACTIVE_TOL = 1e-6  # a < 1 - ACTIVE_TOL counts as "constraint active"
@@ -133,7 +133,7 @@ def evaluate(robot: Robot, traj: Trajectory, ts, local=None, target=None) -> Met
         traj: its trajectory (full, or trimmed by :func:`record`).
         ts: sample time [s].
         local: (n,) weights in [0, 1]: 1 where the operator works locally (e.g.
-            :func:`jaxcollab.operators.local_work`); ``None`` counts no sample as local.
+            :func:`jaxcollab.sim.operators.local_work`); ``None`` counts no sample as local.
         target: (n, 3) where the operator wants the TCP (the hand's target, world
             frame) for ``target_gap_rms``. Tracking alone is relative to what the
             controller asks (Eq. 2), so a stiffer damping ``B`` that barely moves scores

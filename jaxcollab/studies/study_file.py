@@ -1,6 +1,6 @@
 """Sweeps and tuning runs described by a TOML file (``jaxcollab sweep|tune CONFIG``).
 
-A config has a ``[problem]`` (what is simulated: :func:`jaxcollab.tuning.reach_problem`'s
+A config has a ``[problem]`` (what is simulated: :func:`jaxcollab.studies.tuning.reach_problem`'s
 arguments, with ``[problem.controller]`` options and ``[problem.params]`` overrides),
 a ``[loss]`` table of metric weights, and ``[sweep]`` and/or ``[tune]`` sections; see
 ``tuning/mth_dth.toml`` for every key. Errors in the file are reported by name.
@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollab import metrics, sweep, tuning
+from jaxcollab.studies import metrics, sweep, tuning
 from jaxcollab.params import validate
 
 PROBLEM_KEYS = {
@@ -81,12 +81,12 @@ def check_points(prob, points):
 
 
 def problem(cfg) -> tuning.Problem:
-    """The :class:`jaxcollab.tuning.Problem` of a config's ``[problem]`` and ``[loss]``."""
+    """The :class:`jaxcollab.studies.tuning.Problem` of a config's ``[problem]`` and ``[loss]``."""
     return tuning.reach_problem(cfg["loss"], **cfg["problem"])
 
 
 def evaluator(prob: tuning.Problem):
-    """``values -> {loss, metric: mean over scenarios}`` for :func:`jaxcollab.sweep.run`."""
+    """``values -> {loss, metric: mean over scenarios}`` for :func:`jaxcollab.studies.sweep.run`."""
 
     def evaluate(values):
         loss, m = prob.loss(prob.params.replace(**values))

@@ -27,12 +27,13 @@ import numpy as np
 import optax
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from jaxcollab import kinematics, metrics, operators, sim
+from jaxcollab import kinematics, models, sim
+from jaxcollab.studies import metrics
+from jaxcollab.sim import operators
 from jaxcollab.config import ControllerConfig
 from jaxcollab.params import ControllerParams, InvalidParams, validate
 from jaxcollab.robot import Robot, load_robot
 
-MODELS = Path(__file__).resolve().parent.parent / "models"
 
 # The leaf a leaf must stay above (the paper's x- < x+ orderings), else 0.
 LOWER = {"m_th": "m_min", "d_th": "d_min", "dtheta_max": "dtheta_th"}
@@ -49,7 +50,7 @@ class Problem:
         params: the parameters not tuned (and the defaults of those that are).
         scenarios: a batched :class:`jaxcollab.sim.Scenario` (leading axis S).
         local: (S, n) weights of "the operator works locally" for the metrics.
-        weights: ``{metric name: weight}`` of :func:`jaxcollab.metrics.weighted`.
+        weights: ``{metric name: weight}`` of :func:`jaxcollab.studies.metrics.weighted`.
         plant, base_period: the simulated plant and how long it holds a base command
             [s] (the paper's base took one every 25 ms); checkpoint: segment length
             for ``jax.checkpoint`` (``None``: none); see :func:`jaxcollab.sim.make_rollout`.
@@ -125,7 +126,7 @@ class Problem:
 def reach_problem(
     weights,
     *,
-    model=MODELS / "mobile_lwr4.xml",
+    model=models.DEFAULT,
     experiment="operator",
     scenarios=8,
     duration=5.0,
@@ -135,7 +136,7 @@ def reach_problem(
     params=None,
     checkpoint=None,
 ):
-    """A :class:`Problem` on random :func:`jaxcollab.operators.reach_scenario` s.
+    """A :class:`Problem` on random :func:`jaxcollab.sim.operators.reach_scenario` s.
 
     Args:
         weights: metric weights of the loss.

@@ -220,7 +220,7 @@ def save(result, path, model, *, fps=25, speed=1.0, size=(480, 360), targets=Non
 def save_experiment(result, path, *, model=None, **kwargs):
     """:func:`save` for ``experiments.run``'s result; the operator's hand target is
     drawn as a green sphere. ``model`` defaults to the bundled robot."""
-    from jaxcollab import experiments
+    from jaxcollab.studies import experiments
 
     model = experiments.MODEL if model is None else model
     targets = None

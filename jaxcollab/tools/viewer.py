@@ -16,7 +16,7 @@ from jaxcollab.config import ControllerConfig
 from jaxcollab.params import ControllerParams
 from jaxcollab.robot import load_robot
 from jaxcollab.types import ControllerInputs
-from jaxcollab.video import A_AXES
+from jaxcollab.tools.video import A_AXES
 
 HAND_STIFFNESS = 150.0  # [N/m] of a mouse drag, as the simulated hand (operators.HAND)
 HAND_ROT_STIFFNESS = 10.0  # [N m/rad]

@@ -1,0 +1,1 @@
+"""Tools around the controller: the interactive viewer, videos, mounting any MJCF arm."""
