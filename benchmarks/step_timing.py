@@ -26,6 +26,7 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
+
 from jaxcollab.sim._mjx import mjx  # noqa: E402
 
 MODEL = Path(__file__).resolve().parent.parent / "models" / "mobile_lwr4.xml"

@@ -14,7 +14,6 @@ def _model(text):
     return models.resolve(text)
 
 
-
 def _demo(args):
     import jax
     import jax.numpy as jnp
@@ -186,7 +185,7 @@ def main(argv=None):
         "--deactivation-start",
         choices=["last", "real"],
         default="last",
-        help="where an Eq. (21) ramp starts: the last output, or a_r (SPEC)",
+        help="where an Eq. (21) ramp starts: the last output, or a_r (docs/method.md §7)",
     )
     exp.add_argument(
         "--video", action="store_true", help="also render DIR/NAME.mp4 offscreen (EGL/OSMesa)"

@@ -4,7 +4,7 @@ import dataclasses
 
 CONSTRAINTS = ("singularity", "manipulability", "distance", "angular")
 
-# The constraint set C of each of the paper's experiments (SPEC §10).
+# The constraint set C of each of the paper's experiments (docs/method.md §10).
 PAPER_CONSTRAINTS = {
     "singularity": ("singularity",),
     "manipulability": ("manipulability",),
@@ -29,11 +29,11 @@ class ControllerConfig:
             ``"ray"`` (|dp|^2 / |dp_i|, continuous; for gradient tuning).
         ts: controller sample time Ts [s].
         deactivation: run the virtual arm and Eq. (21); off gives a = a_r.
-        deactivation_start: where a ramp of Eq. (21) starts: ``"real"`` (a_r, SPEC §7)
+        deactivation_start: where a ramp of Eq. (21) starts: ``"real"`` (a_r, docs/method.md §7)
             or ``"last"`` (the previous output; keeps ``a`` continuous when a ramp
             ends inside the band and re-triggers, an extension).
         compensate_base_rotation: subtract w_z ẑ × r from the base's linear command
-            so the base pivots about the TCP (extension, SPEC §3).
+            so the base pivots about the TCP (extension, docs/method.md §3).
         limit_velocities: scale joint and base commands uniformly to their limits.
         singular_values: ``"svd"`` or ``"gram"`` (eigenvalues of J J^T; faster on GPU).
     """
@@ -74,7 +74,7 @@ class ControllerConfig:
 
     @classmethod
     def paper(cls, experiment="operator", **options):
-        """The constraint set of one of the paper's experiments (SPEC §10)."""
+        """The constraint set of one of the paper's experiments (docs/method.md §10)."""
         if experiment not in PAPER_CONSTRAINTS:
             raise InvalidConfig(
                 f"unknown experiment {experiment!r}; expected one of {sorted(PAPER_CONSTRAINTS)}"

@@ -8,7 +8,7 @@ def tcp_twist(p: DampingParams, R_base_tool, h_ext, xdot_ref_tool, xdot_ref_base
     """Twist the TCP should follow, in the base frame, Eqs. (1)-(2).
 
     ``xdot = blockdiag(R, R) (B^-1 h_ext + xdot*_tool) + xdot*_base``; the base-frame
-    reference is our extension (what the paper's simulations plot, SPEC §2).
+    reference is our extension (what the paper's simulations plot, docs/method.md §2).
 
     Args:
         p: damping ``B`` (6,) [N s/m, N m s/rad].

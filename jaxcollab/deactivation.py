@@ -40,7 +40,7 @@ def update(
 
     Idle: a virtual value above the real one (``a_v > a_r``: the twist leads away from
     the constraint) triggers a ramp, ``t_start = t``, ``t_end = t + T_deact``,
-    ``a_start = a_r`` (``start="real"``, SPEC §7) or the previous output
+    ``a_start = a_r`` (``start="real"``, docs/method.md §7) or the previous output
     (``start="last"``, an extension that keeps ``a`` continuous when a ramp ends
     inside the band and re-triggers at once). Running (``t <= t_end``, as in the
     paper): ``a = f(t, t_start, t_end, a_start, 1)`` unless ``a_v < a_r``, which cancels

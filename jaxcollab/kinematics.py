@@ -70,3 +70,13 @@ def base_pose(robot: Robot, q_base):
     """World pose ``(p_world_base, R_world_base)`` of B for base joints ``q_base``."""
     p, R, _, _ = chain_frames(robot.base, q_base)
     return p, R
+
+
+def tcp_pose_world(robot: Robot, q, q_base):
+    """TCP position [m] and rotation in the world: ``(p_world_tcp, R_world_tcp)``.
+
+    The base pose composed with the arm's: ``p_wb + R_wb p_bt`` and ``R_wb R_bt``.
+    """
+    p_world_base, R_world_base = base_pose(robot, q_base)
+    p_base_tcp, R_base_tcp = tcp_pose(robot, q)
+    return p_world_base + R_world_base @ p_base_tcp, R_world_base @ R_base_tcp

@@ -89,7 +89,7 @@ _BASE = dict(
     T_deact=2.0,
 )
 
-# Sec. IV-A experiments that override the Sec. IV-C values (SPEC §10).
+# Sec. IV-A experiments that override the Sec. IV-C values (docs/method.md §10).
 PRESETS = {
     "singularity": dict(eps=0.1, lambda_max=0.1),
     "manipulability": dict(m_th=0.06, m_min=0.03, alpha=0.2),
@@ -122,7 +122,7 @@ class ControllerParams:
 
     @classmethod
     def paper(cls, experiment="operator", *, dtype=None, **overrides):
-        """Parameters of one of the paper's experiments (SPEC §10), validated.
+        """Parameters of one of the paper's experiments (docs/method.md §10), validated.
 
         Args:
             experiment: one of ``singularity``, ``manipulability``, ``distance``,

@@ -21,7 +21,7 @@ def split(a, xdot, p_base_tcp, *, compensate_base_rotation=False):
         xdot: TCP twist in B (6,).
         p_base_tcp: TCP position in B [m], for the base-rotation compensation.
         compensate_base_rotation: subtract ``wz ẑ × r`` from the base's linear
-            command, so base rotation does not move the TCP (SPEC §3 extension).
+            command, so base rotation does not move the TCP (docs/method.md §3 extension).
 
     Returns:
         ``(xdot_arm (6,), xdot_base (3,))`` with ``xdot_base = (vx, vy, wz)`` the

@@ -201,6 +201,31 @@ def _load_model(mjcf):
         raise InvalidModel(f"MuJoCo could not load the model: {e}") from e
 
 
+def joint_actuators(m: mujoco.MjModel, joint_names: Sequence[str], user: str) -> np.ndarray:
+    """The actuator driving each named joint (the first with a joint transmission).
+
+    Args:
+        m: the model.
+        joint_names: joints that must each have an actuator.
+        user: who needs them, for the error message (e.g. ``"MjxPlant"``).
+
+    Raises:
+        InvalidModel: naming every joint without an actuator.
+    """
+    by_joint = {}
+    for a in range(m.nu):
+        if int(m.actuator_trntype[a]) == int(mujoco.mjtTrn.mjTRN_JOINT):
+            by_joint.setdefault(int(m.actuator_trnid[a, 0]), a)
+    ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in joint_names]
+    missing = [n for n, j in zip(joint_names, ids) if j not in by_joint]
+    if missing:
+        raise InvalidModel(
+            f"joints {missing} have no actuator; {user} drives every arm and base joint "
+            "through a velocity actuator"
+        )
+    return np.array([by_joint[j] for j in ids], dtype=int)
+
+
 def _velocity_limits(m, joints):
     """|ctrlrange| of the velocity actuator driving each joint (inf where none)."""
     limits = np.full(len(joints), np.inf)

@@ -22,7 +22,7 @@ class ControllerInputs(NamedTuple):
     q: jax.Array  # (nj,) arm joint positions [rad or m]
     h_ext: jax.Array  # (6,) operator wrench at the TCP, tool frame [N, N m], Eq. (1)
     xdot_ref_tool: jax.Array  # (6,) reference twist, tool frame [m/s, rad/s], Eq. (1)
-    xdot_ref_base: jax.Array  # (6,) reference twist, base frame (SPEC §2)
+    xdot_ref_base: jax.Array  # (6,) reference twist, base frame (docs/method.md §2)
     q_base: jax.Array  # (nb,) base joints (x, y, yaw): places world objects in B
 
     @classmethod

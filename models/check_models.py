@@ -236,6 +236,7 @@ def check_tracking(model, cmd=0.2, seconds=0.2):
 
 def check_mjx(model, ctrl, steps=200):
     import jax
+
     from jaxcollab.sim._mjx import mjx
 
     mx = mjx.put_model(model)

@@ -1,7 +1,7 @@
 # ruff: noqa: E501, E731  (one equation per line reads like the paper)
 """Plain NumPy float64 oracle of Navarro et al., IROS 2017, Eqs. (1)-(22).
 
-Written from the paper and shared/SPEC.md only (it never imports jaxcollab), with loops
+Written from the paper and docs/method.md only (it never imports jaxcollab), with loops
 and ifs so that it reads like the paper. Kinematics come from C MuJoCo, closest points
 from coal (GJK), so neither depends on the code under test.
 """
@@ -195,7 +195,7 @@ def sphere_object_distance(center, radius, obj_B):
 
 
 class ReferenceController:
-    """One controller sample per step(): Eqs. (1)-(22) with the SPEC's resolutions."""
+    """One controller sample per step(): Eqs. (1)-(22) with the resolutions of docs/method.md."""
 
     def __init__(
         self,

@@ -11,7 +11,7 @@ from jaxcollab import geometry as geo
 
 X64 = jax.config.jax_enable_x64
 DT = jnp.float64 if X64 else jnp.float32
-# coal (float64) vs ours: round-off only in float64 (SPEC: 1e-9 m); float32 carries
+# coal (float64) vs ours: round-off only in float64 (docs/method.md: 1e-9 m); float32 carries
 # ~1e-7 relative error on positions of ~2 m through a few operations.
 ATOL = 1e-9 if X64 else 1e-5
 KINDS = ["sphere", "box", "halfspace", "capsule"]

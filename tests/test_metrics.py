@@ -8,8 +8,8 @@ import pytest
 
 import jaxcollab as jc
 from jaxcollab import sim
-from jaxcollab.studies import metrics
 from jaxcollab.sim import operators
+from jaxcollab.studies import metrics
 
 from helpers import DTYPE, MODELS, X64, tol
 

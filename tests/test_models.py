@@ -4,9 +4,9 @@ import jax
 import mujoco
 import numpy as np
 import pytest
-from jaxcollab.sim._mjx import mjx
 
 import jaxcollab as jc
+from jaxcollab.sim._mjx import mjx
 
 from helpers import MODELS
 

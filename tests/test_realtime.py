@@ -21,7 +21,13 @@ def setup():
     config = jc.ControllerConfig(ts=5e-3)
     params = jc.ControllerParams.paper("operator", dtype=DTYPE, **WIDE)
     state = jc.init(robot, params, robot.q_home, config)
-    return robot, params, config, state, compiled_step.CompiledStep(robot, params, state, config, DTYPE)
+    return (
+        robot,
+        params,
+        config,
+        state,
+        compiled_step.CompiledStep(robot, params, state, config, DTYPE),
+    )
 
 
 def test_equals_step_and_reference_in_closed_loop(setup):

@@ -174,7 +174,9 @@ def test_study_config_errors(tmp_path):
     with pytest.raises(study_file.InvalidStudy, match=r"missing the \[loss\] section"):
         study_file.load(path)
     path.write_text("[problem]\nscenarios = 2\nhorizon = 3\n[loss]\ntracking_rms = 1.0\n")
-    with pytest.raises(study_file.InvalidStudy, match=r"unknown \[problem\] key\(s\) \['horizon'\]"):
+    with pytest.raises(
+        study_file.InvalidStudy, match=r"unknown \[problem\] key\(s\) \['horizon'\]"
+    ):
         study_file.load(path)
     path.write_text("[problem]\n[loss]\ntracking = 1.0\n")
     with pytest.raises(study_file.InvalidStudy, match="unknown metric"):

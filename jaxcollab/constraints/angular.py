@@ -11,7 +11,7 @@ def deviation(R_base_tool, R_base_ref):
     """``Δθ_i = |θ*_i - θ_i|`` as the components of the rotation vector of ``R R*^T``.
 
     The rotation vector (in B) does not wrap or depend on an Euler convention
-    (SPEC §6). Where a component is 0, ``|·|`` passes its subgradient 0.
+    (docs/method.md §6). Where a component is 0, ``|·|`` passes its subgradient 0.
     """
     return jnp.abs(spatial.rotation_vector(R_base_tool @ R_base_ref.T))
 

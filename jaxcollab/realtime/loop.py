@@ -111,7 +111,11 @@ class SignalStop:
 
 
 def run(
-    robot_io: RobotInterface, step: compiled_step.CompiledStep, *, duration: float, config=LoopConfig()
+    robot_io: RobotInterface,
+    step: compiled_step.CompiledStep,
+    *,
+    duration: float,
+    config=LoopConfig(),
 ) -> Record:
     """Run the loop for ``duration`` seconds after the robot's first measurement.
 

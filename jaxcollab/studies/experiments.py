@@ -11,10 +11,10 @@ import mujoco
 import numpy as np
 
 from jaxcollab import kinematics, models, sim
-from jaxcollab.sim import operators
 from jaxcollab.config import ControllerConfig
 from jaxcollab.params import ControllerParams
 from jaxcollab.robot import load_robot
+from jaxcollab.sim import operators
 
 MODEL = models.path()
 NAMES = ("singularity", "manipulability", "distance", "angular", "operator")
@@ -64,7 +64,7 @@ def setup(
     """Robot, parameters, config, rollout function and scenario of one experiment.
 
     ``deactivation_start="last"`` (our default here) starts a ramp of Eq. (21) from the
-    value last commanded; SPEC's ``"real"`` (a_r) makes ``a`` drop back to ``a_r`` when a
+    value last commanded; the default ``"real"`` (a_r) makes ``a`` drop back to ``a_r`` when a
     ramp ends before the arm has left the constraint's band (README).
     """
     if name not in SPECS:
@@ -83,9 +83,8 @@ def setup(
     duration = spec["duration"] if duration is None else duration
     n = int(round(duration / config.ts))
     if name == "operator":
-        p_start, _ = kinematics.tcp_pose(robot, robot.q_home)  # base at the origin
-        p_wb, R_wb = kinematics.base_pose(robot, jnp.zeros(3))
-        scenario = operators.hand_scenario(n, config.ts, np.asarray(p_wb + R_wb @ p_start))
+        p_start, _ = kinematics.tcp_pose_world(robot, robot.q_home, jnp.zeros(3))
+        scenario = operators.hand_scenario(n, config.ts, np.asarray(p_start))
     else:
         scenario = operators.twist_profile(
             n, config.ts, axis=spec["axis"], speed=spec["speed"], t_reverse=T_REVERSE

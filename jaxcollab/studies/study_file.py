@@ -15,8 +15,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollab.studies import metrics, sweep, tuning
 from jaxcollab.params import validate
+from jaxcollab.studies import metrics, sweep, tuning
 
 PROBLEM_KEYS = {
     "model",

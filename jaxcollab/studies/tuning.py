@@ -19,7 +19,6 @@ an instant would change; the rollout values themselves are exact.
 
 import dataclasses
 import time
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -28,12 +27,11 @@ import optax
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxcollab import kinematics, models, sim
-from jaxcollab.studies import metrics
-from jaxcollab.sim import operators
 from jaxcollab.config import ControllerConfig
 from jaxcollab.params import ControllerParams, InvalidParams, validate
 from jaxcollab.robot import Robot, load_robot
-
+from jaxcollab.sim import operators
+from jaxcollab.studies import metrics
 
 # The leaf a leaf must stay above (the paper's x- < x+ orderings), else 0.
 LOWER = {"m_th": "m_min", "d_th": "d_min", "dtheta_max": "dtheta_th"}
@@ -156,9 +154,9 @@ def reach_problem(
     config = ControllerConfig.paper(experiment, **options)
     p = ControllerParams.paper(experiment, dtype=dtype, **(params or {}))
     n = int(round(duration / config.ts))
-    p_wb, R_wb = kinematics.base_pose(robot, jnp.zeros(robot.base.n, dtype))
-    p_bt, _ = kinematics.tcp_pose(robot, jnp.asarray(robot.q_home, dtype))
-    p_start = p_wb + R_wb @ p_bt
+    p_start, _ = kinematics.tcp_pose_world(
+        robot, jnp.asarray(robot.q_home, dtype), jnp.zeros(robot.base.n, dtype)
+    )
     keys = jax.random.split(jax.random.key(seed), scenarios)
     toward_base = jnp.arange(scenarios) % 2 == 1  # alternate: reach out, push back
     batch = jax.vmap(lambda k, b: operators.reach_scenario(k, n, config.ts, p_start, b))(

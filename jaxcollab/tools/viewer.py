@@ -14,9 +14,9 @@ import numpy as np
 from jaxcollab import controller, kinematics, sim
 from jaxcollab.config import ControllerConfig
 from jaxcollab.params import ControllerParams
-from jaxcollab.robot import load_robot
-from jaxcollab.types import ControllerInputs
+from jaxcollab.robot import joint_actuators, load_robot
 from jaxcollab.tools.video import A_AXES
+from jaxcollab.types import ControllerInputs
 
 HAND_STIFFNESS = 150.0  # [N/m] of a mouse drag, as the simulated hand (operators.HAND)
 HAND_ROT_STIFFNESS = 10.0  # [N m/rad]
@@ -62,18 +62,9 @@ class ControlPath:
         m = model
         jid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)
         arm, base = [jid(n) for n in robot.joint_names], [jid(n) for n in robot.base_joint_names]
-        by_joint = {
-            int(m.actuator_trnid[a, 0]): a
-            for a in range(m.nu)
-            if int(m.actuator_trntype[a]) == int(mujoco.mjtTrn.mjTRN_JOINT)
-        }
-        names = robot.joint_names + robot.base_joint_names
-        missing = [n for n, j in zip(names, arm + base) if j not in by_joint]
-        if missing:
-            raise ValueError(f"joints {missing} have no actuator; the viewer drives every joint")
         self.arm_qpos, self.base_qpos = m.jnt_qposadr[arm], m.jnt_qposadr[base]
-        self.arm_act = np.array([by_joint[j] for j in arm])
-        self.base_act = np.array([by_joint[j] for j in base], dtype=int)
+        self.arm_act = joint_actuators(m, robot.joint_names, "the viewer")
+        self.base_act = joint_actuators(m, robot.base_joint_names, "the viewer")
         tcp_body = m.site_bodyid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.tcp_site)]
         below = lambda b: b == tcp_body or (b > 0 and below(m.body_parentid[b]))
         self.tool_bodies = np.array([b for b in range(m.nbody) if below(b)])
@@ -95,9 +86,7 @@ class ControlPath:
         def tick(state, x):
             # x = [q (nj), q_base (3), f (3), torque about the world origin (3)], world frame
             q, q_base, f, tau0 = x[:nj], x[nj : nj + 3], x[nj + 3 : nj + 6], x[nj + 6 :]
-            p_wb, R_wb = kinematics.base_pose(robot, q_base)
-            p_bt, R_bt = kinematics.tcp_pose(robot, q)
-            p, R = p_wb + R_wb @ p_bt, R_wb @ R_bt
+            p, R = kinematics.tcp_pose_world(robot, q, q_base)
             tau = tau0 - jnp.cross(p, f)  # the same wrench, about the TCP
             h_tool = jnp.concatenate([R.T @ f, R.T @ tau])
             zero = jnp.zeros(6, x.dtype)

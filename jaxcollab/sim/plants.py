@@ -1,0 +1,124 @@
+"""Plants a rollout can step, behind one :class:`Plant` protocol.
+
+- :class:`KinematicPlant` integrates the commanded joint and base velocities (the
+  paper's Sec. IV-A simulations); cheap and differentiable.
+- :class:`MjxPlant` steps the MJCF model with ``mjx.step``: velocity actuators on every
+  joint, gravity, and the operator's wrench applied at the TCP (``xfrc_applied``).
+"""
+
+import copy
+import dataclasses
+from typing import Protocol, runtime_checkable
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from jaxcollab import spatial
+from jaxcollab.robot import Robot, joint_actuators
+from jaxcollab.sim._mjx import mjx
+
+
+def base_twist_world(q_base, xdot_base):
+    """The base's body-frame command (vx, vy, wz) as world rates of (x, y, yaw)."""
+    c, s = jnp.cos(q_base[2]), jnp.sin(q_base[2])
+    vx, vy, wz = xdot_base
+    return jnp.stack([c * vx - s * vy, s * vx + c * vy, wz])
+
+
+@runtime_checkable
+class Plant(Protocol):
+    """What a rollout steps: any object with these three methods (all traceable).
+
+    A plant's state is any pytree. The rollout calls, per sample of ``ts`` seconds:
+    ``observe`` (the joints the controller measures), then ``apply`` (the commands
+    and the operator's wrench, for one sample). Implementations: :class:`KinematicPlant`
+    and :class:`MjxPlant`; write your own (a delay line, a low-level joint servo, an
+    identified model) with the same methods.
+    """
+
+    def init(self, robot: Robot, q0: jax.Array, q_base0: jax.Array):
+        """The plant's state with the arm at ``q0`` and the base at ``q_base0`` (x, y, yaw)."""
+
+    def observe(self, state) -> tuple[jax.Array, jax.Array]:
+        """``(q, q_base)``: arm joints (nj,) and base pose (x, y, yaw) in the world."""
+
+    def apply(self, state, qdot, xdot_base, wrench_world, ts):
+        """The state ``ts`` [s] later under joint rates ``qdot`` (nj,), base twist
+        ``xdot_base`` (vx, vy, wz) in B, and the operator's ``wrench_world`` (6,)
+        (force, torque) at the TCP in world axes."""
+
+
+@dataclasses.dataclass(frozen=True)
+class KinematicPlant:
+    """Joint and base positions integrated from the commands (explicit Euler)."""
+
+    def init(self, robot, q0, q_base0):
+        return (q0, q_base0)
+
+    def observe(self, state):
+        return state
+
+    def apply(self, state, qdot, xdot_base, wrench_world, ts):
+        q, q_base = state
+        return (q + qdot * ts, q_base + base_twist_world(q_base, xdot_base) * ts)
+
+
+class MjxPlant:
+    """The MJCF model stepped by MJX, driven through its velocity actuators.
+
+    Args:
+        model: the ``mujoco.MjModel`` the robot was loaded from.
+        robot: its :class:`Robot` (joint names, TCP site).
+        joint_limits: keep the arm's joint-limit constraint rows. Off, the model has
+            no constraint rows at all: faster, and reverse-mode gradients work (MJX's
+            solver loop does not differentiate once it iterates).
+        dtype: float dtype of the MJX model and data (default: JAX's default).
+    """
+
+    def __init__(self, model: mujoco.MjModel, robot: Robot, *, joint_limits=True, dtype=None):
+        m = copy.copy(model)  # edited below; the caller's model stays as it is
+        jid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)
+        arm = [jid(n) for n in robot.joint_names]
+        base = [jid(n) for n in robot.base_joint_names]
+        if not joint_limits:
+            m.jnt_limited[arm] = 0
+        self.arm_qpos = np.array(m.jnt_qposadr[arm])
+        self.base_qpos = np.array(m.jnt_qposadr[base], dtype=int)
+        self.arm_act = joint_actuators(m, robot.joint_names, "MjxPlant")
+        self.base_act = joint_actuators(m, robot.base_joint_names, "MjxPlant")
+        site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.tcp_site)
+        self.tcp_site, self.tcp_body = site, int(m.site_bodyid[site])
+        self.model = m
+        mx = mjx.put_model(m)
+        if dtype is not None:
+            mx = spatial.cast_floats(mx, dtype)
+        self.mx = mx
+        self.dtype = dtype
+
+    def init(self, robot, q0, q_base0):
+        with jax.numpy_rank_promotion("allow"):  # MJX relies on implicit rank promotion
+            return self._init(q0, q_base0)
+
+    def _init(self, q0, q_base0):
+        d = mjx.make_data(self.mx)
+        if self.dtype is not None:
+            d = spatial.cast_floats(d, self.dtype)
+        qpos = d.qpos.at[self.arm_qpos].set(q0).at[self.base_qpos].set(q_base0)
+        return mjx.forward(self.mx, d.replace(qpos=qpos))
+
+    def observe(self, d):
+        return d.qpos[self.arm_qpos], d.qpos[self.base_qpos]
+
+    def apply(self, d, qdot, xdot_base, wrench_world, ts):
+        q_base = d.qpos[self.base_qpos]
+        ctrl = d.ctrl.at[self.arm_act].set(qdot)
+        if self.base_act.size:
+            ctrl = ctrl.at[self.base_act].set(base_twist_world(q_base, xdot_base))
+        # xfrc_applied acts at the body's centre of mass: move the TCP wrench there.
+        f, tau = wrench_world[:3], wrench_world[3:]
+        tau = tau + jnp.cross(d.site_xpos[self.tcp_site] - d.xipos[self.tcp_body], f)
+        xfrc = jnp.zeros_like(d.xfrc_applied).at[self.tcp_body].set(jnp.concatenate([f, tau]))
+        with jax.numpy_rank_promotion("allow"):  # MJX relies on implicit rank promotion
+            return mjx.step(self.mx, d.replace(ctrl=ctrl, xfrc_applied=xfrc))
