@@ -27,6 +27,7 @@ _cpu_fusion_emitters_flag()
 from jaxcollab import constraints, geometry, kinematics, models, spatial
 from jaxcollab.config import CONSTRAINTS, ControllerConfig, InvalidConfig
 from jaxcollab.controller import init, step
+from jaxcollab.errors import InvalidInputs, InvalidStudy, UnknownExperiment
 from jaxcollab.interpolation import quintic
 from jaxcollab.kinematics import base_pose, tcp_jacobian, tcp_pose
 from jaxcollab.params import ControllerParams, InvalidParams, validate
@@ -42,9 +43,12 @@ __all__ = [
     "ControllerState",
     "Diagnostics",
     "InvalidConfig",
+    "InvalidInputs",
     "InvalidModel",
     "InvalidParams",
+    "InvalidStudy",
     "Robot",
+    "UnknownExperiment",
     "base_pose",
     "constraints",
     "geometry",

@@ -2,6 +2,8 @@
 
 import dataclasses
 
+from jaxcollab.errors import InvalidConfig
+
 CONSTRAINTS = ("singularity", "manipulability", "distance", "angular")
 
 # The constraint set C of each of the paper's experiments (docs/method.md §10).
@@ -12,10 +14,6 @@ PAPER_CONSTRAINTS = {
     "angular": ("angular",),
     "operator": CONSTRAINTS,
 }
-
-
-class InvalidConfig(ValueError):
-    """A controller configuration that names an unknown option."""
 
 
 @dataclasses.dataclass(frozen=True)

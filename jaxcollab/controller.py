@@ -10,6 +10,7 @@ import numpy as np
 from jaxcollab import damping, deactivation, dls, geometry, kinematics, redundancy, spatial
 from jaxcollab.config import ControllerConfig
 from jaxcollab.constraints import angular, distance, manipulability, merge, singularity
+from jaxcollab.errors import InvalidInputs
 from jaxcollab.params import ControllerParams, admissible, validate
 from jaxcollab.robot import Robot
 from jaxcollab.types import ControllerInputs, ControllerOutputs, ControllerState, Diagnostics
@@ -88,7 +89,7 @@ def init(
     validate(params)
     q0 = np.asarray(q0, dtype=float)
     if q0.shape != (robot.nj,) or not np.all(np.isfinite(q0)):
-        raise ValueError(
+        raise InvalidInputs(
             f"q0 must be {robot.nj} finite joint positions {robot.joint_names}, got {q0}"
         )
     dtype = jnp.asarray(params.dls.eps).dtype
@@ -100,7 +101,7 @@ def init(
         or not np.allclose(R_ref @ R_ref.T, np.eye(3), atol=1e-6)
         or np.linalg.det(R_ref) < 0
     ):
-        raise ValueError(f"R_ref must be a 3x3 rotation matrix, got {R_ref}")
+        raise InvalidInputs(f"R_ref must be a 3x3 rotation matrix, got {R_ref}")
     return initial_state(R_ref, config, dtype)
 
 
@@ -125,10 +126,10 @@ def _check_shapes(robot, state, inputs, config):
     for name, shape in want.items():
         got = jnp.shape(getattr(inputs, name))
         if got != shape:
-            raise ValueError(f"inputs.{name} has shape {got}; expected {shape}")
+            raise InvalidInputs(f"inputs.{name} has shape {got}; expected {shape}")
     k = len(config.constraints)
     if jnp.shape(state.deactivation.a_start) != (k, 6):
-        raise ValueError(
+        raise InvalidInputs(
             f"state holds {jnp.shape(state.deactivation.a_start)[0]} constraints but config "
             f"has {k} {config.constraints}: make the state with init(..., config)"
         )

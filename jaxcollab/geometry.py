@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from jaxcollab.errors import InvalidModel
 from jaxcollab.spatial import safe_norm
 
 Scalar = Float[Array, ""]
@@ -226,22 +227,22 @@ def validate(obj, name="object"):
     import numpy as np
 
     if not isinstance(obj, Sphere | Box | HalfSpace | Capsule):
-        raise ValueError(f"{name}: unsupported constraint object {obj!r}")
+        raise InvalidModel(f"{name}: unsupported constraint object {obj!r}")
     if obj.frame not in ("base", "world"):
-        raise ValueError(f"{name}: frame must be 'base' or 'world', got {obj.frame!r}")
+        raise InvalidModel(f"{name}: frame must be 'base' or 'world', got {obj.frame!r}")
     leaves = {k: np.asarray(v, float) for k, v in vars(obj).items() if k != "frame"}
     for k, v in leaves.items():
         if not np.all(np.isfinite(v)):
-            raise ValueError(f"{name}: {k} must be finite, got {v}")
+            raise InvalidModel(f"{name}: {k} must be finite, got {v}")
     if "radius" in leaves and not leaves["radius"] >= 0:
-        raise ValueError(f"{name}: radius must be >= 0, got {leaves['radius']}")
+        raise InvalidModel(f"{name}: radius must be >= 0, got {leaves['radius']}")
     if isinstance(obj, Box):
         R = leaves["R"]
         if not np.all(leaves["half_size"] > 0):
-            raise ValueError(f"{name}: half_size must be > 0, got {leaves['half_size']}")
+            raise InvalidModel(f"{name}: half_size must be > 0, got {leaves['half_size']}")
         if not (np.allclose(R @ R.T, np.eye(3), atol=1e-6) and np.linalg.det(R) > 0):
-            raise ValueError(f"{name}: R must be a rotation matrix, got {R}")
+            raise InvalidModel(f"{name}: R must be a rotation matrix, got {R}")
     if isinstance(obj, HalfSpace) and not np.isclose(
         np.linalg.norm(leaves["normal"]), 1, atol=1e-6
     ):
-        raise ValueError(f"{name}: normal must be a unit vector, got {leaves['normal']}")
+        raise InvalidModel(f"{name}: normal must be a unit vector, got {leaves['normal']}")

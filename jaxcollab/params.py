@@ -12,9 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-
-class InvalidParams(ValueError):
-    """Parameters that break the paper's assumptions (raised on the host)."""
+from jaxcollab.errors import InvalidParams
 
 
 def _pytree(cls):

@@ -10,10 +10,7 @@ import mujoco
 import numpy as np
 
 from jaxcollab import geometry, models
-
-
-class InvalidModel(ValueError):
-    """An MJCF model the controller cannot use (raised by :func:`load_robot`)."""
+from jaxcollab.errors import InvalidModel
 
 
 @dataclasses.dataclass(frozen=True)

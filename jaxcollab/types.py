@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxcollab.deactivation import DeactivationState
+from jaxcollab.errors import InvalidInputs
 
 
 class ControllerState(NamedTuple):
@@ -42,13 +43,15 @@ class ControllerInputs(NamedTuple):
             h_ext=h_ext, xdot_ref_tool=xdot_ref_tool, xdot_ref_base=xdot_ref_base, q_base=q_base
         )
         if robot is not None and q.shape != (robot.nj,):
-            raise ValueError(f"q has shape {q.shape}; expected ({robot.nj},) {robot.joint_names}")
+            raise InvalidInputs(
+                f"q has shape {q.shape}; expected ({robot.nj},) {robot.joint_names}"
+            )
         values = {}
         for name, n in want.items():
             x = given[name]
             x = jnp.zeros(n, dtype) if x is None else jnp.asarray(x, dtype)
             if x.shape != (n,):
-                raise ValueError(f"{name} has shape {x.shape}; expected ({n},)")
+                raise InvalidInputs(f"{name} has shape {x.shape}; expected ({n},)")
             values[name] = x
         return cls(jnp.asarray(q, dtype), **values)
 

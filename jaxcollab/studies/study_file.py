@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxcollab.errors import InvalidStudy
 from jaxcollab.params import validate
 from jaxcollab.studies import metrics, sweep, tuning
 
@@ -33,10 +34,6 @@ SECTION_KEYS = {
     "sweep": {"chunk", "out", "grid", "samples", "ranges", "seed"},
     "tune": {"params", "starts", "steps", "learning_rate", "out"},
 }
-
-
-class InvalidStudy(ValueError):
-    """A study config that is missing a section or names an unknown key."""
 
 
 def load(path):
