@@ -7,6 +7,7 @@ Anything that changes the program (which constraints, options) lives in
 import dataclasses
 import json
 from pathlib import Path
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -196,31 +197,86 @@ class ControllerParams:
         }
 
 
+class Bound(NamedTuple):
+    """The admissible range of one leaf, and the equation that asks for it.
+
+    ``value > low`` (``>=`` where ``low_closed``), ``value <= high``, and
+    ``value > leaf[above]`` (the orderings ``x- < x+`` of the interpolator, Eq. 10).
+    """
+
+    low: float | None = None
+    high: float | None = None
+    low_closed: bool = False
+    above: str | None = None  # the leaf this one must exceed
+    source: str = ""  # cited in the message, e.g. "Eq. 9"
+    order_source: str = ""  # the equation behind ``above``
+    label: str = ""  # how the message names the leaf (default: its name)
+    note: str = ""  # why, in words, after the bound
+
+
+#: The one table of parameter bounds: host validation (with its messages), the traced
+#: admissibility of ``step`` and the tuner's reparametrization are all derived from it.
+BOUNDS = {
+    "B": Bound(low=0.0, source="Eq. 1", label="damping B", note="in every direction"),
+    "eps": Bound(low=0.0, source="Eq. 9"),
+    "lambda_max": Bound(low=0.0, source="Eq. 9"),
+    "m_min": Bound(low=0.0, low_closed=True),
+    "m_th": Bound(above="m_min", order_source="Eq. 15"),
+    "alpha": Bound(low=0.0, high=1.0, low_closed=True, source="Eq. 14"),
+    "d_min": Bound(low=0.0, source="Alg. 1", note="so that |dp_i| = 0 means 'unconstrained'"),
+    "d_th": Bound(above="d_min", order_source="Eq. 16"),
+    "radius": Bound(low=0.0, low_closed=True),
+    "axis_tol": Bound(low=0.0, low_closed=True),
+    "dtheta_th": Bound(low=0.0, low_closed=True),
+    "dtheta_max": Bound(above="dtheta_th", order_source="Eq. 17"),
+    "T_deact": Bound(low=0.0, source="Eq. 21"),
+}
+
+
+def _checks(flat, np_or_jnp):
+    """``(ok, message)`` per bound, in table order; ``ok`` is elementwise."""
+    xp = np_or_jnp
+    for name, b in BOUNDS.items():
+        v, label = flat[name], b.label or name
+        src = f" ({b.source})" if b.source else ""
+        if b.low is not None and b.high is not None:
+            ok = (v >= b.low if b.low_closed else v > b.low) & (v <= b.high)
+            lo = "[" if b.low_closed else "("
+            yield (
+                ok,
+                lambda v=v, n=label, lo=lo, b=b, src=src: (
+                    f"{n} must be in {lo}{b.low:g}, {b.high:g}]{src}, got {v!s}"
+                ),
+            )
+        elif b.low is not None:
+            op = ">=" if b.low_closed else ">"
+            ok = v >= b.low if b.low_closed else v > b.low
+            note = f" {b.note}" if b.note else ""
+            yield (
+                ok,
+                lambda v=v, n=label, op=op, b=b, src=src, note=note: (
+                    f"{n} must be {op} {b.low:g}{note}{src}, got {v!s}"
+                ),
+            )
+        if b.above is not None:
+            w = flat[b.above]
+            yield (
+                xp.asarray(w < v),
+                lambda v=v, w=w, name=name, b=b: (
+                    f"{b.above} ({w!s}) must be < {name} ({v!s}) ({b.order_source}: x- < x+)"
+                ),
+            )
+
+
 def admissible(p: ControllerParams):
-    """The checks of :func:`validate` as a traced boolean (for ``step``'s ``ok`` flag)."""
+    """:data:`BOUNDS` as a traced boolean (for ``step``'s ``ok`` flag), finite included."""
     f = p.flat()
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in f.values()]))
-    return (
-        finite
-        & jnp.all(f["B"] > 0)
-        & (f["eps"] > 0)
-        & (f["lambda_max"] > 0)
-        & (0 <= f["m_min"])
-        & (f["m_min"] < f["m_th"])
-        & (0 <= f["alpha"])
-        & (f["alpha"] <= 1)
-        & (0 < f["d_min"])
-        & (f["d_min"] < f["d_th"])
-        & (f["radius"] >= 0)
-        & (f["axis_tol"] >= 0)
-        & (0 <= f["dtheta_th"])
-        & (f["dtheta_th"] < f["dtheta_max"])
-        & (f["T_deact"] > 0)
-    )
+    return finite & jnp.all(jnp.stack([jnp.all(ok) for ok, _ in _checks(f, jnp)]))
 
 
 def validate(params: ControllerParams) -> ControllerParams:
-    """Check shapes and the orderings the paper assumes; raise :class:`InvalidParams`.
+    """Check shapes, finiteness and :data:`BOUNDS`; raise :class:`InvalidParams`.
 
     Runs on the host with concrete values (batched parameters are checked elementwise).
     Returns ``params`` unchanged so it can wrap a constructor.
@@ -244,38 +300,7 @@ def validate(params: ControllerParams) -> ControllerParams:
         if not np.all(np.isfinite(v)):
             raise InvalidParams(f"{name} must be finite, got {v}")
 
-    def require(ok, message):
+    for ok, message in _checks(flat | {"B": B}, np):
         if not np.all(ok):
-            raise InvalidParams(message)
-
-    f = flat
-    require(B > 0, f"damping B must be > 0 in every direction (Eq. 1), got {B}")
-    require(f["eps"] > 0, f"eps must be > 0 (Eq. 9), got {f['eps']!s}")
-    require(f["lambda_max"] > 0, f"lambda_max must be > 0 (Eq. 9), got {f['lambda_max']!s}")
-    require(
-        f["m_min"] < f["m_th"],
-        f"m_min ({f['m_min']!s}) must be < m_th ({f['m_th']!s}) (Eq. 15: x- < x+)",
-    )
-    require(f["m_min"] >= 0, f"m_min must be >= 0, got {f['m_min']!s}")
-    require(
-        (f["alpha"] >= 0) & (f["alpha"] <= 1),
-        f"alpha must be in [0, 1] (Eq. 14), got {f['alpha']!s}",
-    )
-    require(
-        f["d_min"] > 0,
-        f"d_min must be > 0 so that |dp_i| = 0 means 'unconstrained' (Alg. 1), got {f['d_min']!s}",
-    )
-    require(
-        f["d_min"] < f["d_th"],
-        f"d_min ({f['d_min']!s}) must be < d_th ({f['d_th']!s}) (Eq. 16: x- < x+)",
-    )
-    require(f["radius"] >= 0, f"radius must be >= 0, got {f['radius']!s}")
-    require(f["axis_tol"] >= 0, f"axis_tol must be >= 0, got {f['axis_tol']!s}")
-    require(f["dtheta_th"] >= 0, f"dtheta_th must be >= 0, got {f['dtheta_th']!s}")
-    require(
-        f["dtheta_th"] < f["dtheta_max"],
-        f"dtheta_th ({f['dtheta_th']!s}) must be < dtheta_max ({f['dtheta_max']!s}) "
-        "(Eq. 17: x- < x+)",
-    )
-    require(f["T_deact"] > 0, f"T_deact must be > 0 (Eq. 21), got {f['T_deact']!s}")
+            raise InvalidParams(message())
     return params

@@ -103,3 +103,28 @@ def test_batched_validation_and_shapes():
     with pytest.raises(jc.InvalidParams, match="validate\\(\\) needs concrete values"):
         jax.jit(jc.validate)(p)
     assert np.asarray(batched.dls.eps).shape == (4,)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_traced_admissibility_equals_host_validation(seed):
+    """One table, two readers: ``admissible`` (traced) is true exactly where
+    ``validate`` (host) accepts, over random leaves around every bound."""
+    rng = np.random.default_rng(seed)
+    base = jc.ControllerParams.paper("operator")
+    for _ in range(60):
+        flat = {k: np.asarray(v) for k, v in base.flat().items()}
+        for name in rng.choice(sorted(flat), size=3, replace=False):
+            flat[name] = flat[name] * rng.choice([-1.0, 0.0, 0.5, 1.0, 3.0, 30.0])
+        p = base.replace(**flat)
+        try:
+            jc.validate(p)
+            accepted = True
+        except jc.InvalidParams:
+            accepted = False
+        assert bool(jc.params.admissible(p)) == accepted, flat
+
+
+def test_every_bound_names_a_leaf():
+    leaves = set(jc.ControllerParams.paper().flat())
+    assert set(jc.params.BOUNDS) == leaves
+    assert {b.above for b in jc.params.BOUNDS.values() if b.above} <= leaves

@@ -28,15 +28,15 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxcollab import kinematics, models, sim
 from jaxcollab.config import ControllerConfig
-from jaxcollab.params import ControllerParams, InvalidParams, validate
+from jaxcollab.params import BOUNDS, ControllerParams, InvalidParams, validate
 from jaxcollab.robot import Robot, load_robot
 from jaxcollab.sim import operators
 from jaxcollab.studies import metrics
 
-# The leaf a leaf must stay above (the paper's x- < x+ orderings), else 0.
-LOWER = {"m_th": "m_min", "d_th": "d_min", "dtheta_max": "dtheta_th"}
+# The orderings and the unit interval, read off the one bounds table (params.BOUNDS).
+LOWER = {name: b.above for name, b in BOUNDS.items() if b.above}  # must exceed that leaf
 UPPER = {low: high for high, low in LOWER.items()}
-UNIT = ("alpha",)  # leaves in [0, 1]
+UNIT = tuple(n for n, b in BOUNDS.items() if (b.low, b.high) == (0.0, 1.0))  # in [0, 1]
 
 
 @dataclasses.dataclass(frozen=True)
