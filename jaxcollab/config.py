@@ -2,19 +2,10 @@
 
 import dataclasses
 
+from jaxcollab.constraints import REGISTRY
 from jaxcollab.errors import InvalidConfig
 
-CONSTRAINTS = ("singularity", "manipulability", "distance", "angular")
-
-# The constraint set C of each of the paper's experiments (docs/method.md §10).
-PAPER_CONSTRAINTS = {
-    "singularity": ("singularity",),
-    "manipulability": ("manipulability",),
-    "distance": ("distance",),
-    "angular": ("angular",),
-    "operator": CONSTRAINTS,
-}
-
+CONSTRAINTS = tuple(REGISTRY)  # every constraint the controller knows, in the paper's order
 
 @dataclasses.dataclass(frozen=True)
 class ControllerConfig:
@@ -34,6 +25,9 @@ class ControllerConfig:
             so the base pivots about the TCP (extension, docs/method.md §3).
         limit_velocities: scale joint and base commands uniformly to their limits.
         singular_values: ``"svd"`` or ``"gram"`` (eigenvalues of J J^T; faster on GPU).
+        joint_limits: clip joint commands so no joint passes its position limit
+            (``jaxcollab.safety.clamp_to_joint_limits``, docs/safety.md).
+        joint_limit_decel: the braking deceleration of that clip [rad/s^2], > 0.
     """
 
     constraints: tuple[str, ...] = CONSTRAINTS
@@ -45,6 +39,8 @@ class ControllerConfig:
     compensate_base_rotation: bool = False
     limit_velocities: bool = True
     singular_values: str = "svd"
+    joint_limits: bool = True
+    joint_limit_decel: float = 5.0
 
     def __post_init__(self):
         object.__setattr__(self, "constraints", tuple(self.constraints))
@@ -67,14 +63,19 @@ class ControllerConfig:
             raise InvalidConfig(
                 f"singular_values must be 'svd' or 'gram', got {self.singular_values!r}"
             )
+        if not self.joint_limit_decel > 0:
+            raise InvalidConfig(
+                f"joint_limit_decel must be > 0 [rad/s^2], got {self.joint_limit_decel}"
+            )
         if not self.ts > 0:
             raise InvalidConfig(f"ts must be > 0 [s], got {self.ts}")
 
     @classmethod
     def paper(cls, experiment="operator", **options):
-        """The constraint set of one of the paper's experiments (docs/method.md §10)."""
-        if experiment not in PAPER_CONSTRAINTS:
-            raise InvalidConfig(
-                f"unknown experiment {experiment!r}; expected one of {sorted(PAPER_CONSTRAINTS)}"
-            )
-        return cls(constraints=PAPER_CONSTRAINTS[experiment], **options)
+        """The constraint set and deactivation rule of one of the paper's experiments
+        (``jaxcollab.presets``, docs/method.md §10)."""
+        from jaxcollab import presets  # the table of the paper's experiments
+
+        preset = presets.get(experiment)  # UnknownExperiment if not one of presets.NAMES
+        options.setdefault("deactivation_start", preset.deactivation_start)
+        return cls(constraints=preset.constraints, **options)

@@ -7,9 +7,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollab import damping, deactivation, dls, geometry, kinematics, redundancy, spatial
+from jaxcollab import damping, deactivation, dls, kinematics, redundancy, safety, spatial
 from jaxcollab.config import ControllerConfig
-from jaxcollab.constraints import angular, distance, manipulability, merge, singularity
+from jaxcollab.constraints import REGISTRY, Context, distance, merge
 from jaxcollab.errors import InvalidInputs
 from jaxcollab.params import ControllerParams, admissible, validate
 from jaxcollab.robot import Robot
@@ -17,56 +17,29 @@ from jaxcollab.types import ControllerInputs, ControllerOutputs, ControllerState
 
 
 class _Measures(NamedTuple):
-    sigma: jax.Array
-    lambda2: jax.Array
-    s: jax.Array
-    mu: jax.Array
-    beta: jax.Array
-    m: jax.Array
-    contacts: geometry.Contact
-    d_axes: jax.Array
-    dtheta: jax.Array
+    sigma: jax.Array  # (6,) singular values of J
+    lambda2: jax.Array  # () DLS damping, Eq. (9)
+    each: dict  # {constraint name: its Measure}, every registered constraint
 
 
 def constraint_values(robot, params, q, kin, objects, R_ref, config):
-    """Every constraint's measure, its (k, 6) values and their Eq. (21) order."""
+    """Every constraint's measure, and the (k, 6) values and Eq. (21) orders of those
+    in ``config.constraints`` (docs/method.md §6-§7)."""
     sigma = dls.singular_values(kin.J, config.singular_values)
     lambda2 = dls.damping_factor(params.dls, sigma[-1])  # Eq. (9)
-    s = singularity.measure(params.dls, lambda2)  # Eq. (11)
-    mu = manipulability.yoshikawa(sigma)  # Eq. (12)
-    beta = manipulability.joint_limit_penalty(q, robot.q_lo, robot.q_hi, robot.limited)
-    m = manipulability.measure(params.manipulability, mu, beta)  # Eqs. (13)-(14)
-    contacts = distance.contacts(objects, kin.p, params.distance.radius)
-    d_axes, depth = distance.axis_values(params.distance, contacts, config.axis_distance)
-    dtheta = angular.deviation(kin.R, R_ref)  # Eq. (17)
-    pm, pa = params.manipulability, params.angular
-    # Each constraint's values and the order Eq. (21) compares them by: the values, or
-    # where saturated at 0, how far the measure is past its threshold (so that a
-    # virtual arm leaving a locked zone is seen; the paper's rule ties there).
-    per = {
-        "singularity": lambda a: (a, a),  # Eq. (11); 0 only at sigma_m = 0
-        "manipulability": lambda a: (a, jnp.where(a > 0, a, jnp.minimum(m - pm.m_min, 0))),
-        "distance": lambda a: (a, distance.order(a, depth)),  # Eq. (16)
-        "angular": lambda a: (
-            a,
-            jnp.where(
-                a > 0,
-                a,
-                -jnp.maximum(jnp.concatenate([jnp.zeros(3, a.dtype), dtheta]) - pa.dtheta_max, 0),
-            ),
-        ),  # (17)
-    }
-    value = {
-        "singularity": lambda: singularity.values(s),
-        "manipulability": lambda: manipulability.values(pm, m),  # Eq. (15)
-        "distance": lambda: distance.values(d_axes),
-        "angular": lambda: angular.values(pa, dtheta),
-    }
-    pairs = [per[c](value[c]()) for c in config.constraints]
+    ctx = Context(
+        robot, params, q, kin.p, kin.R, kin.J, sigma, lambda2, objects, R_ref, config.axis_distance
+    )
+    # Every registered measure, for the diagnostics; values only for the active ones.
+    each = {name: c.measure(ctx) for name, c in REGISTRY.items()}
+    a, rank = [], []
+    for name in config.constraints:
+        c = REGISTRY[name]
+        a.append(c.values(params, each[name]))
+        rank.append(c.order(params, each[name], a[-1]))
     zeros = jnp.zeros((0, 6), kin.p.dtype)
-    a = jnp.stack([x for x, _ in pairs]) if pairs else zeros
-    rank = jnp.stack([r for _, r in pairs]) if pairs else zeros
-    return a, rank, _Measures(sigma, lambda2, s, mu, beta, m, contacts, d_axes, dtheta)
+    stack = lambda xs: jnp.stack(xs) if xs else zeros
+    return stack(a), stack(rank), _Measures(sigma, lambda2, each)
 
 
 def init(
@@ -197,9 +170,13 @@ def step(
     if config.limit_velocities:
         qdot, qdot_scale = redundancy.scale_to_limits(qdot, robot.qdot_max)
         xdot_base, base_scale = redundancy.scale_base_to_limits(xdot_base, robot.base_vel_max)
+    if config.joint_limits:  # no joint past its position limit (docs/safety.md)
+        qdot = safety.clamp_to_joint_limits(robot, q, qdot, config.joint_limit_decel, config.ts)
 
     deact = jax.tree.map(lambda new, old: jnp.where(ok, new, old), deact, state.deactivation)
-    c = meas.contacts
+    sing, man = meas.each["singularity"], meas.each["manipulability"]
+    dist, ang = meas.each["distance"], meas.each["angular"]
+    c = dist.contacts
     t_start = deact.n_start.astype(dtype) * config.ts
     diag = Diagnostics(
         t=t,
@@ -209,15 +186,15 @@ def step(
         sigma=meas.sigma,
         sigma_m=meas.sigma[-1],
         lambda2=meas.lambda2,
-        s=meas.s,
-        mu=meas.mu,
-        beta=meas.beta,
-        m=meas.m,
+        s=sing.s,
+        mu=man.mu,
+        beta=man.beta,
+        m=man.m,
         p_obj=c.p_obj,
         p_sphere=c.p_sphere,
         distance=c.distance,
-        d_axes=meas.d_axes,
-        dtheta=meas.dtheta,
+        d_axes=dist.d_axes,
+        dtheta=ang.dtheta,
         a_real=a_real,
         a_virt=a_virt,
         a_each=a_each,
@@ -227,6 +204,7 @@ def step(
         q_virtual=q_v,
         qdot_scale=qdot_scale,
         base_scale=base_scale,
+        twist_cmd=jnp.where(ok, safety.tcp_twist(kin.J, kin.p, qdot, xdot_base), 0),
     )
     out = ControllerOutputs(
         qdot=jnp.where(ok, qdot, 0),

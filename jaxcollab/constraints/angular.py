@@ -1,10 +1,20 @@
 """Angular deviation from the reference orientation, Eq. (17)."""
 
+from typing import NamedTuple
+
+import jax
 import jax.numpy as jnp
 
 from jaxcollab import spatial
+from jaxcollab.constraints.context import Context
 from jaxcollab.interpolation import quintic
-from jaxcollab.params import AngularParams
+from jaxcollab.params import ControllerParams
+
+NAME = "angular"
+
+
+class Measure(NamedTuple):
+    dtheta: jax.Array  # (3,) |deviation| from θ* about x, y, z of B [rad]
 
 
 def deviation(R_base_tool, R_base_ref):
@@ -16,7 +26,18 @@ def deviation(R_base_tool, R_base_ref):
     return jnp.abs(spatial.rotation_vector(R_base_tool @ R_base_ref.T))
 
 
-def values(p: AngularParams, dtheta):
+def measure(ctx: Context) -> Measure:
+    return Measure(dtheta=deviation(ctx.R, ctx.R_ref))  # Eq. (17)
+
+
+def values(params: ControllerParams, meas: Measure):
     """``(1, 1, 1, f(Δθ_x, th, max, 1, 0), f(Δθ_y, ...), f(Δθ_z, ...))``, Eq. (17)."""
-    a = quintic(dtheta, p.dtheta_th, p.dtheta_max, 1, 0)
+    p = params.angular
+    a = quintic(meas.dtheta, p.dtheta_th, p.dtheta_max, 1, 0)
     return jnp.concatenate([jnp.ones(3, a.dtype), a])
+
+
+def order(params: ControllerParams, meas: Measure, a):
+    """``a``, or where it is 0 how far ``Δθ`` is past ``Δθ_max`` (<= 0)."""
+    past = jnp.concatenate([jnp.zeros(3, a.dtype), meas.dtheta]) - params.angular.dtheta_max
+    return jnp.where(a > 0, a, -jnp.maximum(past, 0))

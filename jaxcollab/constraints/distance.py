@@ -1,11 +1,22 @@
 """Distance to objects, Algorithm 1 and Eq. (16)."""
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 
 from jaxcollab import geometry
+from jaxcollab.constraints.context import Context
 from jaxcollab.interpolation import quintic
-from jaxcollab.params import DistanceParams
+from jaxcollab.params import ControllerParams, DistanceParams
+
+NAME = "distance"
+
+
+class Measure(NamedTuple):
+    contacts: geometry.Contact  # closest points, TCP sphere to each object (n,)
+    d_axes: jax.Array  # (n, 3) per-axis d_i^k of Algorithm 1
+    depth: jax.Array  # (n, 3) how far a locked axis is past d_min (<= 0)
 
 
 def to_base(objects, R_world_base, p_world_base):
@@ -64,13 +75,20 @@ def axis_values(p: DistanceParams, c: geometry.Contact, mode="paper"):
     return jnp.where(contact, touched, d), depth
 
 
-def values(d_axes):
+def measure(ctx: Context) -> Measure:
+    p = ctx.params.distance
+    c = contacts(ctx.objects, ctx.p, p.radius)
+    d_axes, depth = axis_values(p, c, ctx.axis_distance)
+    return Measure(contacts=c, d_axes=d_axes, depth=depth)
+
+
+def values(params: ControllerParams, meas: Measure):
     """``a_d,v_i = prod_k d_i^k`` on the linear directions, 1 on the angular, Eq. (16)."""
-    a = jnp.prod(d_axes, axis=0)
+    a = jnp.prod(meas.d_axes, axis=0)
     return jnp.concatenate([a, jnp.ones(3, a.dtype)])
 
 
-def order(a, depth):
+def order(params: ControllerParams, meas: Measure, a):
     """Eq. (21)'s comparison value: ``a``, or where it is 0 the summed depth (<= 0)."""
-    lin = jnp.where(a[:3] > 0, a[:3], jnp.sum(depth, axis=0))
+    lin = jnp.where(a[:3] > 0, a[:3], jnp.sum(meas.depth, axis=0))
     return jnp.concatenate([lin, a[3:]])

@@ -1,9 +1,21 @@
 """Joint-limit-weighted manipulability, Eqs. (12)-(15)."""
 
+from typing import NamedTuple
+
+import jax
 import jax.numpy as jnp
 
+from jaxcollab.constraints.context import Context
 from jaxcollab.interpolation import quintic
-from jaxcollab.params import ManipulabilityParams
+from jaxcollab.params import ControllerParams, ManipulabilityParams
+
+NAME = "manipulability"
+
+
+class Measure(NamedTuple):
+    mu: jax.Array  # () Yoshikawa manipulability, Eq. (12)
+    beta: jax.Array  # () joint-limit penalty in [0, 1], Eq. (13)
+    m: jax.Array  # () the weighted measure, Eq. (14)
 
 
 def yoshikawa(sigmas):
@@ -22,11 +34,24 @@ def joint_limit_penalty(q, q_lo, q_hi, limited):
     return jnp.prod(jnp.where(limited > 0, factor, 1))
 
 
-def measure(p: ManipulabilityParams, mu, beta):
+def weighted(p: ManipulabilityParams, mu, beta):
     """``m = [β α + (1 - α)] μ``, Eq. (14)."""
     return (beta * p.alpha + (1 - p.alpha)) * mu
 
 
-def values(p: ManipulabilityParams, m):
+def measure(ctx: Context) -> Measure:
+    mu = yoshikawa(ctx.sigma)
+    r = ctx.robot
+    beta = joint_limit_penalty(ctx.q, r.q_lo, r.q_hi, r.limited)
+    return Measure(mu=mu, beta=beta, m=weighted(ctx.params.manipulability, mu, beta))
+
+
+def values(params: ControllerParams, meas: Measure):
     """``a_m = f(m, m_min, m_th, 0, 1)`` for all six directions, Eq. (15)."""
-    return jnp.broadcast_to(quintic(m, p.m_min, p.m_th, 0, 1), (6,))
+    p = params.manipulability
+    return jnp.broadcast_to(quintic(meas.m, p.m_min, p.m_th, 0, 1), (6,))
+
+
+def order(params: ControllerParams, meas: Measure, a):
+    """``a``, or where it is 0 how far ``m`` is below ``m_min`` (<= 0)."""
+    return jnp.where(a > 0, a, jnp.minimum(meas.m - params.manipulability.m_min, 0))
