@@ -27,7 +27,7 @@ _cpu_fusion_emitters_flag()
 from jaxcollab import constraints, geometry, kinematics, models, spatial
 from jaxcollab.config import CONSTRAINTS, ControllerConfig, InvalidConfig
 from jaxcollab.controller import init, step
-from jaxcollab.errors import InvalidInputs, InvalidStudy, UnknownExperiment
+from jaxcollab.errors import InvalidInputs, InvalidStudy, RulesMismatch, UnknownExperiment
 from jaxcollab.interpolation import quintic
 from jaxcollab.kinematics import base_pose, tcp_jacobian, tcp_pose
 from jaxcollab.params import ControllerParams, InvalidParams, validate
@@ -48,6 +48,7 @@ __all__ = [
     "InvalidParams",
     "InvalidStudy",
     "Robot",
+    "RulesMismatch",
     "UnknownExperiment",
     "base_pose",
     "constraints",

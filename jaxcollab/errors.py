@@ -31,3 +31,7 @@ class UnknownExperiment(InvalidParams, InvalidConfig):
     Both an :class:`InvalidParams` and an :class:`InvalidConfig`, since
     ``ControllerParams.paper`` and ``ControllerConfig.paper`` both take the name.
     """
+
+
+class RulesMismatch(UserWarning):
+    """Parameters loaded under other controller rules than those they were saved with."""

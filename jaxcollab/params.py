@@ -6,6 +6,7 @@ Anything that changes the program (which constraints, options) lives in
 
 import dataclasses
 import json
+import warnings
 from pathlib import Path
 from typing import NamedTuple
 
@@ -13,7 +14,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollab.errors import InvalidParams
+from jaxcollab import presets
+from jaxcollab.errors import InvalidParams, RulesMismatch
 
 
 def _pytree(cls):
@@ -71,32 +73,6 @@ class DeactivationParams:
     T_deact: jax.Array  # duration t_end - t_start of the ramp back to 1 [s]
 
 
-# Values shared by every preset: Sec. IV-C, plus what the paper leaves open.
-_BASE = dict(
-    B=(50.0, 50.0, 50.0, 5.0, 5.0, 5.0),  # not given in the paper: 10 N -> 0.2 m/s
-    eps=0.1,
-    lambda_max=0.1,
-    m_min=0.02,
-    m_th=0.04,
-    alpha=0.2,
-    d_min=0.001,
-    d_th=0.05,
-    radius=0.15,  # Sec. IV-A3
-    axis_tol=1e-9,
-    dtheta_th=0.5,
-    dtheta_max=1.0,
-    T_deact=2.0,
-)
-
-# Sec. IV-A experiments that override the Sec. IV-C values (docs/method.md §10).
-PRESETS = {
-    "singularity": dict(eps=0.1, lambda_max=0.1),
-    "manipulability": dict(m_th=0.06, m_min=0.03, alpha=0.2),
-    "distance": dict(radius=0.15, d_th=0.05, d_min=0.001),
-    "angular": dict(dtheta_th=0.5, dtheta_max=1.0),
-    "operator": {},
-}
-
 _GROUPS = {
     "damping": DampingParams,
     "dls": DlsParams,
@@ -129,11 +105,7 @@ class ControllerParams:
             dtype: float dtype of the leaves (default: JAX's default float).
             **overrides: any leaf by name, e.g. ``m_th=0.05``.
         """
-        if experiment not in PRESETS:
-            raise InvalidParams(
-                f"unknown experiment {experiment!r}; expected one of {sorted(PRESETS)}"
-            )
-        values = {**_BASE, **PRESETS[experiment]}
+        values = dict(presets.get(experiment).params)  # UnknownExperiment if not one
         unknown = set(overrides) - set(values)
         if unknown:
             raise InvalidParams(
@@ -168,24 +140,48 @@ class ControllerParams:
             **{g: dataclasses.replace(getattr(self, g), **kw) for g, kw in new.items()},
         )
 
-    def save(self, path):
-        """Write the leaves as JSON ``{name: value}`` (what :meth:`load` reads)."""
-        values = {k: np.asarray(v).tolist() for k, v in self.flat().items()}
+    def save(self, path, config=None):
+        """Write ``{"params": {name: value}, "rules": {...}}`` as JSON (what :meth:`load`
+        reads). ``rules`` records the :data:`RULES` of ``config`` (a
+        ``ControllerConfig``), the controller the values were chosen under."""
+        doc = {"params": {k: np.asarray(v).tolist() for k, v in self.flat().items()}}
+        if config is not None:
+            doc["rules"] = rules_of(config)
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(values, indent=2) + "\n")
+        path.write_text(json.dumps(doc, indent=2) + "\n")
         return path
 
     @classmethod
-    def load(cls, path, *, experiment="operator", dtype=None):
-        """Parameters from a JSON file of ``{name: value}`` (e.g. from ``jaxcollab
-        tune``) over the preset ``experiment``; validated like :meth:`paper`."""
+    def load(cls, path, *, experiment="operator", dtype=None, config=None):
+        """Parameters from a JSON file (e.g. ``jaxcollab tune``'s ``params.json``) over
+        the preset ``experiment``; validated like :meth:`paper`.
+
+        The file holds ``{"params": {name: value}, "rules": {...}}`` or a plain
+        ``{name: value}``. Where it records rules and ``config`` is given, any rule
+        that differs is named in a :class:`~jaxcollab.errors.RulesMismatch` warning:
+        values tuned under one rule may not carry over to another.
+        """
         try:
-            values = json.loads(Path(path).read_text())
+            doc = json.loads(Path(path).read_text())
         except (OSError, json.JSONDecodeError) as e:
             raise InvalidParams(f"cannot read parameters from {path}: {e}") from None
-        if not isinstance(values, dict):
+        if not isinstance(doc, dict) or not isinstance(doc.get("params", {}), dict):
             raise InvalidParams(f"{path} must hold a JSON object {{name: value}}")
+        values = doc["params"] if "params" in doc else doc
+        rules = doc.get("rules") if "params" in doc else None
+        if rules is not None and config is not None:
+            now = rules_of(config)
+            differ = [
+                f"{k}: {rules.get(k)!r} -> {now[k]!r}" for k in RULES if rules.get(k) != now[k]
+            ]
+            if differ:
+                warnings.warn(
+                    f"{path} was chosen under other controller rules than it now runs "
+                    f"under ({'; '.join(differ)}); its values may not carry over",
+                    RulesMismatch,
+                    stacklevel=2,
+                )
         return cls.paper(experiment, dtype=dtype, **values)
 
     def flat(self):
@@ -195,6 +191,19 @@ class ControllerParams:
             for g, c in _GROUPS.items()
             for f in dataclasses.fields(c)
         }
+
+
+#: The ``ControllerConfig`` fields that change what parameter values mean: recorded
+#: with saved parameters and compared when they are loaded.
+RULES = ("deactivation_start", "axis_distance", "constraints")
+
+
+def rules_of(config) -> dict:
+    """The :data:`RULES` of a ``ControllerConfig``, as JSON-ready values."""
+    return {
+        k: list(v) if isinstance(v, tuple) else v
+        for k, v in ((k, getattr(config, k)) for k in RULES)
+    }
 
 
 class Bound(NamedTuple):

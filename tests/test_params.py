@@ -1,6 +1,8 @@
 """Parameter presets, replacement and host-side validation (messages verbatim)."""
 
+import json
 import re
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -128,3 +130,28 @@ def test_every_bound_names_a_leaf():
     leaves = set(jc.ControllerParams.paper().flat())
     assert set(jc.params.BOUNDS) == leaves
     assert {b.above for b in jc.params.BOUNDS.values() if b.above} <= leaves
+
+
+def test_saved_params_record_their_rules_and_warn_under_others(tmp_path):
+    tuned_under = jc.ControllerConfig(deactivation_start="real", axis_distance="ray")
+    p = jc.ControllerParams.paper(m_th=0.07)
+    path = p.save(tmp_path / "p.json", tuned_under)
+    doc = json.loads(path.read_text())
+    assert doc["rules"] == {
+        "deactivation_start": "real",
+        "axis_distance": "ray",
+        "constraints": list(jc.CONSTRAINTS),
+    }
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the same rules: silent
+        same = jc.ControllerParams.load(path, config=tuned_under)
+    assert float(same.manipulability.m_th) == pytest.approx(0.07)
+    other = jc.ControllerConfig(deactivation_start="last", axis_distance="ray")
+    with pytest.warns(jc.RulesMismatch, match=r"deactivation_start: 'real' -> 'last'"):
+        jc.ControllerParams.load(path, config=other)
+    # A plain {name: value} file (no rules recorded) loads without a warning.
+    (tmp_path / "flat.json").write_text(json.dumps({"m_th": 0.05}))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        flat = jc.ControllerParams.load(tmp_path / "flat.json", config=other)
+    assert float(flat.manipulability.m_th) == pytest.approx(0.05)
