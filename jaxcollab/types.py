@@ -84,6 +84,7 @@ class Diagnostics(NamedTuple):
     q_virtual: jax.Array  # (nj,) virtual arm joints, Eq. (18)
     qdot_scale: jax.Array  # () joint velocity-limit scaling in (0, 1]
     base_scale: jax.Array  # () base velocity-limit scaling in (0, 1]
+    twist_cmd: jax.Array  # (6,) TCP twist in B the commands give (v, w), docs/safety.md
 
 
 class ControllerOutputs(NamedTuple):

@@ -6,6 +6,8 @@ and ifs so that it reads like the paper. Kinematics come from C MuJoCo, closest 
 from coal (GJK), so neither depends on the code under test.
 """
 
+import math
+
 import coal
 import mujoco
 import numpy as np
@@ -214,6 +216,7 @@ class ReferenceController:
         limit_velocities=True,
         deactivation=True,
         deactivation_start="real",
+        joint_limit_decel=5.0,  # jc.ControllerConfig's default; None: no joint-limit clip
         objects=(),
         q0,
         R_ref=None,
@@ -241,6 +244,7 @@ class ReferenceController:
         self.limit_velocities, self.deactivation = limit_velocities, deactivation
         assert deactivation_start in ("real", "last"), deactivation_start
         self.deactivation_start = deactivation_start
+        self.joint_limit_decel = joint_limit_decel
         self.objects = [dict(o) for o in objects]
         m = self.model
         self.site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, tcp_site)
@@ -457,10 +461,23 @@ class ReferenceController:
         qdot_scale = velocity_scale(qdot, self.qdot_max) if self.limit_velocities else 1.0
         base_scale = base_velocity_scale(xdot_base, self.base_max) if self.limit_velocities else 1.0
 
+        qdot = qdot * qdot_scale
+        for i, lim in enumerate(self.q_lim):  # no joint past its limit (docs/safety.md)
+            if lim is None or self.joint_limit_decel is None:
+                continue
+            room_up, room_down = lim[1] - q[i], q[i] - lim[0]
+            a2 = 2.0 * self.joint_limit_decel
+            up = max(0.0, min(math.sqrt(a2 * max(room_up, 0.0)), room_up / self.ts))
+            down = max(0.0, min(math.sqrt(a2 * max(room_down, 0.0)), room_down / self.ts))
+            if qdot[i] > up:
+                qdot[i] = up
+            elif qdot[i] < -down:
+                qdot[i] = -down
+
         return {
             "ok": True,
             "t": t,
-            "qdot": qdot * qdot_scale,
+            "qdot": qdot,
             "xdot_base": xdot_base * base_scale,
             "a": a,
             "xdot": xdot,

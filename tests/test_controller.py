@@ -225,13 +225,14 @@ def test_a_in_unit_interval_and_base_still_far_from_constraints(lwr):
 
 
 def test_velocity_limits_scale_uniformly(lwr):
-    config = jc.ControllerConfig()
+    config = jc.ControllerConfig(joint_limits=False)  # the position-limit clip: test_safety.py
     params = params_for()
     state = jc.init(lwr, params, lwr.q_home, config)
     fast = jc.ControllerInputs.create(
         jnp.asarray(lwr.q_home, DTYPE), xdot_ref_base=[3.0, 0, 2, 0, 0, 0]
     )
-    _, out = jc.step(lwr, params, state, fast, jc.ControllerConfig(limit_velocities=False))
+    unlimited = jc.ControllerConfig(limit_velocities=False, joint_limits=False)
+    _, out = jc.step(lwr, params, state, fast, unlimited)
     _, lim = jc.step(lwr, params, state, fast, config)
     s = float(lim.diag.qdot_scale)
     assert 0 < s < 1
