@@ -1,7 +1,6 @@
 """The robot description jitted code uses, read from an MJCF model with MuJoCo."""
 
 import dataclasses
-import os
 from collections.abc import Sequence
 
 import jax
@@ -9,7 +8,8 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from jaxcollab import geometry, models
+from jaxcollab import geometry
+from jaxcollab import mjcf as mjcf_io
 from jaxcollab.errors import InvalidModel
 
 
@@ -102,57 +102,14 @@ jax.tree_util.register_dataclass(
     meta_fields=["joint_names", "base_joint_names", "object_names", "tcp_site"],
 )
 
-# MuJoCo's enums as plain ints (model arrays hold ints, which never equal the enums).
-_HINGE, _SLIDE, _BALL = (
-    int(mujoco.mjtJoint.mjJNT_HINGE),
-    int(mujoco.mjtJoint.mjJNT_SLIDE),
-    int(mujoco.mjtJoint.mjJNT_BALL),
-)
-_SPHERE, _BOX, _CAPSULE, _PLANE = (
-    int(mujoco.mjtGeom.mjGEOM_SPHERE),
-    int(mujoco.mjtGeom.mjGEOM_BOX),
-    int(mujoco.mjtGeom.mjGEOM_CAPSULE),
-    int(mujoco.mjtGeom.mjGEOM_PLANE),
-)
-_SUPPORTED = {_SPHERE, _BOX, _CAPSULE, _PLANE}
-_GEOM_NAMES = {
-    int(t): t.name[len("mjGEOM_") :].lower() for t in mujoco.mjtGeom.__members__.values()
-}
-
-
-def _name(m, obj, i):
-    return mujoco.mj_id2name(m, obj, i) or f"<unnamed {i}>"
-
-
-def _names(m, obj, n):
-    return [_name(m, obj, i) for i in range(n)]
-
-
-def _quat2mat(quat):
-    R = np.zeros(9)
-    mujoco.mju_quat2Mat(R, np.asarray(quat, dtype=float))
-    return R.reshape(3, 3)
-
-
-def _body_path(m, root, tip):
-    """Bodies strictly below ``root`` down to ``tip`` (inclusive), root first."""
-    path = []
-    b = tip
-    while b != root:
-        if b == 0:
-            return None
-        path.append(b)
-        b = m.body_parentid[b]
-    return path[::-1]
-
 
 def _chain(m, root, tip, end_pos, end_quat, joints):
     """Fixed transforms and axes of ``joints`` along the bodies from root to tip."""
     R, p = np.eye(3), np.zeros(3)  # accumulated fixed transform since the last joint
     R_fixed, p_fixed, axes, qpos0, slide = [], [], [], [], []
-    for b in _body_path(m, root, tip):
+    for b in mjcf_io.body_path(m, root, tip):
         p = p + R @ m.body_pos[b]
-        R = R @ _quat2mat(m.body_quat[b])
+        R = R @ mjcf_io.quat2mat(m.body_quat[b])
         for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
             if j not in joints:  # validated by the caller
                 raise AssertionError(j)
@@ -161,9 +118,9 @@ def _chain(m, root, tip, end_pos, end_quat, joints):
             p_fixed.append(p + R @ anchor)
             axes.append(m.jnt_axis[j].copy())
             qpos0.append(m.qpos0[m.jnt_qposadr[j]])
-            slide.append(int(m.jnt_type[j]) == _SLIDE)
+            slide.append(int(m.jnt_type[j]) == mjcf_io.SLIDE)
             R, p = np.eye(3), -anchor
-    R_fixed.append(R @ _quat2mat(end_quat))
+    R_fixed.append(R @ mjcf_io.quat2mat(end_quat))
     p_fixed.append(p + R @ end_pos)
     return Chain(
         R_fixed=np.array(R_fixed),
@@ -172,102 +129,6 @@ def _chain(m, root, tip, end_pos, end_quat, joints):
         qpos0=np.array(qpos0),
         slide=tuple(slide),
     )
-
-
-def _joints_on_path(m, root, tip):
-    return [
-        j
-        for b in _body_path(m, root, tip)
-        for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b])
-    ]
-
-
-def _load_model(mjcf):
-    if isinstance(mjcf, mujoco.MjModel):
-        return mjcf
-    try:
-        if isinstance(mjcf, str) and mjcf.lstrip().startswith("<"):
-            return mujoco.MjModel.from_xml_string(mjcf)
-        path = os.fspath(models.resolve(mjcf))
-        if not os.path.exists(path):
-            raise InvalidModel(f"MJCF file {path!r} does not exist")
-        return mujoco.MjModel.from_xml_path(path)
-    except ValueError as e:  # MuJoCo's XML errors
-        if isinstance(e, InvalidModel):
-            raise
-        raise InvalidModel(f"MuJoCo could not load the model: {e}") from e
-
-
-def joint_actuators(m: mujoco.MjModel, joint_names: Sequence[str], user: str) -> np.ndarray:
-    """The actuator driving each named joint (the first with a joint transmission).
-
-    Args:
-        m: the model.
-        joint_names: joints that must each have an actuator.
-        user: who needs them, for the error message (e.g. ``"MjxPlant"``).
-
-    Raises:
-        InvalidModel: naming every joint without an actuator.
-    """
-    by_joint = {}
-    for a in range(m.nu):
-        if int(m.actuator_trntype[a]) == int(mujoco.mjtTrn.mjTRN_JOINT):
-            by_joint.setdefault(int(m.actuator_trnid[a, 0]), a)
-    ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in joint_names]
-    missing = [n for n, j in zip(joint_names, ids) if j not in by_joint]
-    if missing:
-        raise InvalidModel(
-            f"joints {missing} have no actuator; {user} drives every arm and base joint "
-            "through a velocity actuator"
-        )
-    return np.array([by_joint[j] for j in ids], dtype=int)
-
-
-def _velocity_limits(m, joints):
-    """|ctrlrange| of the velocity actuator driving each joint (inf where none)."""
-    limits = np.full(len(joints), np.inf)
-    for a in range(m.nu):
-        if int(m.actuator_trntype[a]) != int(mujoco.mjtTrn.mjTRN_JOINT):
-            continue
-        kv = m.actuator_gainprm[a, 0]
-        is_velocity = (
-            int(m.actuator_biastype[a]) == int(mujoco.mjtBias.mjBIAS_AFFINE)
-            and m.actuator_biasprm[a, 1] == 0
-            and kv != 0
-            and m.actuator_biasprm[a, 2] == -kv
-        )
-        j = m.actuator_trnid[a, 0]
-        if is_velocity and m.actuator_ctrllimited[a] and j in joints:
-            limits[joints.index(j)] = np.min(np.abs(m.actuator_ctrlrange[a]))
-    return limits
-
-
-def _geom_object(m, d, g, R_base_world, p_base_world, frame):
-    """A geometry primitive for geom ``g``, in B (``frame="base"``) or the world."""
-    if frame == "base":
-        R = R_base_world @ d.geom_xmat[g].reshape(3, 3)
-        c = R_base_world @ d.geom_xpos[g] + p_base_world
-    else:
-        R, c = d.geom_xmat[g].reshape(3, 3), d.geom_xpos[g].copy()
-    size = m.geom_size[g]
-    t = int(m.geom_type[g])
-    if t == _SPHERE:
-        return geometry.Sphere(center=c, radius=size[0], frame=frame)
-    if t == _BOX:
-        return geometry.Box(center=c, R=R, half_size=size[:3].copy(), frame=frame)
-    if t == _CAPSULE:
-        h = R[:, 2] * size[1]
-        return geometry.Capsule(p0=c - h, p1=c + h, radius=size[0], frame=frame)
-    if t == _PLANE:  # solid below the plane's z = 0
-        return geometry.HalfSpace(normal=R[:, 2], offset=R[:, 2] @ c, frame=frame)
-    raise AssertionError(t)
-
-
-def _welded_root(m, b):
-    """The nearest ancestor-or-self of body ``b`` reached through jointless bodies."""
-    while b != 0 and m.body_jntnum[b] == 0:
-        b = m.body_parentid[b]
-    return b
 
 
 def load_robot(
@@ -298,10 +159,10 @@ def load_robot(
         InvalidModel: with what was available, for a missing site or joint, a ball
             or free joint in the arm, joints off the chain to the TCP, etc.
     """
-    m = _load_model(mjcf)
+    m = mjcf_io.load_model(mjcf)
     d = mujoco.MjData(m)
-    sites = _names(m, mujoco.mjtObj.mjOBJ_SITE, m.nsite)
-    joints = _names(m, mujoco.mjtObj.mjOBJ_JOINT, m.njnt)
+    sites = mjcf_io.names(m, mujoco.mjtObj.mjOBJ_SITE, m.nsite)
+    joints = mjcf_io.names(m, mujoco.mjtObj.mjOBJ_JOINT, m.njnt)
     site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, tcp_site)
     if site < 0:
         raise InvalidModel(f"no site named {tcp_site!r} in the model; available sites: {sites}")
@@ -317,18 +178,18 @@ def load_robot(
     tip = m.site_bodyid[site]
     base_ids = [joint_id(n, "a base joint") for n in base_joints]
     base_body = m.jnt_bodyid[base_ids[-1]] if base_ids else 0
-    if _body_path(m, base_body, tip) is None:
+    if mjcf_io.body_path(m, base_body, tip) is None:
         raise InvalidModel(
             f"site {tcp_site!r} is not below the base body "
-            f"{_name(m, mujoco.mjtObj.mjOBJ_BODY, base_body)!r} moved by {base_joints[-1]!r}"
+            f"{mjcf_io.name(m, mujoco.mjtObj.mjOBJ_BODY, base_body)!r} moved by {base_joints[-1]!r}"
         )
-    on_base_path = _joints_on_path(m, 0, base_body) if base_ids else []
+    on_base_path = mjcf_io.joints_on_path(m, 0, base_body) if base_ids else []
     if on_base_path != base_ids:
         raise InvalidModel(
             f"the joints from the world to the base body are {[joints[j] for j in on_base_path]}"
             f"; expected exactly base_joints {list(base_joints)} in that order"
         )
-    on_path = _joints_on_path(m, base_body, tip)
+    on_path = mjcf_io.joints_on_path(m, base_body, tip)
     path_names = [joints[j] for j in on_path]
     if arm_joints is None:
         arm_ids = on_path
@@ -352,8 +213,8 @@ def load_robot(
                 f"arm_joints must follow the chain order {path_names}, got {list(arm_joints)}"
             )
     for j in arm_ids:
-        if int(m.jnt_type[j]) not in (_HINGE, _SLIDE):
-            kind = "ball" if int(m.jnt_type[j]) == _BALL else "free"
+        if int(m.jnt_type[j]) not in (mjcf_io.HINGE, mjcf_io.SLIDE):
+            kind = "ball" if int(m.jnt_type[j]) == mjcf_io.BALL else "free"
             raise InvalidModel(
                 f"joint {joints[j]!r} between the base and the TCP is a {kind} joint; "
                 "only hinge and slide joints are supported in the arm"
@@ -361,7 +222,7 @@ def load_robot(
     if not arm_ids:
         raise InvalidModel(f"no joints between the base body and site {tcp_site!r}")
     for j, n in zip(base_ids, base_joints):
-        if int(m.jnt_type[j]) not in (_HINGE, _SLIDE):
+        if int(m.jnt_type[j]) not in (mjcf_io.HINGE, mjcf_io.SLIDE):
             raise InvalidModel(f"base joint {n!r} must be a hinge or a slide")
 
     arm = _chain(m, base_body, tip, m.site_pos[site], m.site_quat[site], set(arm_ids))
@@ -375,12 +236,14 @@ def load_robot(
     if bad:
         raise InvalidModel(f"joints {bad} have empty ranges (lower >= upper)")
     if qdot_max is None:
-        qdot_max = _velocity_limits(m, arm_ids)
+        qdot_max = mjcf_io.velocity_limits(m, arm_ids)
     qdot_max = np.asarray(qdot_max, dtype=float)
     if qdot_max.shape != (len(arm_ids),) or not np.all(qdot_max > 0):
         raise InvalidModel(f"qdot_max must be {len(arm_ids)} positive values, got {qdot_max}")
     # (vx, vy, wz) limits; a base of other than three joints gets none.
-    base_vel_max = _velocity_limits(m, base_ids) if len(base_ids) == 3 else np.full(3, np.inf)
+    base_vel_max = (
+        mjcf_io.velocity_limits(m, base_ids) if len(base_ids) == 3 else np.full(3, np.inf)
+    )
     if not np.all(base_vel_max > 0):
         raise InvalidModel(
             f"base velocity limits {base_vel_max} (|ctrlrange| of the base actuators) must be > 0"
@@ -394,12 +257,12 @@ def load_robot(
     mujoco.mj_kinematics(m, d)
     R_base_world = d.xmat[base_body].reshape(3, 3).T
     p_base_world = -R_base_world @ d.xpos[base_body]
-    geoms = _names(m, mujoco.mjtObj.mjOBJ_GEOM, m.ngeom)
+    geoms = mjcf_io.names(m, mujoco.mjtObj.mjOBJ_GEOM, m.ngeom)
     if object_geoms is None:
         gids = [
             g
             for g in range(m.ngeom)
-            if m.geom_bodyid[g] == base_body and m.geom_type[g] in _SUPPORTED
+            if m.geom_bodyid[g] == base_body and m.geom_type[g] in mjcf_io.SUPPORTED
         ]
     else:
         gids = []
@@ -407,15 +270,15 @@ def load_robot(
             g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)
             if g < 0:
                 raise InvalidModel(f"no geom named {n!r}; available geoms: {geoms}")
-            if int(m.geom_type[g]) not in _SUPPORTED:
+            if int(m.geom_type[g]) not in mjcf_io.SUPPORTED:
                 raise InvalidModel(
-                    f"geom {n!r} is a {_GEOM_NAMES.get(int(m.geom_type[g]), 'geom of another type')}; constraint "
+                    f"geom {n!r} is a {mjcf_io.GEOM_NAMES.get(int(m.geom_type[g]), 'geom of another type')}; constraint "
                     "objects must be spheres, boxes, capsules or planes"
                 )
             gids.append(g)
     objects = []
     for g in gids:
-        root = _welded_root(m, m.geom_bodyid[g])
+        root = mjcf_io.welded_root(m, m.geom_bodyid[g])
         if root == base_body:
             frame = "base"
         elif root == 0:
@@ -423,10 +286,10 @@ def load_robot(
         else:
             raise InvalidModel(
                 f"geom {geoms[g]!r} moves with joint(s) of body "
-                f"{_name(m, mujoco.mjtObj.mjOBJ_BODY, root)!r}; constraint objects must be "
+                f"{mjcf_io.name(m, mujoco.mjtObj.mjOBJ_BODY, root)!r}; constraint objects must be "
                 "attached rigidly to the base or to the world"
             )
-        objects.append(_geom_object(m, d, g, R_base_world, p_base_world, frame))
+        objects.append(mjcf_io.geom_object(m, d, g, R_base_world, p_base_world, frame))
 
     robot = Robot(
         arm=arm,

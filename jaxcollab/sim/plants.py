@@ -16,7 +16,8 @@ import mujoco
 import numpy as np
 
 from jaxcollab import spatial
-from jaxcollab.robot import Robot, joint_actuators
+from jaxcollab.mjcf import joint_actuators
+from jaxcollab.robot import Robot
 from jaxcollab.sim._mjx import mjx
 
 

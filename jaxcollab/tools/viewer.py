@@ -13,8 +13,9 @@ import numpy as np
 
 from jaxcollab import controller, kinematics, sim
 from jaxcollab.config import ControllerConfig
+from jaxcollab.mjcf import joint_actuators
 from jaxcollab.params import ControllerParams
-from jaxcollab.robot import joint_actuators, load_robot
+from jaxcollab.robot import load_robot
 from jaxcollab.tools.video import A_AXES
 from jaxcollab.types import ControllerInputs
 
