@@ -20,10 +20,16 @@ WEIGHTS = dict(base_travel_local=20.0, tracking_rms=10.0, base_jerk_rms=2e-4)
 
 @pytest.fixture(scope="module")
 def problem():
-    # 0.6 s: local work, then a fast reach; thresholds high enough that manipulability
-    # and distance act (so both gradients are non-zero).
+    # 0.6 s: local work, then a fast reach (seed 1: one out, one toward the base);
+    # thresholds high enough that manipulability and distance act (both gradients > 0).
     return tuning.reach_problem(
-        WEIGHTS, scenarios=2, duration=0.6, dtype=DTYPE, params=dict(m_th=0.09, d_th=0.2)
+        WEIGHTS,
+        scenarios=2,
+        duration=0.6,
+        seed=1,
+        dtype=DTYPE,
+        params=dict(m_th=0.09, d_th=0.2),
+        generator=dict(p_local_only=0.0),
     )
 
 

@@ -39,15 +39,60 @@ def sample(seed, n, *, log=(), **ranges):
     return points
 
 
-def run(evaluate, points, *, chunk=256, devices=None, progress=True):
+CPU_CHUNK = 64  # points per device per call where device memory is not reported (CPU)
+PROBE = 8  # points per device of the program compiled to measure bytes per point
+
+
+def free_memory(device):
+    """Bytes ``device`` can still allocate (``memory_stats``: ``bytes_limit`` minus
+    ``bytes_in_use``), or ``None`` where it does not say (the CPU)."""
+    try:
+        stats = device.memory_stats()
+    except Exception:  # noqa: BLE001  (backends without memory statistics)
+        return None
+    if not stats or "bytes_limit" not in stats:
+        return None
+    return int(stats["bytes_limit"]) - int(stats.get("bytes_in_use", 0))
+
+
+def fit(per_item, free, n, *, fraction=0.6, fixed=0):
+    """How many items of ``per_item`` bytes fit in ``fraction`` of ``free`` bytes
+    beside ``fixed`` bytes, at least 1 and at most ``n``."""
+    return int(max(1, min(n, (fraction * free - fixed) // max(per_item, 1))))
+
+
+def balanced(chunk, n):
+    """The smallest chunk that covers ``n`` in as many calls as ``chunk`` would (less padding)."""
+    calls = -(-n // chunk)
+    return -(-n // calls)
+
+
+def run(
+    evaluate,
+    points,
+    *,
+    chunk="auto",
+    data=None,
+    devices=None,
+    progress=True,
+    memory_fraction=0.6,
+):
     """Evaluate ``evaluate(values) -> pytree`` at every point, batched and sharded.
 
     Args:
-        evaluate: a pure function of one point, ``{name: value}`` -> pytree of arrays.
+        evaluate: a pure function of one point, ``{name: value}`` -> pytree of arrays;
+            ``evaluate(values, data)`` when ``data`` is given.
         points: ``{name: (N, ...)}`` as from :func:`grid` or :func:`sample`.
         chunk: points per device per call; memory is bounded by one chunk whatever
             N. Every call has the same shape (the last is padded with the last point),
-            so the results are bitwise the same on 1 or D devices.
+            so the results are bitwise the same on 1 or D devices. ``"auto"``: as many
+            as fit in ``memory_fraction`` of the device's free memory, measured from
+            the compiled program of ``PROBE`` points (XLA's ``memory_analysis``); where
+            the device reports no memory (CPU), ``CPU_CHUNK``. Calls are balanced so
+            the last one pads little.
+        data: a pytree every point reads (scenarios, say), passed as an argument,
+            replicated on every device, rather than baked into the program as a
+            constant (which multi-process runs refuse and large batches make slow).
         devices: the devices of the mesh (default: ``jax.devices()``, every device of
             every process after ``jax.distributed.initialize``; each process then
             evaluates its devices' share and all get the whole result).
@@ -62,21 +107,52 @@ def run(evaluate, points, *, chunk=256, devices=None, progress=True):
     if len(sizes) != 1:
         raise ValueError(f"every parameter needs the same number of points, got {sizes}")
     (n,) = sizes
-    if not (isinstance(chunk, int) and chunk > 0):
-        raise ValueError(f"chunk must be a positive number of points per device, got {chunk!r}")
+    if chunk != "auto" and not (isinstance(chunk, int) and chunk > 0):
+        raise ValueError(
+            f"chunk must be 'auto' or a positive number of points per device, got {chunk!r}"
+        )
     devices = jax.devices() if devices is None else list(devices)
+    mesh = Mesh(np.asarray(devices), ("points",))
+    shard = NamedSharding(mesh, PartitionSpec("points"))
+    if data is None:
+        batched = jax.jit(jax.vmap(evaluate), in_shardings=(shard,), out_shardings=shard)
+        args = ()
+    else:
+        rep = NamedSharding(mesh, PartitionSpec())
+        args = (jax.tree.map(lambda x: _global(np.asarray(x), rep), data),)
+        batched = jax.jit(
+            jax.vmap(evaluate, in_axes=(0, None)), in_shardings=(shard, rep), out_shardings=shard
+        )
+    per_device = -(-n // len(devices))
+    if chunk == "auto":
+        chunk = auto_chunk(batched, points, args, shard, per_device, memory_fraction)
+    chunk = balanced(min(chunk, per_device), per_device)
     size = chunk * len(devices)
-    shard = NamedSharding(Mesh(np.asarray(devices), ("points",)), PartitionSpec("points"))
-    batched = jax.jit(jax.vmap(evaluate), in_shardings=(shard,), out_shardings=shard)
     chunks = []
     with tqdm(total=n, disable=not progress, unit="pt", desc="sweep") as bar:
         for start in range(0, n, size):
             idx = np.minimum(np.arange(start, start + size), n - 1)  # pad with the last point
             values = {k: _global(v[idx], shard) for k, v in points.items()}
-            out = jax.tree.map(_gather, batched(values))
+            out = jax.tree.map(_gather, batched(values, *args))
             chunks.append(jax.tree.map(lambda x: x[: min(size, n - start)], out))
             bar.update(min(size, n - start))
     return jax.tree.map(lambda *xs: np.concatenate(xs), *chunks)
+
+
+def auto_chunk(batched, points, args, shard, per_device, fraction=0.6):
+    """Points per device that fit the device's free memory (see :func:`run`)."""
+    devices = list(shard.mesh.devices.flat)
+    free = free_memory(devices[0])
+    if free is None:
+        return min(CPU_CHUNK, per_device)
+    probe = min(PROBE, per_device)
+    shapes = {
+        k: jax.ShapeDtypeStruct((probe * len(devices), *v.shape[1:]), v.dtype, sharding=shard)
+        for k, v in points.items()
+    }
+    m = batched.lower(shapes, *args).compile().memory_analysis()
+    per_point = (m.temp_size_in_bytes + m.output_size_in_bytes) / probe
+    return fit(per_point, free, per_device, fraction=fraction, fixed=m.argument_size_in_bytes)
 
 
 def _global(x, sharding):

@@ -1,8 +1,10 @@
 """Tuning the thresholds by measurement: a loss over a batch of simulated operators,
 its gradient through the closed-loop rollouts, and optax to descend it.
 
-A :class:`Problem` fixes the robot, the controller structure, a batch of scenarios and
-the metric weights; ``problem.loss(params)`` is differentiable in every parameter leaf.
+A :class:`jaxcollab.studies.problem.Problem` (re-exported here) fixes the robot, the
+controller structure, a batch of scenarios and the metric weights;
+``problem.loss(params)`` is differentiable in every parameter leaf. :func:`tune` sizes
+its batch (starts x scenarios per pass) for the device's memory (:func:`auto_chunk`).
 :class:`Reparam` keeps the paper's orderings while optimizing (``m_min < m_th``,
 ``d_min < d_th``, ``dtheta_th < dtheta_max``, positivity, ``alpha`` in [0, 1]) by
 optimizing unconstrained ``u``: ``value = lower + scale softplus(u)``.
@@ -24,148 +26,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from jaxcollab import kinematics, models, sim
-from jaxcollab.config import ControllerConfig
 from jaxcollab.params import BOUNDS, ControllerParams, InvalidParams, validate
-from jaxcollab.robot import Robot, load_robot
-from jaxcollab.sim import operators
-from jaxcollab.studies import metrics
+from jaxcollab.studies import sweep
+from jaxcollab.studies.problem import Problem, operator_problem, reach_problem  # noqa: F401
 
 # The orderings and the unit interval, read off the one bounds table (params.BOUNDS).
 LOWER = {name: b.above for name, b in BOUNDS.items() if b.above}  # must exceed that leaf
 UPPER = {low: high for high, low in LOWER.items()}
 UNIT = tuple(n for n, b in BOUNDS.items() if (b.low, b.high) == (0.0, 1.0))  # in [0, 1]
-
-
-@dataclasses.dataclass(frozen=True)
-class Problem:
-    """A tuning problem: rollouts of ``scenarios`` (batched, S) and a metric loss.
-
-    Attributes:
-        robot, config: what is simulated (config is static).
-        params: the parameters not tuned (and the defaults of those that are).
-        scenarios: a batched :class:`jaxcollab.sim.Scenario` (leading axis S).
-        local: (S, n) weights of "the operator works locally" for the metrics.
-        weights: ``{metric name: weight}`` of :func:`jaxcollab.studies.metrics.weighted`.
-        plant, base_period: the simulated plant and how long it holds a base command
-            [s] (the paper's base took one every 25 ms); checkpoint: segment length
-            for ``jax.checkpoint`` (``None``: none); see :func:`jaxcollab.sim.make_rollout`.
-    """
-
-    robot: Robot
-    config: ControllerConfig
-    params: ControllerParams
-    scenarios: sim.Scenario
-    local: jax.Array
-    weights: dict
-    plant: object = sim.KinematicPlant()
-    base_period: float = 0.025
-    checkpoint: int | None = None
-
-    @property
-    def n_scenarios(self):
-        return self.local.shape[0]
-
-    def replace(self, **changes):
-        """A copy with fields changed; ``config=dict(...)`` changes config options."""
-        if isinstance(changes.get("config"), dict):
-            changes["config"] = dataclasses.replace(self.config, **changes["config"])
-        return dataclasses.replace(self, **changes)
-
-    def shard(self, devices=None):
-        """This problem with its scenarios split over ``devices`` (mesh axis
-        ``"scenarios"``; default every device of every process): the loss, its mean
-        and its gradient then run data-parallel, reduced across devices by XLA.
-        S must be a multiple of the number of devices."""
-        devices = jax.devices() if devices is None else list(devices)
-        if self.n_scenarios % len(devices):
-            raise ValueError(
-                f"{self.n_scenarios} scenarios do not split over {len(devices)} devices; "
-                "use a multiple of the device count"
-            )
-        mesh = Mesh(np.asarray(devices), ("scenarios",))
-        sharding = NamedSharding(mesh, PartitionSpec("scenarios"))
-        put = lambda x: jax.make_array_from_callback(
-            x.shape, sharding, lambda index: np.asarray(x)[index]
-        )
-        return self.replace(scenarios=jax.tree.map(put, self.scenarios), local=put(self.local))
-
-    def metrics(self, params) -> metrics.Metrics:
-        """Metrics of every scenario (leading axis S) under ``params``."""
-        rollout = sim.make_rollout(
-            self.robot,
-            self.config,
-            self.plant,
-            base_period=self.base_period,
-            record=metrics.record,
-            checkpoint=self.checkpoint,
-            jit=False,
-        )
-        dtype = self.local.dtype
-        q0, qb0 = jnp.asarray(self.robot.q_home, dtype), jnp.zeros(self.robot.base.n, dtype)
-
-        def one(scenario, local):
-            traj = rollout(params, scenario, q0, qb0)
-            return metrics.evaluate(self.robot, traj, self.config.ts, local, scenario.target_pos)
-
-        return jax.vmap(one)(self.scenarios, self.local)
-
-    def loss(self, params):
-        """Mean over scenarios of the weighted metrics; returns ``(loss, metrics)``.
-        NaN where ``params`` are inadmissible (the controller then commands zero, which
-        must not pass for a good result)."""
-        m = self.metrics(params)
-        loss = jnp.mean(jax.vmap(lambda mi: metrics.weighted(mi, self.weights))(m))
-        return jnp.where(jnp.all(m.ok), loss, jnp.nan), m
-
-
-def reach_problem(
-    weights,
-    *,
-    model=models.DEFAULT,
-    experiment="operator",
-    scenarios=8,
-    duration=5.0,
-    seed=0,
-    dtype=None,
-    controller=None,
-    params=None,
-    checkpoint=None,
-):
-    """A :class:`Problem` on random :func:`jaxcollab.sim.operators.reach_scenario` s.
-
-    Args:
-        weights: metric weights of the loss.
-        model: MJCF path (the bundled LWR4 by default).
-        experiment: the preset of parameters and constraints (``ControllerParams.paper``).
-        scenarios, duration, seed: S scenarios of ``duration`` [s] from ``seed``,
-            alternately reaching out and pushing toward the base body.
-        dtype: float dtype of parameters and rollouts (default: JAX's default).
-        controller: ``ControllerConfig`` options (default: ``axis_distance="ray"``).
-        params: parameter overrides of the preset.
-        checkpoint: ``jax.checkpoint`` segment [samples] for gradients (``None``: none).
-    """
-    robot = load_robot(model)
-    dtype = jnp.dtype(dtype) if dtype is not None else jnp.result_type(float)
-    robot = robot.astype(dtype)
-    options = {"axis_distance": "ray", **(controller or {})}
-    config = ControllerConfig.paper(experiment, **options)
-    p = ControllerParams.paper(experiment, dtype=dtype, **(params or {}))
-    n = int(round(duration / config.ts))
-    p_start, _ = kinematics.tcp_pose_world(
-        robot, jnp.asarray(robot.q_home, dtype), jnp.zeros(robot.base.n, dtype)
-    )
-    keys = jax.random.split(jax.random.key(seed), scenarios)
-    toward_base = jnp.arange(scenarios) % 2 == 1  # alternate: reach out, push back
-    batch = jax.vmap(lambda k, b: operators.reach_scenario(k, n, config.ts, p_start, b))(
-        keys, toward_base
-    )
-    batch = jax.tree.map(lambda x: jnp.asarray(x, dtype), batch)
-    local = jax.vmap(lambda s: operators.local_work(s, p_start))(batch)
-    weights = metrics.check_weights(weights)
-    return Problem(robot, config, p, batch, local, weights, checkpoint=checkpoint)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -233,37 +102,91 @@ class Reparam:
         return u
 
 
-def make_tuning_step(problem: Problem, reparam: Reparam, optimizer):
-    """A jitted step ``(u, opt_state) -> (u, opt_state, loss, grad, metrics)``; ``u``
-    may carry a leading axis of independent starts (Adam is elementwise)."""
+CPU_ROLLOUTS = 512  # starts x scenarios per device per pass where memory is not reported
 
-    def loss_u(u):
-        return problem.loss(reparam.to_params(u))
+
+def make_tuning_step(problem: Problem, reparam: Reparam, optimizer):
+    """A step ``(u, opt_state) -> (u, opt_state, loss, grad, metrics)``; ``u`` may
+    carry a leading axis of independent starts (Adam is elementwise). The scenarios
+    are passed to the jitted program as arguments (``step.jitted(u, opt_state,
+    problem.data)``; ``step.lower(u, opt_state)`` lowers it)."""
+
+    def loss_u(u, data):
+        return problem.loss(reparam.to_params(u), data)
 
     value_and_grad = jax.value_and_grad(loss_u, has_aux=True)
 
     @jax.jit
-    def step(u, opt_state):
+    def jitted(u, opt_state, data):
         batched = jnp.ndim(u[reparam.names[0]]) > jnp.ndim(reparam.params.flat()[reparam.names[0]])
-        (loss, m), grad = (jax.vmap(value_and_grad) if batched else value_and_grad)(u)
+        vg = jax.vmap(value_and_grad, in_axes=(0, None)) if batched else value_and_grad
+        (loss, m), grad = vg(u, data)
         updates, opt_state = optimizer.update(grad, opt_state, u)
         return optax.apply_updates(u, updates), opt_state, loss, grad, m
 
+    def step(u, opt_state):
+        return jitted(u, opt_state, problem.data)
+
+    step.jitted = jitted
+    step.lower = lambda u, opt_state: jitted.lower(u, opt_state, problem.data)
     return step
 
 
-def tune(problem, names, starts, *, steps=25, learning_rate=0.1, progress=print):
+def largest_divisor(n, at_most):
+    """The largest divisor of ``n`` that is at most ``at_most`` (at least 1)."""
+    return max(d for d in range(1, max(1, min(n, int(at_most))) + 1) if n % d == 0)
+
+
+def auto_chunk(problem, reparam, optimizer, u, opt_state, *, fraction=0.6):
+    """``(problem sized for the device, compiled step or None)``: all scenarios in one
+    pass if the compiled step fits ``fraction`` of the device's free memory, else the
+    most scenarios per pass that do (XLA's ``memory_analysis`` of the whole-batch
+    step, scaled per rollout). Where the device reports no memory (CPU), at most
+    ``CPU_ROLLOUTS`` starts x scenarios per device per pass."""
+    K = int(np.shape(u[reparam.names[0]])[0]) if np.ndim(u[reparam.names[0]]) else 1
+    per_device = problem.n_scenarios // problem.n_shards
+    devices = problem.devices or jax.devices()[:1]
+    free = sweep.free_memory(devices[0])
+    whole = problem.with_chunk(None)
+    if free is None:
+        return whole.with_chunk(largest_divisor(per_device, CPU_ROLLOUTS // K)), None
+    step = make_tuning_step(whole, reparam, optimizer)
+    compiled = step.lower(u, opt_state).compile()
+    m = compiled.memory_analysis()
+    per_scenario = (m.temp_size_in_bytes + m.output_size_in_bytes) / per_device
+    fits = sweep.fit(
+        per_scenario, free, per_device, fraction=fraction, fixed=m.argument_size_in_bytes
+    )
+    if fits >= per_device:
+        return whole, compiled
+    return whole.with_chunk(largest_divisor(per_device, fits)), None
+
+
+def tune(
+    problem,
+    names,
+    starts,
+    *,
+    steps=25,
+    learning_rate=0.1,
+    progress=print,
+    chunk="auto",
+    memory_fraction=0.6,
+):
     """Adam on ``problem.loss`` over the leaves ``names`` from several starts at once.
 
     Args:
         starts: ``{name: (K,)}`` initial values of K independent runs.
         steps: optimizer steps (each evaluates K x S rollouts and their gradient).
         progress: called with a line per step (``None``: silent).
+        chunk: scenarios per device per pass (see :class:`Problem`); ``"auto"`` sizes
+            it for the device (:func:`auto_chunk`), ``None`` keeps the problem's.
 
     Returns:
         dict of NumPy arrays: ``loss`` (steps, K), ``params`` ``{name: (steps, K)}``
         (the values the loss was evaluated at), ``best_loss``, ``best_params``
-        ``{name: value}``, ``rollouts`` (steps K S) and ``seconds``.
+        ``{name: value}``, ``rollouts`` (steps K S), ``seconds`` (the steps, the
+        first with its compilation), ``chunk`` (scenarios per device per pass).
     """
     reparam = Reparam.create(names, problem.params)
     starts = {k: np.atleast_1d(np.asarray(v, float)) for k, v in starts.items()}
@@ -276,25 +199,34 @@ def tune(problem, names, starts, *, steps=25, learning_rate=0.1, progress=print)
     ]
     for p in start_params:
         validate(p)
-    u = jax.tree.map(lambda *xs: jnp.stack(xs), *[reparam.from_params(p) for p in start_params])
-    u = jax.tree.map(lambda x: jnp.asarray(x, dtype), u)
+    u = jax.tree.map(lambda *xs: np.stack(xs), *[reparam.from_params(p) for p in start_params])
+    u = jax.tree.map(lambda x: np.asarray(x, dtype), u)
     optimizer = optax.adam(learning_rate)
-    opt_state = optimizer.init(u)
+    u = problem.replicated(u)
+    opt_state = problem.replicated(jax.tree.map(np.asarray, optimizer.init(u)))
+    compiled = None
+    if chunk == "auto":
+        problem, compiled = auto_chunk(
+            problem, reparam, optimizer, u, opt_state, fraction=memory_fraction
+        )
+    elif chunk is not None:
+        problem = problem.with_chunk(chunk)
     step = make_tuning_step(problem, reparam, optimizer)
+    run_step = compiled if compiled is not None else step.jitted
     losses, values = [], {n: [] for n in names}
     t0 = time.perf_counter()
     for i in range(steps):
-        at = jax.vmap(reparam.to_params)(u).flat()
-        u, opt_state, loss, _, _ = step(u, opt_state)
-        loss = np.asarray(loss)
+        at = {n: _host(v) for n, v in jax.vmap(reparam.to_params)(u).flat().items()}
+        u, opt_state, loss, _, _ = run_step(u, opt_state, problem.data)
+        loss = _host(loss)
         if not np.all(np.isfinite(loss)):
-            bad = {n: np.asarray(at[n])[~np.isfinite(loss)].tolist() for n in names}
+            bad = {n: at[n][~np.isfinite(loss)].tolist() for n in names}
             raise FloatingPointError(f"the loss is not finite at step {i} for {bad}")
         losses.append(loss)
         for n in names:
-            values[n].append(np.asarray(at[n]))
+            values[n].append(at[n])
         if progress:
-            shown = ", ".join(f"{n}={np.asarray(at[n])[np.argmin(loss)]:.4g}" for n in names)
+            shown = ", ".join(f"{n}={at[n][np.argmin(loss)]:.4g}" for n in names)
             progress(
                 f"step {i + 1:3d}/{steps}: loss min {loss.min():.5g} mean {loss.mean():.5g} ({shown})"
             )
@@ -309,4 +241,12 @@ def tune(problem, names, starts, *, steps=25, learning_rate=0.1, progress=print)
         best_params={n: float(values[n][i, k]) for n in names},
         rollouts=steps * K * problem.n_scenarios,
         seconds=seconds,
+        chunk=problem.chunk or problem.n_scenarios // problem.n_shards,
     )
+
+
+def _host(x):
+    """A (replicated) result as a NumPy array on every process."""
+    if isinstance(x, jax.Array) and not x.is_fully_addressable:
+        return np.asarray(x.addressable_shards[0].data)
+    return np.asarray(x)

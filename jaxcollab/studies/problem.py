@@ -1,0 +1,250 @@
+"""A tuning problem: a batch of scenarios, the robot and rules they run under, and a
+loss over their metrics, differentiable in every parameter leaf
+(:mod:`jaxcollab.studies.tuning` descends it, :mod:`jaxcollab.studies.sweep` maps it).
+
+Training and held-out scenarios are draws of one generator
+(:mod:`jaxcollab.sim.scenario_generator`, :meth:`Problem.resample`);
+:func:`operator_problem` puts the same loss on the Sec. IV-C experiment.
+"""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from jaxcollab import kinematics, models, sim
+from jaxcollab.config import ControllerConfig
+from jaxcollab.params import ControllerParams
+from jaxcollab.robot import Robot, load_robot
+from jaxcollab.sim import operators, scenario_generator
+from jaxcollab.studies import metrics
+
+
+@dataclasses.dataclass(frozen=True)
+class Problem:
+    """A tuning problem: rollouts of ``scenarios`` (batched, S) and a metric loss.
+
+    Attributes:
+        robot, config: what is simulated (config is static).
+        params: the parameters not tuned (and the defaults of those that are).
+        scenarios: a batched :class:`jaxcollab.sim.Scenario` (leading axis S).
+        local: (S, n) weights of "the operator works locally" for the metrics.
+        weights: ``{metric name: weight}`` of :func:`jaxcollab.studies.metrics.weighted`.
+        plant, base_period: the simulated plant and how long it holds a base command
+            [s] (the paper's base took one every 25 ms); checkpoint: segment length
+            for ``jax.checkpoint`` (``None``: none); see :func:`jaxcollab.sim.make_rollout`.
+        chunk: scenarios per device per pass of the loss (``None``: all at once); the
+            passes run one after another (``lax.map``) and each pass's backward
+            recomputes its forward, so memory is one pass's (:meth:`with_chunk`).
+        devices: the devices the scenarios are split over (:meth:`shard`), or ``None``.
+        spec: the generator the scenarios were drawn from (:meth:`resample`).
+    """
+
+    robot: Robot
+    config: ControllerConfig
+    params: ControllerParams
+    scenarios: sim.Scenario
+    local: jax.Array
+    weights: dict
+    plant: object = sim.KinematicPlant()
+    base_period: float = 0.025
+    checkpoint: int | None = None
+    chunk: int | None = None
+    devices: tuple | None = None
+    spec: scenario_generator.ScenarioSpec | None = None
+
+    @property
+    def n_scenarios(self):
+        return self.local.shape[0]
+
+    @property
+    def n_shards(self):
+        return 1 if self.devices is None else len(self.devices)
+
+    @property
+    def data(self):
+        """``(scenarios, local)``: what :meth:`loss` reads, to pass as jit arguments."""
+        return self.scenarios, self.local
+
+    def replace(self, **changes):
+        """A copy with fields changed; ``config=dict(...)`` changes config options."""
+        if isinstance(changes.get("config"), dict):
+            changes["config"] = dataclasses.replace(self.config, **changes["config"])
+        return dataclasses.replace(self, **changes)
+
+    def with_chunk(self, chunk):
+        """This problem evaluated ``chunk`` scenarios per device per pass (``None``: all)."""
+        per_device = self.n_scenarios // self.n_shards
+        if chunk is not None and (chunk < 1 or per_device % chunk):
+            raise ValueError(f"chunk {chunk} must divide the {per_device} scenarios of each device")
+        return self.replace(chunk=None if chunk == per_device else chunk)
+
+    def shard(self, devices=None):
+        """This problem with its scenarios split over ``devices`` (mesh axis
+        ``"scenarios"``; default every device of every process): the loss, its mean
+        and its gradient then run data-parallel, reduced across devices by XLA.
+        S must be a multiple of the number of devices."""
+        devices = tuple(jax.devices() if devices is None else devices)
+        if self.n_scenarios % len(devices):
+            raise ValueError(
+                f"{self.n_scenarios} scenarios do not split over {len(devices)} devices; "
+                "use a multiple of the device count"
+            )
+        sharding = NamedSharding(
+            Mesh(np.asarray(devices), ("scenarios",)), PartitionSpec("scenarios")
+        )
+        put = lambda x: _put(x, sharding)
+        return self.replace(
+            scenarios=jax.tree.map(put, self.scenarios), local=put(self.local), devices=devices
+        ).with_chunk(None)
+
+    def replicated(self, tree):
+        """``tree`` (host values) replicated on this problem's devices (as jit arguments
+        beside the sharded scenarios; unchanged when not sharded)."""
+        if self.devices is None:
+            return tree
+        rep = NamedSharding(Mesh(np.asarray(self.devices), ("scenarios",)), PartitionSpec())
+        return jax.tree.map(lambda x: _put(x, rep), tree)
+
+    def resample(self, seed, count):
+        """The same problem on ``count`` other scenarios of the same generator (held-out
+        sets); not sharded, not chunked."""
+        if self.spec is None:
+            raise ValueError("these scenarios come from no generator (spec is None)")
+        n = self.local.shape[1]
+        scenarios, local = scenario_generator.batch(
+            seed, count, n, self.config.ts, _p_start(self.robot, self.local.dtype), self.spec
+        )
+        cast = lambda x: jnp.asarray(x, self.local.dtype)
+        return self.replace(
+            scenarios=jax.tree.map(cast, scenarios), local=cast(local), devices=None, chunk=None
+        )
+
+    def metrics(self, params, data=None) -> metrics.Metrics:
+        """Metrics of every scenario (leading axis S) under ``params``; ``data``
+        overrides ``(scenarios, local)`` (pass :attr:`data` through ``jit``)."""
+        scenarios, local = self.data if data is None else data
+        rollout = sim.make_rollout(
+            self.robot,
+            self.config,
+            self.plant,
+            base_period=self.base_period,
+            record=metrics.record,
+            checkpoint=self.checkpoint,
+            jit=False,
+        )
+        dtype = local.dtype
+        q0, qb0 = jnp.asarray(self.robot.q_home, dtype), jnp.zeros(self.robot.base.n, dtype)
+
+        def one(scenario, weights):
+            traj = rollout(params, scenario, q0, qb0)
+            return metrics.evaluate(self.robot, traj, self.config.ts, weights, scenario.target_pos)
+
+        if self.chunk is None:
+            return jax.vmap(one)(scenarios, local)
+        # Passes of D x chunk scenarios (chunk from each device's share), one after another.
+        S, D, c = local.shape[0], self.n_shards, self.chunk
+        passes = S // (D * c)
+        split = lambda x: (
+            x.reshape(D, passes, c, *x.shape[1:])
+            .swapaxes(0, 1)
+            .reshape(passes, D * c, *x.shape[1:])
+        )
+        merge = lambda y: (
+            y.reshape(passes, D, c, *y.shape[2:]).swapaxes(0, 1).reshape(S, *y.shape[2:])
+        )
+        body = jax.checkpoint(lambda x: jax.vmap(one)(*x), prevent_cse=False)
+        out = jax.lax.map(body, jax.tree.map(split, (scenarios, local)))
+        return jax.tree.map(merge, out)
+
+    def loss(self, params, data=None):
+        """Mean over scenarios of the weighted metrics; returns ``(loss, metrics)``.
+        NaN where ``params`` are inadmissible (the controller then commands zero, which
+        must not pass for a good result)."""
+        m = self.metrics(params, data)
+        loss = jnp.mean(jax.vmap(lambda mi: metrics.weighted(mi, self.weights))(m))
+        return jnp.where(jnp.all(m.ok), loss, jnp.nan), m
+
+
+def _put(x, sharding):
+    x = np.asarray(x)
+    return jax.make_array_from_callback(x.shape, sharding, lambda index: x[index])
+
+
+def _p_start(robot, dtype):
+    q0, qb0 = jnp.asarray(robot.q_home, dtype), jnp.zeros(robot.base.n, dtype)
+    return kinematics.tcp_pose_world(robot, q0, qb0)[0]
+
+
+def reach_problem(
+    weights,
+    *,
+    model=models.DEFAULT,
+    experiment="operator",
+    scenarios=8,
+    duration=5.0,
+    seed=0,
+    dtype=None,
+    controller=None,
+    params=None,
+    checkpoint=None,
+    generator=None,
+):
+    """A :class:`Problem` on S scenarios of :mod:`jaxcollab.sim.scenario_generator`.
+
+    Args:
+        weights: metric weights of the loss.
+        model: MJCF path (the bundled LWR4 by default).
+        experiment: the preset of parameters and constraints (``ControllerParams.paper``).
+        scenarios, duration, seed: S scenarios of ``duration`` [s] drawn from ``seed``.
+        dtype: float dtype of parameters and rollouts (default: JAX's default).
+        controller: ``ControllerConfig`` options (default: ``axis_distance="ray"``, and
+            the config's ``deactivation_start="real"``, the robot's rule).
+        params: parameter overrides of the preset.
+        checkpoint: ``jax.checkpoint`` segment [samples] for gradients (``None``: none).
+        generator: a :class:`ScenarioSpec` or a dict of its fields (default: the spec's
+            defaults).
+    """
+    robot = load_robot(model)
+    dtype = jnp.dtype(dtype) if dtype is not None else jnp.result_type(float)
+    robot = robot.astype(dtype)
+    options = {"axis_distance": "ray", **(controller or {})}
+    config = ControllerConfig.paper(experiment, **options)
+    p = ControllerParams.paper(experiment, dtype=dtype, **(params or {}))
+    spec = generator
+    if not isinstance(spec, scenario_generator.ScenarioSpec):
+        spec = scenario_generator.ScenarioSpec.create(**(spec or {}))
+    n = int(round(duration / config.ts))
+    batch, local = scenario_generator.batch(
+        seed, scenarios, n, config.ts, _p_start(robot, dtype), spec
+    )
+    cast = lambda x: jnp.asarray(x, dtype)
+    weights = metrics.check_weights(weights)
+    return Problem(
+        robot,
+        config,
+        p,
+        jax.tree.map(cast, batch),
+        cast(local),
+        weights,
+        checkpoint=checkpoint,
+        spec=spec,
+    )
+
+
+def operator_problem(problem: Problem, duration=45.0):
+    """``problem``'s robot, rules, parameters and loss on the Sec. IV-C operator
+    (:func:`jaxcollab.sim.operators.hand_scenario`, one scenario of ``duration`` [s];
+    local work where the hand's target is within 0.15 m of the start)."""
+    dtype = problem.local.dtype
+    p_start = _p_start(problem.robot, dtype)
+    n = int(round(duration / problem.config.ts))
+    scenario = operators.hand_scenario(n, problem.config.ts, np.asarray(p_start))
+    scenario = jax.tree.map(lambda x: jnp.asarray(x, dtype), scenario)
+    local = operators.local_work(scenario, p_start)
+    one = lambda x: x[None]
+    return problem.replace(
+        scenarios=jax.tree.map(one, scenario), local=one(local), devices=None, chunk=None, spec=None
+    )
