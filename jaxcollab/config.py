@@ -7,6 +7,7 @@ from jaxcollab.errors import InvalidConfig
 
 CONSTRAINTS = tuple(REGISTRY)  # every constraint the controller knows, in the paper's order
 
+
 @dataclasses.dataclass(frozen=True)
 class ControllerConfig:
     """Structure of the controller (hashable; pass it as a static argument).
@@ -44,10 +45,10 @@ class ControllerConfig:
 
     def __post_init__(self):
         object.__setattr__(self, "constraints", tuple(self.constraints))
-        unknown = [c for c in self.constraints if c not in CONSTRAINTS]
+        unknown = [c for c in self.constraints if c not in REGISTRY]
         if unknown or len(set(self.constraints)) != len(self.constraints):
             raise InvalidConfig(
-                f"constraints must be distinct names from {CONSTRAINTS}, got {self.constraints}"
+                f"constraints must be distinct names from {tuple(REGISTRY)}, got {self.constraints}"
             )
         if self.merge not in ("product", "min"):
             raise InvalidConfig(f"merge must be 'product' or 'min', got {self.merge!r}")
