@@ -40,7 +40,11 @@ LEAVES = {
     "T_deact": ("s", "(21)"),
 }
 # The constraint a parameter group serves; groups not listed act in every experiment.
-GROUP_CONSTRAINT = {"manipulability": "manipulability", "distance": "distance", "angular": "angular"}
+GROUP_CONSTRAINT = {
+    "manipulability": "manipulability",
+    "distance": "distance",
+    "angular": "angular",
+}
 AXES = ("vx", "vy", "vz", "wx", "wy", "wz")
 SHORT = {"singularity": "s", "manipulability": "m", "distance": "d", "angular": "a"}
 
@@ -196,8 +200,9 @@ def write(path=METHOD):
         if old is None:
             raise SystemExit(f"{path}: no {' / '.join(markers(name))} markers")
         start, end = markers(name)
-        text = text.replace(f"{start}{text.split(start, 1)[1].split(end, 1)[0]}{end}",
-                            f"{start}\n{make()}\n{end}")
+        text = text.replace(
+            f"{start}{text.split(start, 1)[1].split(end, 1)[0]}{end}", f"{start}\n{make()}\n{end}"
+        )
     path.write_text(text)
 
 
