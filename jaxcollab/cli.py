@@ -24,6 +24,8 @@ def _demo(args):
     robot = jc.load_robot(args.model)
     config = jc.ControllerConfig.paper("operator")
     params = jc.ControllerParams.paper("operator")
+    if args.params is not None:
+        params = jc.ControllerParams.load(args.params, experiment="operator", config=config)
     n = int(args.duration / config.ts)
     t = np.arange(n) * config.ts
     # Sec. IV-A's profile: extend along +x of the base (into the arm's singularity and
@@ -101,13 +103,21 @@ def _demo(args):
 def _experiment(args):
     import time
 
+    from jaxcollab import presets
     from jaxcollab.studies import experiments
 
-    names = experiments.NAMES if args.name == "all" else (args.name,)
+    names = presets.NAMES if args.name == "all" else (args.name,)
     for name in names:
         start = time.perf_counter()
-        result = experiments.run(name, plant=args.plant, deactivation_start=args.deactivation_start)
-        summary = experiments.save(result, args.out)
+        params = getattr(args, "params", None)  # --params FILE, where the parser has it
+        if params is not None and not isinstance(params, experiments.ControllerParams):
+            rule = args.deactivation_start or presets.get(name).deactivation_start
+            config = experiments.ControllerConfig.paper(name, deactivation_start=rule)
+            params = experiments.ControllerParams.load(params, experiment=name, config=config)
+        kw = dict(plant=args.plant, params=params)
+        result = experiments.run(name, deactivation_start=args.deactivation_start, **kw)
+        other = experiments.extension_for(result, **kw)
+        summary = experiments.save(result, args.out, other)
         if args.video:
             from jaxcollab.tools import video
 
@@ -117,11 +127,15 @@ def _experiment(args):
                 print(f"jaxcollab: no video: {e}", file=sys.stderr)
                 return 3
         fmt = lambda x: "-" if x is None else f"{x:.3f} s"
+        found = ", ".join(
+            f"{k} {fmt(v)} (paper {summary['paper_instants'][k]:g} s)"
+            for k, v in summary["instants"].items()
+        )
         print(
-            f"{name:>15} ({args.plant}): activation {fmt(summary['t_activation'])}, "
-            f"deactivation {fmt(summary['t_deactivation_start'])} -> "
-            f"{fmt(summary['t_deactivation_end'])}; paper {summary['paper']}; "
-            f"{time.perf_counter() - start:.1f} s -> {args.out / name}.png/.npz/.json"
+            f"{name:>15} ({args.plant}, {summary['deactivation_start']!r}): activation "
+            f"{fmt(summary['t_activation'])}, deactivation {fmt(summary['t_deactivation_start'])}"
+            f"{'; ' + found if found else ''}; {time.perf_counter() - start:.1f} s -> "
+            f"{args.out / name}.png/.npz/.json"
         )
     return 0
 
@@ -129,7 +143,9 @@ def _experiment(args):
 def _sweep(args):
     from jaxcollab.studies import study_file
 
-    path, meta, plots = study_file.run_sweep(study_file.load(args.config), args.out)
+    study_file.distributed(args.coordinator, args.num_processes, args.process_id)
+    cfg = study_file.override(study_file.load(args.config), args.set)
+    path, meta, plots = study_file.run_sweep(cfg, args.out)
     best = ", ".join(f"{k}={v:.4g}" for k, v in meta["best"].items())
     print(
         f"sweep: {meta['points']} points x {meta['rollouts'] // meta['points']} scenarios "
@@ -143,24 +159,29 @@ def _sweep(args):
 def _tune(args):
     from jaxcollab.studies import study_file
 
-    out, summary = study_file.run_tune(study_file.load(args.config), args.out)
-    c = summary["check"]
+    study_file.distributed(args.coordinator, args.num_processes, args.process_id)
+    cfg = study_file.override(study_file.load(args.config), args.set)
+    out, summary = study_file.run_tune(cfg, args.out)
     best = ", ".join(f"{k}={v:.4g}" for k, v in summary["best_params"].items())
     print(
         f"tune: best loss {summary['best_loss']:.5g} ({best}) after {summary['rollouts']} "
-        f"rollouts in {summary['seconds']:.1f} s; the preset's loss {c['loss_preset']:.5g}; "
-        f"on the paper's Algorithm 1: {c['paper_rules_loss_preset']:.5g} -> "
-        f"{c['paper_rules_loss_best']:.5g}"
+        f"rollouts in {summary['seconds']:.1f} s"
     )
+    print(study_file.evaluation_table(summary))
     print(f"wrote {out}/params.json, history.npz, loss.png, summary.json")
     return 0
 
 
 def _viewer(args):
+    from jaxcollab import ControllerConfig, ControllerParams
     from jaxcollab.tools import viewer
 
     try:
-        viewer.run(args.model, duration=args.duration)
+        config = ControllerConfig.paper("operator")
+        params = None
+        if args.params is not None:
+            params = ControllerParams.load(args.params, experiment="operator", config=config)
+        viewer.run(args.model, duration=args.duration, params=params, config=config)
     except viewer.NoDisplay as e:
         print(f"jaxcollab viewer: {e}", file=sys.stderr)
         return 2
@@ -176,16 +197,17 @@ def main(argv=None):
     demo.add_argument("--speed", type=float, default=0.1, help="reference speed along +x [m/s]")
     demo.add_argument("--out", type=Path, default=Path("results"), help="folder for demo.png")
     exp = sub.add_parser("experiment", help="reproduce the paper's experiments (Sec. IV)")
-    exp.add_argument(
-        "name", choices=["singularity", "manipulability", "distance", "angular", "operator", "all"]
-    )
+    from jaxcollab import presets
+
+    exp.add_argument("name", choices=[*presets.NAMES, "all"])
     exp.add_argument("--out", type=Path, default=Path("results"))
     exp.add_argument("--plant", choices=["kinematic", "mjx"], default="kinematic")
     exp.add_argument(
         "--deactivation-start",
-        choices=["last", "real"],
-        default="last",
-        help="where an Eq. (21) ramp starts: the last output, or a_r (docs/method.md §7)",
+        choices=["real", "last"],
+        default=None,
+        help="where an Eq. (21) ramp starts: a_r (the spec's, the presets' default) or the "
+        "last output (an extension); docs/experiments.md",
     )
     exp.add_argument(
         "--video", action="store_true", help="also render DIR/NAME.mp4 offscreen (EGL/OSMesa)"
@@ -197,6 +219,21 @@ def main(argv=None):
         p = sub.add_parser(name, help=run_help)
         p.add_argument("config", type=Path)
         p.add_argument("--out", type=Path, default=None, help="overrides the config's out")
+        p.add_argument(
+            "--set",
+            action="append",
+            default=[],
+            metavar="SECTION.KEY=VALUE",
+            help="override a config value (TOML), e.g. --set problem.scenarios=1024",
+        )
+        p.add_argument(
+            "--coordinator",
+            default=None,
+            metavar="HOST:PORT",
+            help="jax.distributed coordinator (or JAX_COORDINATOR_ADDRESS); see docs/tuning.md",
+        )
+        p.add_argument("--num-processes", type=int, default=None, help="(or JAX_NUM_PROCESSES)")
+        p.add_argument("--process-id", type=int, default=None, help="(or JAX_PROCESS_ID)")
     sim = sub.add_parser("robot-sim", help="loopback robot: MuJoCo C at 1 kHz over UDP")
     sim.add_argument("--model", type=_model, default=models.DEFAULT, help=_MODEL_HELP)
     sim.add_argument("--host", default="127.0.0.1")
@@ -209,8 +246,23 @@ def main(argv=None):
     run.add_argument("--model", type=_model, default=models.DEFAULT, help=_MODEL_HELP)
     run.add_argument("--duration", type=float, default=60.0, help="[s]")
     run.add_argument("--dtype", choices=["float64", "float32"], default="float64")
-    run.add_argument("--core", type=int, default=-1, help="pin to this CPU core (-1: none)")
-    run.add_argument("--fifo", type=int, default=0, help="SCHED_FIFO priority (0: none)")
+    run.add_argument(
+        "--core", type=int, default=None, help="pin to this CPU core (default: the last; -1: none)"
+    )
+    run.add_argument(
+        "--fifo",
+        type=int,
+        default=0,
+        help="SCHED_FIFO priority (0, the default: spin, measured best)",
+    )
+    run.add_argument(
+        "--v-tcp-max", type=float, default=0.25, help="TCP speed cap [m/s] (docs/safety.md)"
+    )
+    run.add_argument(
+        "--no-safety",
+        action="store_true",
+        help="no hardware safety layer (timing comparisons only)",
+    )
     run.add_argument("--json", type=Path, help="write the timing summary here")
     run.add_argument("--plot", type=Path, help="write timing histograms (PNG) here")
     view = sub.add_parser(
@@ -218,6 +270,15 @@ def main(argv=None):
     )
     view.add_argument("--model", type=_model, default=models.DEFAULT, help=_MODEL_HELP)
     view.add_argument("--duration", type=float, default=None, help="[s] (default: until closed)")
+    for p in (demo, exp, run, view):
+        p.add_argument(
+            "--params",
+            type=Path,
+            default=None,
+            metavar="FILE",
+            help="controller parameters (JSON, e.g. jaxcollab tune's params.json) over the "
+            "preset; warns if they were chosen under other rules",
+        )
     args = parser.parse_args(argv)
     if args.command == "viewer":
         return _viewer(args)
