@@ -1,8 +1,10 @@
 """The 1 kHz loop against the loopback robot (a separate process, UDP on 127.0.0.1):
-the operator's motion gets done, and every injected fault ends in zero commands.
+the operator's motion gets done, and every injected fault brings the commands to zero
+within the safety layer's deceleration bound.
 
-Run in the float64 pass only (the hardware path computes in float64; dtype does not
-change what is tested here). Timing is not asserted beyond the watchdog's bounds.
+Runs in both dtypes ``jaxcollab run`` offers (the test dtype). Timing is not asserted
+beyond the watchdog's bounds, and nothing here depends on how fast a process starts:
+faults are found by the measurements' sequence numbers, not by wall-clock windows.
 """
 
 import json
@@ -16,12 +18,13 @@ import numpy as np
 import pytest
 
 import jaxcollab as jc
+from jaxcollab import safety
 from jaxcollab.realtime import compiled_step, loop, protocol
 from jaxcollab.realtime.bridge import UdpBridge
 
-from helpers import MODELS, X64
+from helpers import DTYPE, MODELS
 
-pytestmark = pytest.mark.skipif(not X64, reason="the hardware path runs in float64 (x64 pass)")
+DTYPE_NAME = np.dtype(DTYPE).name
 
 
 def start_robot(duration, faults=""):
@@ -44,10 +47,23 @@ def finish(proc):
 @pytest.fixture(scope="module")
 def compiled():
     robot = jc.load_robot(MODELS / "mobile_lwr4.xml")
-    params = jc.ControllerParams.paper("operator")
-    config = jc.ControllerConfig.paper("operator", deactivation_start="last")
+    params = jc.ControllerParams.paper("operator", dtype=DTYPE)
+    config = jc.ControllerConfig.paper("operator", deactivation_start="last", axis_distance="ray")
     state = jc.init(robot, params, robot.q_home, config)
-    return compiled_step.CompiledStep(robot, params, state, config)
+    # A short tare: under load this process may tick at a few hundred hertz, and the
+    # faults below come at fixed robot times (the tare itself: tests/test_safety.py).
+    layer = safety.SafetyParams.create(DTYPE, tare_time=0.05)
+    return compiled_step.CompiledStep(robot, params, state, config, DTYPE, safety=layer)
+
+
+def within_acceleration_bound(step, rec, skip=()):
+    """Every change of the commands sent, tick to tick, within the layer's bound (but at
+    the ticks ``skip``: a robot restart, where the robot is at rest and the layer too)."""
+    sp, ts = step.safety, step.config.ts
+    dmax = np.r_[np.full(step.robot.nj, float(sp.qddot_max)), np.asarray(sp.base_acc_max)] * ts
+    diffs = np.abs(np.diff(np.vstack([np.zeros(rec.command.shape[1]), rec.command]), axis=0))
+    diffs[list(skip)] = 0
+    return np.all(diffs <= dmax * (1 + 1e-4) + 1e-9), (diffs / dmax).max()
 
 
 def test_loop_moves_the_robot_as_the_operator_pushes(compiled):
@@ -62,7 +78,9 @@ def test_loop_moves_the_robot_as_the_operator_pushes(compiled):
     robot = finish(proc)
     goal, moved = np.array(robot["operator_goal_m"]), np.array(robot["tcp_moved_m"])
     assert robot["operator_done"], robot
-    assert robot["tcp_error_m"] < 0.015 and np.linalg.norm(moved - goal) < 0.2 * np.linalg.norm(
+    # The 1 N force deadband alone leaves up to 1/150 m against the hand's 150 N/m, and
+    # a busy machine's stalls hold the robot a while (the layer's hold and ramp).
+    assert robot["tcp_error_m"] < 0.03 and np.linalg.norm(moved - goal) < 0.2 * np.linalg.norm(
         goal
     ), robot
     # No command lost or corrupted on the way, none refused; no state refused either.
@@ -90,28 +108,37 @@ class OverrunOnce:
         return self.step(x)
 
 
-def test_injected_faults_give_zero_commands(compiled, caplog):
-    """Sporadic corrupt, truncated, duplicated and late packets; a NaN wrench; only
-    garbage for 150 ms; a step that overruns; then the robot falls silent."""
-    faults = "corrupt_every=23,nan_wrench=0.8:0.9,garbage=1.3:1.45,silent_after=2.0"
-    proc, address = start_robot(duration=3.0, faults=faults)
+def test_injected_faults_stop_within_the_bound(compiled, caplog):
+    """Sporadic corrupt, truncated, duplicated and late packets; a NaN wrench; stamps
+    0.1 s old; only garbage for 150 ms; a step that overruns; a robot restart with a
+    straggler of its old session; then the robot falls silent. Each fault holds the
+    commands (a category-2 stop within the acceleration bound, never a step); the
+    restart is resynchronised; the silence ends at zero."""
+    faults = (
+        "corrupt_every=23,nan_wrench=0.8:0.9,stamp_lag=1.0:1.1,garbage=1.3:1.45,"
+        "restart_at=1.7,silent_after=2.2"
+    )
+    proc, address = start_robot(duration=3.2, faults=faults)
     bridge = UdpBridge(address, compiled.robot.nj)
-    cfg = loop.LoopConfig(stale_after=0.02, overrun_after=0.02, spin=2e-4)
+    # Bounds wide enough for a busy machine, below the faults' 100 ms and 50 ms.
+    cfg = loop.LoopConfig(stale_after=0.05, overrun_after=0.03, spin=2e-4)
     step = OverrunOnce(compiled, at=500, extra=0.05)
     try:
-        with caplog.at_level(logging.WARNING, logger="jaxcollab.realtime.loop"):
-            rec = loop.run(bridge, step, duration=2.5, config=cfg)
+        with caplog.at_level(logging.INFO, logger="jaxcollab.realtime.loop"):
+            rec = loop.run(bridge, step, duration=2.8, config=cfg)
     finally:
         bridge.close()
     robot = finish(proc)
     injected, dropped = robot["injected"], bridge.receiver.dropped
     zero = ~rec.command.any(axis=1)
+    held = rec.held != 0
     names = np.array(loop.FAULTS)[rec.fault]
     log = caplog.text
 
     # Every malformed packet was counted by its reason (less any lost on the way: a busy
     # machine can overflow the socket buffer); none was ever applied.
-    sent = robot["state_sent"] + len(injected["duplicate"]) + len(injected["late"])
+    extra = len(injected["duplicate"]) + len(injected["late"]) + len(injected["old_epoch"])
+    sent = robot["state_sent_total"] + extra
     lost = sent - bridge.receiver.accepted - sum(dropped.values())
     assert 0 <= lost < 0.02 * sent, (lost, sent)
     injected["corrupt"] += injected["garbage"]
@@ -121,36 +148,58 @@ def test_injected_faults_give_zero_commands(compiled, caplog):
             dropped,
             lost,
         )
-        assert dropped[reason] > 0
+        assert dropped[reason] > 0, (reason, dropped)
+    restart = np.flatnonzero(names == "restart")
+    assert restart.size == 1 and bridge.receiver.restarts == 1, restart
+    # Across every fault: no command step beyond the acceleration bound.
+    ok, worst = within_acceleration_bound(compiled, rec, skip=restart)
+    assert ok, f"a command changed by {worst:.2f}x the acceleration bound"
+    epoch1 = rec.seq >= 0
+    first = np.arange(rec.n) < restart[0]
     bad = set(injected["corrupt"] + injected["truncated"])
-    assert not bad & set(rec.seq.tolist())
+    assert not bad & set(rec.seq[first & epoch1].tolist())
 
-    # The NaN wrench: zero commands at every tick that saw one.
-    nan = np.isin(rec.seq, injected["nan_wrench"])
-    assert nan.any() and np.all(names[nan] == "nonfinite") and zero[nan].all()
+    # Between the operator's first push (robot time 0.3 s; past the 1 N deadband by ~0.5 s) and the first
+    # fault, outside the tare: commands flowed (the robot was moving).
+    f0 = min(injected["nan_wrench"])
+    before = first & (rec.seq > 550) & (rec.seq < f0) & ~held
+    assert before.sum() >= 20 and (~zero[before]).mean() > 0.9, (before.sum(), loop.summary(rec))
+
+    # The NaN wrench: every tick that saw one is a fault and held; it stops in bound.
+    nan = first & np.isin(rec.seq, injected["nan_wrench"])
+    assert nan.any() and np.all(names[nan] == "nonfinite") and held[nan].all()
     assert "watchdog: nonfinite" in log and "non-finite measurement" in log
 
-    # The overrun: its command was replaced by zero.
-    over = names == "overrun"
-    assert over.sum() >= 1 and zero[over].all()
+    # Old stamps: seen as stale on the robot's clock, though they arrived on time.
+    lag = first & np.isin(rec.seq, injected["stamp_lag"])
+    assert lag.any() and np.all(names[lag] == "stale") and held[lag].all()
+
+    # The overrun: the tick after it is held.
+    over = np.flatnonzero(names == "overrun")
+    assert over.size >= 1 and held[over[0] + 1]
     assert "watchdog: overrun" in log and "the step took" in log
 
-    # Garbage only, then silence: zero commands from stale_after on, at every tick.
+    # Garbage only: stale from stale_after on, held.
     stale = rec.age > cfg.stale_after
-    assert np.all(names[stale] == "stale") and zero[stale].all()
-    g0, g1 = min(injected["garbage"]), max(injected["garbage"])
-    assert (stale & (rec.seq < g0) & (rec.seq >= g0 - 5)).any(), "garbage window not stale"
-    assert (stale & (rec.seq > g1)).any() and stale[-10:].all() and zero[-10:].all()
+    assert np.all(names[stale] != "none") and held[stale].all()
+    g0 = min(injected["garbage"])
+    assert (stale & first & (rec.seq < g0) & (rec.seq >= g0 - 5)).any(), "garbage not stale"
     assert "watchdog: stale" in log and "'corrupt'" in log
-    # Outside the faults, commands flowed (the robot was moving).
-    assert (~zero[rec.start < 0.7]).mean() > 0.9
+
+    # The restart: resynchronised (new seqs accepted), the controller restarted.
+    assert "the robot restarted" in log
+    assert rec.seq[restart[0]] < 10 and (rec.seq[restart[0] :] > 0).all()
+    # Silence: stale to the end, and at zero by then.
+    assert stale[-10:].all() and held[-10:].all() and zero[-10:].all()
 
 
 def test_cli_run_stops_cleanly_on_sigterm(tmp_path):
-    """``jaxcollab run`` against ``jaxcollab robot-sim``: SIGTERM mid-run ends the loop
-    with zero commands, exit status 0 and the timing summary."""
+    """``jaxcollab run`` against ``jaxcollab robot-sim``, in the test dtype: SIGTERM
+    mid-run brings the commands to zero, then ends with exit status 0 and the summary
+    (with what it applied)."""
     proc, (host, port) = start_robot(duration=60.0)
     cmd = [sys.executable, "-m", "jaxcollab.cli", "run", "--robot", f"{host}:{port}"]
+    cmd += ["--dtype", DTYPE_NAME]
     log = tmp_path / "run.log"
     with open(log, "w") as err:
         run = subprocess.Popen(
@@ -170,5 +219,6 @@ def test_cli_run_stops_cleanly_on_sigterm(tmp_path):
     assert run.returncode == 0, log.read_text()
     report = json.loads(out.strip().splitlines()[-1])
     assert 0 < report["ticks"] < 20000 and report["commands_sent"] == robot["commands_accepted"]
-    assert "stop requested" in log.read_text()
+    assert "stop requested" in log.read_text() and "applied: " in log.read_text()
+    assert report["dtype"] == DTYPE_NAME and report["safety_layer"] and report["pinned_core"] >= 0
     assert robot["last_command"] == [0.0] * 10

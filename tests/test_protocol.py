@@ -1,4 +1,5 @@
-"""The UDP packet format round-trips; malformed, duplicated and late packets are refused."""
+"""The UDP packet format round-trips; malformed, duplicated, late and old-epoch packets
+are refused; a restarted peer is resynchronised; 100,000 random packets break nothing."""
 
 import numpy as np
 import pytest
@@ -6,20 +7,21 @@ import pytest
 from jaxcollab.realtime import protocol
 
 N = 16  # a state of the 7-joint robot: q (7), q_base (3), h_ext (6)
+EPOCH = 0xABCD1234
 
 
-def packet(seq, values=None, magic=protocol.STATE):
+def packet(seq, values=None, magic=protocol.STATE, epoch=EPOCH, stamp=12.5):
     values = np.arange(N, dtype=float) if values is None else values
-    return protocol.encode(magic, seq, 7, 12.5, values)
+    return protocol.encode(magic, epoch, seq, 7, stamp, values)
 
 
 def test_round_trip():
     values = np.random.default_rng(0).normal(size=N)
     values[3] = np.nan  # a NaN is a float64 like any other; the loop's watchdog judges it
     buf = packet(2**32 + 5, values)
-    assert len(buf) == protocol.size(N) == 24 + 8 * N + 4
+    assert len(buf) == protocol.size(N) == 28 + 8 * N + 4
     p = protocol.decode(buf, protocol.STATE, N)
-    assert (p.seq, p.ack, p.stamp) == (5, 7, 12.5)  # seq wraps at 2**32
+    assert (p.epoch, p.seq, p.ack, p.stamp) == (EPOCH, 5, 7, 12.5)  # seq wraps at 2**32
     np.testing.assert_array_equal(p.values, values)
     assert protocol.decode(packet(1, np.zeros(10), protocol.COMMAND), protocol.COMMAND, 10).seq == 1
 
@@ -35,7 +37,7 @@ def test_every_truncation_and_bit_flip_is_refused():
             b[i] ^= 1 << bit
             assert rx.accept(bytes(b)) is None, f"flipped bit {bit} of byte {i} was accepted"
     assert rx.accept(buf + b"\0") is None  # too long
-    assert rx.accepted == 0 and rx.last_seq is None
+    assert rx.accepted == 0 and rx.last_seq is None and rx.epoch is None
     assert rx.dropped["truncated"] == len(buf)
     assert rx.dropped["corrupt"] == 8 * len(buf) + 1
 
@@ -44,7 +46,9 @@ def test_every_truncation_and_bit_flip_is_refused():
     "buf, reason",
     [
         (packet(1, magic=protocol.COMMAND), "corrupt"),  # a command where a state is due
-        (protocol.encode(protocol.STATE, 1, 0, 0.0, np.zeros(N + 1)), "corrupt"),  # wrong size
+        (protocol.encode(protocol.STATE, 1, 1, 0, 0.0, np.zeros(N + 1)), "corrupt"),  # size
+        (packet(1, stamp=np.nan), "corrupt"),  # a stamp that cannot be judged
+        (packet(1, stamp=np.inf), "corrupt"),
         (b"", "truncated"),
         (bytes(range(200))[: protocol.size(N)], "corrupt"),  # junk of the right length
     ],
@@ -60,5 +64,88 @@ def test_duplicates_and_late_packets_are_dropped_across_the_wrap():
     seqs = [2**32 - 2, 2**32 - 1, 2**32 - 1, 0, 2**32 - 2, 1, 1, 0, 3]
     got = [rx.accept(packet(s)) for s in seqs]
     assert [p.seq for p in got if p is not None] == [2**32 - 2, 2**32 - 1, 0, 1, 3]
-    assert rx.dropped == {"truncated": 0, "corrupt": 0, "duplicate": 2, "late": 2}
+    assert rx.dropped == {"truncated": 0, "corrupt": 0, "duplicate": 2, "late": 2, "old_epoch": 0}
     assert protocol.newer(0, 2**32 - 1) and not protocol.newer(2**32 - 1, 0)
+
+
+def test_a_restarted_peer_is_resynchronised():
+    """The robot restarts (new epoch, seq from 1): its packets are accepted at once (they
+    were all dropped as late before epochs), and its old session's stragglers never."""
+    rx = protocol.Receiver(protocol.STATE, N)
+    assert [rx.accept(packet(s)) is not None for s in (1000, 1001, 1002)] == [True] * 3
+    assert rx.accept(packet(1, epoch=7)) is not None  # restarted
+    assert rx.accept(packet(1003)) is None  # a straggler of the old session
+    assert rx.accept(packet(2, epoch=7)).seq == 2 and rx.accept(packet(2, epoch=7)) is None
+    assert rx.restarts == 1 and rx.epoch == 7
+    assert rx.dropped["old_epoch"] == 1 and rx.dropped["duplicate"] == 1
+
+
+def test_clock_map_sees_queued_and_old_packets_as_old():
+    """Staleness on the robot's stamps: a packet that waited, or carries an old stamp,
+    maps to its send time on our clock, not to when we read it."""
+    c = protocol.ClockMap(drift=1e-4)
+    offset = 100.0  # our clock minus the robot's
+    for k in range(1000):  # 1 ms apart, 50-150 us transit
+        t = k * 1e-3
+        sent = c.update(t, t + offset + 50e-6 + 100e-6 * (k % 3 == 0))
+        assert abs(sent - (t + offset)) < 200e-6
+    t = 1.0
+    assert c.update(t - 0.1, t + offset + 60e-6) == pytest.approx(t - 0.1 + offset, abs=2e-4)
+    # A robot clock 50 ppm slower than ours is followed (drift allowance 100 ppm).
+    c = protocol.ClockMap(drift=1e-4)
+    for k in range(60_000):
+        t = k * 1e-3
+        sent = c.update(t * (1 - 5e-5), t + 50e-6)
+    assert abs(sent - t) < 1e-3
+
+
+def test_fuzz_100k_random_packets():
+    """100,000 packets: random bytes of random lengths, valid packets of random epochs,
+    seqs and stamps (replayed, reordered), and valid packets with random damage.
+    Nothing raises; every accepted packet is one that was made valid, of the current
+    epoch, newer than the last accepted in it, and never of a retired epoch."""
+    rng = np.random.default_rng(0)
+    rx = protocol.Receiver(protocol.STATE, N)
+    valid, sent, epochs = set(), [], [int(e) for e in rng.integers(0, 2**32, 12)]
+    seq = dict.fromkeys(epochs, int(rng.integers(0, 2**32)))
+    last_by_epoch, retired, current = {}, set(), None
+    accepted = session = 0
+    for i in range(100_000):
+        kind = rng.integers(0, 6)
+        if kind == 0:  # random bytes, random length
+            buf = rng.bytes(int(rng.integers(0, 2 * protocol.size(N))))
+        elif kind == 1:  # random bytes behind a right header prefix
+            buf = packet(int(rng.integers(0, 2**32)))[:8] + rng.bytes(protocol.size(N) - 8)
+        elif kind in (2, 3) or not sent:  # a fresh valid packet
+            session = min(session + (rng.random() < 2e-4), len(epochs) - 1)  # restarts
+            e = epochs[session if rng.random() < 0.9 else int(rng.integers(0, session + 1))]
+            seq[e] = (seq[e] + int(rng.integers(-3, 5))) % 2**32
+            vals = rng.normal(size=N) * 10.0 ** rng.integers(-300, 300, N)
+            buf = packet(seq[e], vals, epoch=e, stamp=float(rng.normal() * 1e6))
+            valid.add(buf)
+            sent.append(buf)
+        elif kind == 4:  # a replay, in random order
+            buf = sent[int(rng.integers(max(0, len(sent) - 50), len(sent)))]
+        else:  # a valid packet damaged: bits flipped, cut, or grown
+            b = bytearray(sent[int(rng.integers(len(sent)))])
+            for _ in range(int(rng.integers(1, 4))):
+                b[int(rng.integers(len(b)))] ^= 1 << int(rng.integers(8))
+            buf = bytes(b)[: int(rng.integers(len(b) - 1, len(b) + 1))] + rng.bytes(
+                int(rng.integers(0, 2))
+            )
+        p = rx.accept(buf)
+        if p is None:
+            continue
+        accepted += 1
+        assert buf in valid, f"packet {i} accepted but never made valid"
+        assert p.epoch not in retired, f"packet {i} of a retired epoch"
+        if current is not None and p.epoch != current:
+            retired.add(current)
+        current = p.epoch
+        last = last_by_epoch.get(p.epoch)
+        assert last is None or protocol.newer(p.seq, last), f"packet {i} not newer"
+        last_by_epoch[p.epoch] = p.seq
+        np.testing.assert_array_equal(p.values, protocol.decode(buf, protocol.STATE, N).values)
+    assert rx.accepted == accepted > 5000 and rx.restarts >= 2
+    assert sum(rx.dropped.values()) + accepted == 100_000
+    assert all(rx.dropped[r] > 0 for r in protocol.REASONS), rx.dropped

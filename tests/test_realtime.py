@@ -1,4 +1,5 @@
-"""The AOT-compiled step equals ``jc.step`` and the NumPy reference; it refuses bad shapes."""
+"""The AOT-compiled step (safety layer off) equals ``jc.step`` and the NumPy reference;
+it refuses bad shapes. The layer itself: tests/test_safety.py."""
 
 import jax.numpy as jnp
 import numpy as np
@@ -26,7 +27,7 @@ def setup():
         params,
         config,
         state,
-        compiled_step.CompiledStep(robot, params, state, config, DTYPE),
+        compiled_step.CompiledStep(robot, params, state, config, DTYPE, safety=None),
     )
 
 
@@ -90,7 +91,7 @@ def test_bad_inputs_refused_without_recompiling(setup):
     compiled(x)
     with count_compilations() as n:
         for bad in (x[:-1], np.concatenate([x, [0.0]]), x.reshape(1, -1)):
-            with pytest.raises(ValueError, match=r"packed inputs have shape .*; expected \(28,\)"):
+            with pytest.raises(ValueError, match=r"packed inputs have shape .*; expected \(29,\)"):
                 compiled(bad)
         x_nan = x.copy()
         x_nan[robot.nj] = np.nan  # a NaN wrench: zero commands, ok = 0, state kept

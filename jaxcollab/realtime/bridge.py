@@ -5,6 +5,7 @@ the packets of :mod:`jaxcollab.realtime.protocol` (the loopback robot of
 :mod:`jaxcollab.realtime.loopback` is its peer; a real driver speaks the same protocol).
 """
 
+import secrets
 import socket
 import time
 from typing import NamedTuple, Protocol
@@ -17,9 +18,11 @@ from jaxcollab.realtime import protocol
 class Measurement(NamedTuple):
     """The robot's latest valid state packet."""
 
+    epoch: int  # the robot's session id (a new one after each restart of the robot)
     seq: int  # the robot's sequence number
     stamp: float  # the robot's clock when it sent it [s]
     received: float  # our time.monotonic() when the loop read it [s]
+    sent: float  # ``stamp`` on our clock (protocol.ClockMap): its age is now - sent [s]
     q: np.ndarray  # (nj,) arm joints [rad]
     q_base: np.ndarray  # (nb,) base pose (x, y, yaw) in the world [m, m, rad]
     h_ext: np.ndarray  # (6,) wrench at the TCP, tool frame [N, N m]
@@ -42,7 +45,9 @@ class UdpBridge:
     """The controller's end of the UDP protocol, talking to the robot at ``address``.
 
     The socket is connected, so datagrams from any other sender are discarded by the
-    kernel. Invalid packets are counted in ``receiver.dropped`` and never returned.
+    kernel. Invalid packets are counted in ``receiver.dropped`` and never returned. A
+    new robot epoch (the robot restarted) resets the clock map; ``receiver.restarts``
+    counts them. Commands carry this controller's own random ``epoch``.
     """
 
     def __init__(self, address: tuple[str, int], nj: int, nb: int = 3, bind=("127.0.0.1", 0)):
@@ -54,6 +59,8 @@ class UdpBridge:
         self.sock.connect(address)
         self.sock.setblocking(False)
         self.seq = 0
+        self.epoch = secrets.randbits(32)
+        self.clock = protocol.ClockMap()
         self.latest = None
         self.refused = 0  # ICMP "port unreachable": no robot listening yet
 
@@ -68,9 +75,12 @@ class UdpBridge:
                 continue
             p = self.receiver.accept(buf)
             if p is not None:
-                v, nj = p.values, self.nj
+                if self.latest is not None and p.epoch != self.latest.epoch:
+                    self.clock.reset()
+                v, nj, now = p.values, self.nj, time.monotonic()
                 q_base, h_ext = v[nj : nj + self.nb], v[nj + self.nb :]
-                self.latest = Measurement(p.seq, p.stamp, time.monotonic(), v[:nj], q_base, h_ext)
+                sent = self.clock.update(p.stamp, now)
+                self.latest = Measurement(p.epoch, p.seq, p.stamp, now, sent, v[:nj], q_base, h_ext)
 
     def send(self, qdot, xdot_base):
         self.seq += 1
@@ -78,7 +88,9 @@ class UdpBridge:
         values = np.concatenate([qdot, xdot_base])
         try:
             self.sock.send(
-                protocol.encode(protocol.COMMAND, self.seq, ack, time.monotonic(), values)
+                protocol.encode(
+                    protocol.COMMAND, self.epoch, self.seq, ack, time.monotonic(), values
+                )
             )
         except ConnectionRefusedError:
             self.refused += 1

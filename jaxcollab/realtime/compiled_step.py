@@ -2,9 +2,10 @@
 
 ``step`` is compiled once for fixed shapes, with the robot and the parameters closed
 over as constants, so few buffers cross the Python/XLA boundary per call: a packed
-input vector in, a packed output vector out, and the state in three vectors of at most
-:data:`BUFFER_BYTES` that stay on the device (donated, so updated in place). See
-``hardware/DESIGN.md`` for where the time goes and why :func:`configure_cpu` matters.
+input vector in, a packed output vector out, and the state in a few vectors of at most
+:data:`BUFFER_BYTES` that stay on the device (donated, so updated in place). The tick
+includes the hardware safety layer (:mod:`jaxcollab.safety`) unless ``safety=None``.
+See ``docs/realtime.md`` for where the time goes and why :func:`configure_cpu` matters.
 """
 
 import os
@@ -14,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcollab import controller, kinematics
+from jaxcollab import safety as _safety
 from jaxcollab.config import ControllerConfig
 from jaxcollab.deactivation import DeactivationState
 from jaxcollab.params import ControllerParams
@@ -61,15 +63,22 @@ def fifo(priority: int = 50) -> bool:
 
 def input_size(robot: Robot) -> int:
     """Length of the packed input: q (nj), h_ext, xdot_ref_tool, xdot_ref_base (6 each),
-    q_base (nb)."""
-    return robot.nj + 18 + robot.base.n
+    q_base (nb), fault (1: nonzero while the loop's watchdog sees a fault)."""
+    return robot.nj + 18 + robot.base.n + 1
 
 
-def pack_inputs(robot, q, h_ext=None, xdot_ref_tool=None, xdot_ref_base=None, q_base=None):
-    """The packed input vector (float64; zeros where not given)."""
-    z = lambda x, n: np.zeros(n) if x is None else x
-    parts = [q, z(h_ext, 6), z(xdot_ref_tool, 6), z(xdot_ref_base, 6), z(q_base, robot.base.n)]
-    return np.concatenate([np.asarray(x, float).ravel() for x in parts])
+def pack_inputs(
+    robot, q, h_ext=None, xdot_ref_tool=None, xdot_ref_base=None, q_base=None, fault=0, out=None
+):
+    """The packed input vector (float64; zeros where not given), into ``out`` if given."""
+    out = np.zeros(input_size(robot)) if out is None else out
+    nj, nb = robot.nj, robot.base.n
+    out[:nj] = q
+    for i, x in enumerate((h_ext, xdot_ref_tool, xdot_ref_base)):
+        out[nj + 6 * i : nj + 6 * i + 6] = 0 if x is None else x
+    out[nj + 18 : nj + 18 + nb] = 0 if q_base is None else q_base
+    out[-1] = fault
+    return out
 
 
 def _unpack_inputs(robot, x):
@@ -82,9 +91,16 @@ def _unpack_inputs(robot, x):
 BUFFER_BYTES = 512
 
 
-def _fields(s: ControllerState):
-    d = s.deactivation
-    return [s.R_ref, d.duration, d.a_start, d.a_last], [s.step, d.n_start]
+def _fields(s):
+    """Float fields, then int fields, of ``(ControllerState, SafetyState)``."""
+    c, f = s
+    d = c.deactivation
+    return [c.R_ref, d.duration, d.a_start, d.a_last, f.h_filt, f.h_bias, f.cmd], [
+        c.step,
+        d.n_start,
+        f.n_tare,
+        f.clear,
+    ]
 
 
 def _groups(sizes, limit):
@@ -101,7 +117,8 @@ def _groups(sizes, limit):
 def _layout(template, dtype):
     """Per chunk: (dtype, [(field index, size, shape)]), floats then ints."""
     out = []
-    for base, (fields, dt) in zip((0, 4), zip(_fields(template), (dtype, np.int32))):
+    floats, ints = _fields(template)
+    for base, (fields, dt) in zip((0, len(floats)), ((floats, dtype), (ints, np.int32))):
         sizes = [int(np.size(f)) for f in fields]
         for g in _groups(sizes, BUFFER_BYTES // np.dtype(dt).itemsize):
             out.append((dt, [(base + i, sizes[i], np.shape(fields[i])) for i in g]))
@@ -117,28 +134,38 @@ def _pack_state(s, layout):
 
 
 def _unpack_state(chunks, layout):
-    fields = [None] * 6
+    fields = [None] * 11
     for c, (_, chunk) in zip(chunks, layout):
         start = 0
         for i, size, shape in chunk:
             fields[i] = c[start : start + size].reshape(shape)
             start += size
-    R, duration, a_start, a_last, step, n_start = fields
-    return ControllerState(step, R, DeactivationState(n_start, duration, a_start, a_last))
+    R, duration, a_start, a_last, h_filt, h_bias, cmd, step, n_start, n_tare, clear = fields
+    return (
+        ControllerState(step, R, DeactivationState(n_start, duration, a_start, a_last)),
+        _safety.SafetyState(h_filt, h_bias, n_tare, clear, cmd),
+    )
 
 
 class CompiledStep:
-    """``controller.step`` for one robot, parameters and config, compiled for the CPU.
+    """``controller.step`` and the safety layer for one robot, parameters and config,
+    compiled for the CPU.
 
     ``y = step(x)`` takes the packed inputs (:func:`pack_inputs`) and returns
-    ``[qdot (nj), xdot_base (3), a (6), ok (1)]`` as one NumPy vector; the controller
-    state advances inside. Inputs of another shape raise ``ValueError`` (never a
-    recompilation); a non-finite input gives zero commands and ``ok = 0``, as ``step``.
+    ``[qdot (nj), xdot_base (3), a (6), ok (1), held (1)]`` as one NumPy vector; the
+    controller and safety states advance inside. With the safety layer, the commands are
+    :func:`jaxcollab.safety.limit_commands`'s (a nonzero fault input brings them to zero
+    at the layer's deceleration; the controller state is then kept as it was) and the
+    wrench passes :func:`jaxcollab.safety.condition_wrench` first. Inputs of another
+    shape raise ``ValueError`` (never a recompilation); a non-finite input gives
+    ``ok = 0`` (zero commands without the layer; with it, a category-2 stop).
 
     Args:
         robot, params, config: as for :func:`jaxcollab.step`; baked in as constants.
         state: the first state (:func:`jaxcollab.init`); :meth:`reset` sets another.
         dtype: working precision; float64 (the default) needs ``jax_enable_x64``.
+        safety: :class:`jaxcollab.safety.SafetyParams`; ``"default"`` for its defaults
+            (docs/safety.md); ``None``: no hardware layer (commands as ``jc.step``'s).
     """
 
     def __init__(
@@ -148,41 +175,71 @@ class CompiledStep:
         state: ControllerState,
         config: ControllerConfig = ControllerConfig(),
         dtype=np.float64,
+        safety="default",
     ):
         self.dtype = np.dtype(dtype)
         if self.dtype == np.float64 and not jax.config.jax_enable_x64:
             raise ValueError(f"{self.dtype} is not available: enable jax_enable_x64 for float64")
-        self.robot, self.params, self.config = robot, params, config
+        if isinstance(safety, str) and safety == "default":
+            safety = _safety.SafetyParams.create(self.dtype)
+        if safety is not None:
+            _safety.validate(safety, robot, config.joint_limit_decel)
+        self.robot, self.params, self.config, self.safety = robot, params, config, safety
         self.k = len(config.constraints)
         self.shape = (input_size(robot),)
         self.device = jax.devices("cpu")[0]
-        nj, dtype = robot.nj, self.dtype
-        layout = self._layout = _layout(state, dtype)
+        nj, dtype, sp, ts = robot.nj, self.dtype, safety, config.ts
+        layout = self._layout = _layout((state, _safety.initial_state(nj, dtype)), dtype)
 
         def tick(x, *chunks):
-            s = _unpack_state(chunks, layout)
-            s, out = controller.step(robot, params, s, _unpack_inputs(robot, x), config)
-            y = jnp.concatenate([out.qdot, out.xdot_base, out.a, out.ok.astype(dtype)[None]])
-            return y, *_pack_state(s, layout)
+            s, f = _unpack_state(chunks, layout)
+            inputs = _unpack_inputs(robot, x)
+            fault = x[-1] != 0
+            if sp is not None:
+                f, h = _safety.condition_wrench(sp, f, inputs.h_ext, ts)
+                inputs = inputs._replace(h_ext=h)
+            s_new, out = controller.step(robot, params, s, inputs, config)
+            qdot, xdot_base, held = out.qdot, out.xdot_base, jnp.zeros((), bool)
+            if sp is not None:
+                s_new = jax.tree.map(lambda a, b: jnp.where(fault, b, a), s_new, s)
+                f, qdot, xdot_base, held = _safety.limit_commands(
+                    robot, sp, f, inputs.q, qdot, xdot_base, out.diag.twist_cmd,
+                    fault | ~out.ok, ts, config.joint_limit_decel,
+                )  # fmt: skip
+            flags = jnp.stack([out.ok, held]).astype(dtype)
+            y = jnp.concatenate([qdot, xdot_base, out.a, flags])
+            return y, *_pack_state((s_new, f), layout)
 
         self.reset(state)
         x = jax.ShapeDtypeStruct(self.shape, dtype)
         donate = tuple(range(1, 1 + len(layout)))
         self._exe = jax.jit(tick, donate_argnums=donate).lower(x, *self._state).compile()
         fresh = lambda q: _pack_state(
-            controller.initial_state(kinematics.tcp_pose(robot, q)[1], config, dtype), layout
+            (
+                controller.initial_state(kinematics.tcp_pose(robot, q)[1], config, dtype),
+                _safety.initial_state(nj, dtype),
+            ),
+            layout,
         )
         self._fresh = jax.jit(fresh).lower(jax.ShapeDtypeStruct((nj,), dtype)).compile()
-        self(np.concatenate([robot.q_home, np.zeros(self.shape[0] - nj)]))  # warm up
+        self._x = np.zeros(self.shape, dtype)
+        self(pack_inputs(robot, robot.q_home))  # warm up
         self.reset(state)
 
-    def reset(self, state: ControllerState):
-        """Make ``state`` the current one (host -> device once, not per call)."""
-        self._state = jax.device_put(_pack_state(state, self._layout), self.device)
+    def reset(self, state: ControllerState, safety_state=None):
+        """Make ``state`` (and ``safety_state``, default: as at start) the current one
+        (host -> device once, not per call)."""
+        f = (
+            _safety.initial_state(self.robot.nj, self.dtype)
+            if safety_state is None
+            else safety_state
+        )
+        self._state = jax.device_put(_pack_state((state, f), self._layout), self.device)
 
     def restart(self, q0):
         """The state of :func:`jaxcollab.init` at arm joints ``q0`` (θ* = the TCP
-        orientation there), from a compiled function: fast enough inside the loop."""
+        orientation there; the safety layer as at start: tare, hold, ramp), from a
+        compiled function: fast enough inside the loop."""
         q0 = np.asarray(q0, self.dtype)
         if q0.shape != (self.robot.nj,) or not np.isfinite(q0).all():
             raise ValueError(f"q0 must be {self.robot.nj} finite joint positions, got {q0}")
@@ -190,17 +247,23 @@ class CompiledStep:
 
     @property
     def state(self) -> ControllerState:
-        """The current state (a copy, for inspection)."""
-        return _unpack_state([np.asarray(a) for a in self._state], self._layout)
+        """The current controller state (a copy, for inspection)."""
+        return _unpack_state([np.asarray(a) for a in self._state], self._layout)[0]
+
+    @property
+    def safety_state(self) -> _safety.SafetyState:
+        """The current safety-layer state (a copy, for inspection)."""
+        return _unpack_state([np.asarray(a) for a in self._state], self._layout)[1]
 
     def __call__(self, x) -> np.ndarray:
-        """One tick: packed inputs (nj + 18 + nb,) in, packed outputs (nj + 10,) out."""
-        x = np.asarray(x, self.dtype)
+        """One tick: packed inputs (nj + 19 + nb,) in, packed outputs (nj + 11,) out."""
+        if not (isinstance(x, np.ndarray) and x.dtype == self.dtype):
+            x = np.asarray(x, self.dtype)
         if x.shape != self.shape:
             raise ValueError(
                 f"packed inputs have shape {x.shape}; expected {self.shape} "
                 f"(q {self.robot.nj}, h_ext 6, xdot_ref_tool 6, xdot_ref_base 6, "
-                f"q_base {self.robot.base.n})"
+                f"q_base {self.robot.base.n}, fault 1)"
             )
         y, *self._state = self._exe(x, *self._state)
         return np.asarray(y)
@@ -209,3 +272,7 @@ class CompiledStep:
         """``(qdot, xdot_base, a, ok)`` of a packed output."""
         nj = self.robot.nj
         return y[:nj], y[nj : nj + 3], y[nj + 3 : nj + 9], bool(y[nj + 9])
+
+    def held(self, y) -> bool:
+        """Whether the safety layer held the commands toward zero at this tick."""
+        return bool(y[self.robot.nj + 10])

@@ -1,16 +1,27 @@
 """The 1 kHz hardware loop: read the robot, one compiled step, command; with a watchdog.
 
 Each tick starts on a monotonic-clock deadline (sleep, then spin), reads the newest
-measurement, runs :class:`jaxcollab.realtime.compiled_step.CompiledStep`, clamps the commands to the
-robot's velocity limits and sends them. The watchdog sends zero velocity to arm and
-base instead, and logs one line when the condition starts (at most one a second per condition), if
+measurement, runs :class:`jaxcollab.realtime.compiled_step.CompiledStep` (the
+controller and the safety layer, ``docs/safety.md``), clamps the commands to the
+robot's velocity limits and sends them. The watchdog tells the step of a fault, and
+the safety layer brings the commands to zero at its deceleration (a category-2 stop,
+never a velocity step), holds them there until the fault has been clear for
+``clear_time`` and ramps back; it logs one line when the condition starts (at most one
+a second per condition), if
 
-- ``stale``: no valid measurement read for more than ``stale_after`` [s] (the robot
-  stopped sending, or only corrupt packets arrive), or none yet;
+- ``stale``: the measurement is older than ``stale_after`` [s], judged on the robot's
+  own timestamps (:class:`jaxcollab.realtime.protocol.ClockMap`): the robot stopped
+  sending, only corrupt packets arrive, or its packets waited in a queue;
 - ``nonfinite``: the measurement holds a NaN or an infinity;
-- ``overrun``: the step computed for longer than ``overrun_after`` [s] (its late
-  command is dropped);
-- ``not_ok``: the step itself refused its inputs (``ok = 0``).
+- ``overrun``: the step computed for longer than ``overrun_after`` [s] (its command,
+  within the acceleration bound, is sent late; the next tick starts the stop);
+- ``not_ok``: the step itself refused its inputs (``ok = 0``);
+- ``restart``: the robot restarted (a new epoch): the controller and the safety layer
+  restart at its joints (tare, hold, ramp).
+
+Inside the loop the garbage collector is frozen and off, memory is locked where the
+process may (:func:`lock_memory`), and the input vector is reused (no per-tick arrays
+beyond the packets' own).
 
 Every tick is recorded (start, period, computation time, lateness, fault, measurement
 seq, commands); :func:`summary` and :func:`plot` report them.
@@ -20,6 +31,7 @@ import dataclasses
 import gc
 import json
 import logging
+import os
 import signal
 import threading
 import time
@@ -31,7 +43,7 @@ from jaxcollab.realtime.bridge import RobotInterface, UdpBridge
 
 log = logging.getLogger(__name__)
 
-FAULTS = ("none", "stale", "nonfinite", "overrun", "not_ok")
+FAULTS = ("none", "stale", "nonfinite", "overrun", "not_ok", "restart", "stop")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,6 +57,7 @@ class LoopConfig:
     # took 4x longer here (the core idled or ran others), so by default never sleep.
     spin: float = 1e-3
     connect_timeout: float = 30.0  # wait this long for the robot's first measurement
+    stop_timeout: float = 2.0  # on SIGINT/SIGTERM, decelerate for at most this long
 
 
 @dataclasses.dataclass
@@ -53,11 +66,12 @@ class Record:
 
     start: np.ndarray  # when the tick began
     late: np.ndarray  # start - its deadline
-    age: np.ndarray  # start - when the measurement used was read (inf: none yet)
+    age: np.ndarray  # start - when the robot sent the measurement used, on our clock
     compute: np.ndarray  # time in the compiled step (0 where not called)
     busy: np.ndarray  # read + step + send
     fault: np.ndarray  # index into FAULTS
     seq: np.ndarray  # seq of the measurement used (-1: none)
+    held: np.ndarray  # 1 where the safety layer held the commands toward zero
     command: np.ndarray  # (n, nj + 3) qdot, xdot_base as sent
     n: int = 0
     skipped: int = 0  # deadlines passed without a tick (after an overrun)
@@ -67,7 +81,7 @@ class Record:
     def empty(cls, n, n_cmd, period):
         z = lambda *s: np.zeros(s)
         i = lambda: np.full(n, -1, np.int64)
-        return cls(z(n), z(n), z(n), z(n), z(n), i(), i(), z(n, n_cmd), period=period)
+        return cls(z(n), z(n), z(n), z(n), z(n), i(), i(), z(n), z(n, n_cmd), period=period)
 
     def trim(self):
         """The valid part, as a new record."""
@@ -88,6 +102,19 @@ def wait_until(deadline: float, spin: float):
 def clamp(qdot, xdot_base, qdot_max, base_max):
     """Last line of defence: each command inside ± its velocity limit."""
     return np.clip(qdot, -qdot_max, qdot_max), np.clip(xdot_base, -base_max, base_max)
+
+
+def lock_memory() -> bool:
+    """``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page of this process is swapped out
+    or faulted in mid-loop. False where not permitted (RLIMIT_MEMLOCK, no CAP_IPC_LOCK)."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
+        return libc.mlockall(3) == 0  # MCL_CURRENT | MCL_FUTURE
+    except (OSError, AttributeError):
+        return False
 
 
 class SignalStop:
@@ -120,8 +147,9 @@ def run(
     """Run the loop for ``duration`` seconds after the robot's first measurement.
 
     The controller state is restarted at the first measurement's joints (θ* of
-    Eq. 17 is the TCP orientation there). Ends early, with zero commands, on
-    SIGINT/SIGTERM; always sends zero commands before returning.
+    Eq. 17 is the TCP orientation there). On SIGINT/SIGTERM, ends once the safety layer
+    has brought the commands to zero (at most ``stop_timeout``); always sends zero
+    commands before returning.
     """
     robot, cfg = step.robot, config
     zero_q, zero_b = np.zeros(robot.nj), np.zeros(3)
@@ -139,52 +167,72 @@ def run(
     t0 = time.monotonic() + cfg.period
     gc_was_enabled, logged = gc.isenabled(), {}
     gc.collect()
+    gc.freeze()  # what exists now is never scanned again
     gc.disable()  # no collector pauses inside the loop (reference counting still frees)
     try:
-        _ticks(robot_io, step, rec, t0, duration, cfg, logged)
+        _ticks(robot_io, step, rec, t0, duration, cfg, logged, m.epoch)
     finally:  # whatever happened: zero commands, collector back
         for _ in range(3):
             robot_io.send(zero_q, zero_b)
+        gc.unfreeze()
         if gc_was_enabled:
             gc.enable()
     return rec.trim()
 
 
-def _ticks(robot_io, step, rec, t0, duration, cfg, logged):
+def _ticks(robot_io, step, rec, t0, duration, cfg, logged, epoch):
     """The ticks themselves, recorded into ``rec``."""
     robot = step.robot
-    zero_q, zero_b = np.zeros(robot.nj), np.zeros(3)
+    nj, nb = robot.nj, robot.base.n
+    layer = getattr(step, "safety", None) is not None
     qdot_max, base_max = np.asarray(robot.qdot_max), np.asarray(robot.base_vel_max)
-    deadline, fault = t0, 0
+    x = np.zeros(step.shape)  # reused every tick
+    qdot, xdot_base = np.zeros(nj), np.zeros(3)
+    deadline, fault, pending, stopping = t0, 0, 0, None
     with SignalStop() as stop:
         for k in range(len(rec.start)):
-            if stop.flag:
-                log.warning("stop requested at t=%.3f s: zero commands", deadline - t0)
+            if stop.flag and stopping is None:
+                log.warning("stop requested at t=%.3f s: commands to zero", deadline - t0)
+                stopping = deadline
+            if stopping is not None and (
+                not (layer and (qdot.any() or xdot_base.any()))
+                or deadline - stopping > cfg.stop_timeout
+            ):
                 break
             wait_until(deadline, cfg.spin)
             start = time.monotonic()
             m = robot_io.read()
-            new, compute = _check(m, start, cfg), 0.0
-            if new == 0:
-                x = compiled_step.pack_inputs(robot, m.q, h_ext=m.h_ext, q_base=m.q_base)
-                t_step = time.monotonic()
-                y = step(x)
-                compute = time.monotonic() - t_step
-                qdot, xdot_base, _, ok = step.split(y)
-                new = 3 if compute > cfg.overrun_after else (0 if ok else 4)
-            if new:
-                qdot, xdot_base = zero_q, zero_b
+            new = 6 if stopping is not None else (_check(m, start, cfg) or pending)
+            if new == 0 and m.epoch != epoch:
+                step.restart(m.q)
+                epoch, new = m.epoch, 5
+            if m is not None:
+                x[:nj], x[nj : nj + 6], x[nj + 18 : nj + 18 + nb] = m.q, m.h_ext, m.q_base
+            x[-1] = new
+            t_step = time.monotonic()
+            y = step(x)
+            compute = time.monotonic() - t_step
+            ok, held = y[nj + 9] != 0, layer and y[nj + 10] != 0
+            new = new or (0 if ok else 4)
+            pending = 3 if compute > cfg.overrun_after else 0
+            new = new or pending
+            if layer:  # the layer's commands: decelerating on faults, never a step
+                np.clip(y[:nj], -qdot_max, qdot_max, out=qdot)
+                np.clip(y[nj : nj + 3], -base_max, base_max, out=xdot_base)
+            elif new:
+                qdot[:], xdot_base[:] = 0, 0
             else:
-                qdot, xdot_base = clamp(qdot, xdot_base, qdot_max, base_max)
+                np.clip(y[:nj], -qdot_max, qdot_max, out=qdot)
+                np.clip(y[nj : nj + 3], -base_max, base_max, out=xdot_base)
             robot_io.send(qdot, xdot_base)
             if new != fault:
                 _log_fault(new, fault, start - t0, m, start, robot_io, compute, logged)
                 fault = new
             end = time.monotonic()
             rec.start[k], rec.late[k], rec.compute[k] = start - t0, start - deadline, compute
-            rec.busy[k], rec.fault[k] = end - start, new
-            rec.seq[k], rec.age[k] = (-1, np.inf) if m is None else (m.seq, start - m.received)
-            rec.command[k, : robot.nj], rec.command[k, robot.nj :] = qdot, xdot_base
+            rec.busy[k], rec.fault[k], rec.held[k] = end - start, new, held
+            rec.seq[k], rec.age[k] = (-1, np.inf) if m is None else (m.seq, start - m.sent)
+            rec.command[k, :nj], rec.command[k, nj:] = qdot, xdot_base
             rec.n = k + 1
             deadline += cfg.period
             if end > deadline:  # behind: drop the deadlines already passed
@@ -197,7 +245,7 @@ def _ticks(robot_io, step, rec, t0, duration, cfg, logged):
 
 def _check(m, now, cfg):
     """Watchdog on the measurement: 0 (fine), 1 (stale) or 2 (non-finite)."""
-    if m is None or now - m.received > cfg.stale_after:
+    if m is None or now - m.sent > cfg.stale_after:
         return 1
     finite = np.isfinite(m.q).all() and np.isfinite(m.h_ext).all() and np.isfinite(m.q_base).all()
     return 0 if finite else 2
@@ -216,7 +264,7 @@ def _log_fault(new, old, t, m, now, robot_io, compute, logged):
         why = (
             "no valid measurement yet"
             if m is None
-            else f"last valid one {1e3 * (now - m.received):.1f} ms old"
+            else f"last valid one sent {1e3 * (now - m.sent):.1f} ms ago"
         )
         dropped = getattr(getattr(robot_io, "receiver", None), "dropped", None)
         why += f"; packets dropped so far {dropped}" if dropped else ""
@@ -225,10 +273,16 @@ def _log_fault(new, old, t, m, now, robot_io, compute, logged):
             2: lambda: f"non-finite measurement, seq {m.seq}",
             3: lambda: f"the step took {1e3 * compute:.2f} ms",
             4: lambda: "the step refused its inputs, ok = 0",
+            5: lambda: f"the robot restarted (epoch {m.epoch}): controller restarted",
+            6: lambda: "stop requested",
         }[new]()
     more = f"; {last[1]} more in the last {t - last[0]:.1f} s" if last[1] else ""
     log.warning(
-        "watchdog: %s at t=%.3f s (%s): zero commands to arm and base%s", FAULTS[new], t, why, more
+        "watchdog: %s at t=%.3f s (%s): commands to zero (category-2 stop)%s",
+        FAULTS[new],
+        t,
+        why,
+        more,
     )
     logged[new] = [t, 0]
 
@@ -261,6 +315,7 @@ def summary(rec: Record) -> dict:
         "compute_max_us": float(computed.max() * 1e6) if computed.size else None,
         "busy_max_us": float(rec.busy.max() * 1e6) if rec.n else None,
         "faults": {name: int(np.sum(rec.fault == i)) for i, name in enumerate(FAULTS) if i},
+        "held_ticks": int(np.sum(rec.held != 0)),
     }
 
 
@@ -286,26 +341,55 @@ def plot(rec: Record, path):
     plt.close(fig)
 
 
+def default_core() -> int:
+    """The core ``jaxcollab run`` pins to by default: the last one this process may use
+    (the robot driver or simulator then has the others)."""
+    return max(os.sched_getaffinity(0))
+
+
 def main(args):
-    """``jaxcollab run``: the loop against the robot at ``args.robot`` (host:port)."""
-    applied = compiled_step.configure_cpu(None if args.core < 0 else args.core)
+    """``jaxcollab run``: the loop against the robot at ``args.robot`` (host:port).
+
+    Defaults to the configuration measured best on this machine (docs/realtime.md):
+    pinned to :func:`default_core`, spinning between ticks (no SCHED_FIFO), collector
+    frozen, memory locked where permitted; the hardware safety layer on and the ``ray``
+    distance rule (docs/safety.md). Logs what it applied, and prints it in the summary.
+    """
+    core = default_core() if args.core is None else (None if args.core < 0 else args.core)
+    applied = compiled_step.configure_cpu(core)
     import jax
 
     jax.config.update("jax_enable_x64", args.dtype == "float64")
     import jaxcollab as jc
+    from jaxcollab import safety
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     robot = jc.load_robot(args.model)
-    params = jc.ControllerParams.paper("operator", dtype=args.dtype)
-    config = jc.ControllerConfig.paper("operator", deactivation_start="last")
+    # The one default deactivation rule (the spec's "real", as the tuner and the
+    # experiments) and the distance rule that does not lock for far objects ("ray",
+    # as the tuner); docs/decisions.md.
+    config = jc.ControllerConfig.paper("operator", axis_distance="ray")
+    if getattr(args, "params", None) is not None:
+        params = jc.ControllerParams.load(args.params, dtype=args.dtype, config=config)
+    else:
+        params = jc.ControllerParams.paper("operator", dtype=args.dtype)
     state = jc.init(robot, params, robot.q_home, config)
-    step = compiled_step.CompiledStep(robot, params, state, config, dtype=args.dtype)
+    layer = None
+    if not getattr(args, "no_safety", False):
+        layer = safety.SafetyParams.create(args.dtype, v_tcp_max=args.v_tcp_max)
+    step = compiled_step.CompiledStep(robot, params, state, config, args.dtype, safety=layer)
     host, port = args.robot.rsplit(":", 1)
     bridge = UdpBridge((host, int(port)), robot.nj, robot.base.n)
     applied["fifo"] = args.fifo > 0 and compiled_step.fifo(args.fifo)
+    applied["mlockall"] = lock_memory()
+    applied["safety_layer"] = layer is not None
+    applied["v_tcp_max"] = None if layer is None else float(layer.v_tcp_max)
+    applied["axis_distance"] = config.axis_distance
     # Under SCHED_FIFO, sleep most of each period: a thread spinning 100% of the time is
     # throttled by the kernel (sched_rt_runtime_us: 50 ms stalls every second here).
     cfg = LoopConfig(spin=0.2e-3) if applied["fifo"] else LoopConfig()
+    applied["spin_s"] = cfg.spin
+    log.info("applied: %s", json.dumps({k: v for k, v in applied.items() if k != "xla_flags"}))
     try:
         rec = run(bridge, step, duration=args.duration, config=cfg)
     finally:
@@ -313,6 +397,7 @@ def main(args):
     report = summary(rec) | {
         "measurements_accepted": bridge.receiver.accepted,
         "measurements_dropped": bridge.receiver.dropped,
+        "robot_restarts": bridge.receiver.restarts,
         "commands_sent": bridge.seq,
         "dtype": args.dtype,
         **applied,

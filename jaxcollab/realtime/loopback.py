@@ -11,6 +11,7 @@ starts at the first command. ``Faults`` spoil the outgoing state packets on purp
 
 import dataclasses
 import json
+import secrets
 import socket
 import time
 
@@ -36,10 +37,14 @@ class Faults:
     nan_wrench: tuple[float, float] | None = None  # send a NaN wrench in this window
     garbage: tuple[float, float] | None = None  # every packet corrupt in this window
     silent_after: float | None = None  # stop sending state from then on
+    restart_at: float | None = None  # restart then: a new epoch, seq from 1 (an old
+    # epoch's packet is replayed right after, as a straggler)
+    stamp_lag: tuple[float, float] | None = None  # stamps 0.1 s old in this window
 
     @classmethod
     def parse(cls, text: str) -> "Faults":
-        """From ``"corrupt_every=40,nan_wrench=1.0:1.2,garbage=1.6:1.8,silent_after=2.4"``."""
+        """From ``"corrupt_every=40,nan_wrench=1.0:1.2,garbage=1.6:1.8,silent_after=2.4"``
+        (also ``restart_at=T`` and ``stamp_lag=T0:T1``)."""
         kw = {}
         for item in filter(None, text.split(",")):
             name, _, value = item.partition("=")
@@ -88,9 +93,12 @@ class LoopbackRobot:
         self.address = self.sock.getsockname()
         self.receiver = protocol.Receiver(protocol.COMMAND, self.nj + 3)
         self.peer = None
-        self.seq = 0
+        self.seq = self.sent_total = 0
+        self.epoch = secrets.randbits(32)
+        self.restarted = False
         self.sent = []  # the last two valid packets (for duplicates and late ones)
-        self.injected = {r: [] for r in protocol.REASONS} | {"garbage": [], "nan_wrench": []}
+        extra = ("garbage", "nan_wrench", "stamp_lag", "restart")
+        self.injected = {r: [] for r in protocol.REASONS} | {k: [] for k in extra}
         self.lost = 0  # gaps in the command sequence
         self.timeouts = 0  # ticks with no valid command for cmd_timeout
         self.cmd = np.zeros(self.nj + 3)
@@ -123,11 +131,11 @@ class LoopbackRobot:
                 buf, addr = self.sock.recvfrom(4096)
             except (BlockingIOError, ConnectionRefusedError):
                 return
-            last = self.receiver.last_seq
+            last, epoch = self.receiver.last_seq, self.receiver.epoch
             p = self.receiver.accept(buf)
             if p is None:
                 continue
-            if last is not None:
+            if last is not None and p.epoch == epoch:
                 self.lost += (p.seq - last - 1) % 2**32
             self.peer = self.peer or addr
             self.cmd, self.cmd_time, self.last_received = p.values, now, p.values
@@ -156,19 +164,30 @@ class LoopbackRobot:
         fl = self.faults
         if self.peer is None or (fl.silent_after is not None and t >= fl.silent_after):
             return
+        straggler = None
+        if fl.restart_at is not None and t >= fl.restart_at and not self.restarted:
+            self.restarted, straggler = True, self.sent[-1] if self.sent else None
+            self.epoch, self.seq, self.sent = secrets.randbits(32), 0, []
         self.seq += 1
+        self.sent_total += 1
+        if self.restarted and not self.injected["restart"]:
+            self.injected["restart"].append(self.seq)
         if _within(fl.nan_wrench, t):
             h_tool = np.full(6, np.nan)
             self.injected["nan_wrench"].append(self.seq)
         d = self.d
         values = np.concatenate([d.qpos[self.arm_qpos], d.qpos[self.base_qpos], h_tool])
         ack = self.receiver.last_seq or 0
-        buf = protocol.encode(protocol.STATE, self.seq, ack, time.monotonic(), values)
+        stamp = time.monotonic()
+        if _within(fl.stamp_lag, t):
+            stamp -= 0.1
+            self.injected["stamp_lag"].append(self.seq)
+        buf = protocol.encode(protocol.STATE, self.epoch, self.seq, ack, stamp, values)
         kind = None
         if _within(fl.garbage, t):
             kind = "garbage"
         elif fl.corrupt_every and self.seq % fl.corrupt_every == 0 and len(self.sent) == 2:
-            kind = protocol.REASONS[(self.seq // fl.corrupt_every) % 4]
+            kind = protocol.REASONS[(self.seq // fl.corrupt_every) % 4]  # not old_epoch
         if kind in ("garbage", "corrupt"):
             out = [_flip(buf, self.seq)]
         elif kind == "truncated":
@@ -179,6 +198,8 @@ class LoopbackRobot:
             out = [buf, self.sent[0]]  # an older valid packet after a newer one
         else:
             out = [buf]
+        if straggler is not None:
+            kind, out = "old_epoch", [*out, straggler]
         if kind is not None:
             self.injected[kind].append(self.seq)
         if kind in (None, "duplicate", "late"):
@@ -222,7 +243,9 @@ class LoopbackRobot:
             "tcp_moved_m": (p - self.p0).tolist(),
             "operator_goal_m": goal.tolist(),
             "base_pose": self.d.qpos[self.base_qpos].tolist(),
-            "state_sent": self.seq,
+            "state_sent": self.seq,  # in the current epoch
+            "state_sent_total": self.sent_total,
+            "epoch": self.epoch,
             "commands_accepted": self.receiver.accepted,
             "commands_dropped": self.receiver.dropped,
             "commands_lost": self.lost,

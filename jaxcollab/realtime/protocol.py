@@ -1,11 +1,12 @@
-"""The UDP wire format between the controller and a robot (``hardware/PROTOCOL.md``).
+"""The UDP wire format between the controller and a robot (``docs/protocol.md``).
 
 One datagram is one packet, little-endian::
 
-    magic   4s   b"JCS1" (state, robot -> controller) or b"JCC1" (command, controller -> robot)
+    magic   4s   b"JCS2" (state, robot -> controller) or b"JCC2" (command, controller -> robot)
     n       u16  number of float64 values that follow the header
     flags   u16  0 (reserved)
-    seq     u32  sender's sequence number, +1 per packet (wraps at 2**32)
+    epoch   u32  the sender's session id, drawn at random when it starts
+    seq     u32  sender's sequence number in this epoch, +1 per packet (wraps at 2**32)
     ack     u32  seq of the last packet the sender accepted from its peer
     stamp   f64  sender's CLOCK_MONOTONIC when the packet was made [s]
     values  n f64
@@ -13,27 +14,32 @@ One datagram is one packet, little-endian::
 
 A state carries ``q (nj), q_base (3), h_ext (6, tool frame)``; a command carries
 ``qdot (nj), xdot_base (3: vx, vy, wz in B)``. A :class:`Receiver` drops, and counts
-by reason, every packet that is truncated, corrupt (magic, size or CRC), duplicated
-(seq already accepted) or late (older than one already accepted): those are never
-returned, so never applied. Values are not judged here: a NaN is a valid float64
-(the loop's watchdog refuses it).
+by reason, every packet that is truncated, corrupt (magic, size, CRC or a non-finite
+stamp), duplicated (seq already accepted), late (older than one already accepted in
+its epoch) or from an old epoch (a session the peer has since restarted from): those
+are never returned, so never applied. A packet of a new epoch starts a new session
+(the peer restarted: its sequence numbers start again). Values are not judged here: a
+NaN is a valid float64 (the loop's watchdog refuses it).
 """
 
+import math
 import struct
 import zlib
 from typing import NamedTuple
 
 import numpy as np
 
-STATE, COMMAND = b"JCS1", b"JCC1"
-HEADER = struct.Struct("<4sHHIId")
+STATE, COMMAND = b"JCS2", b"JCC2"
+HEADER = struct.Struct("<4sHHIIId")
 CRC = struct.Struct("<I")
-REASONS = ("truncated", "corrupt", "duplicate", "late")
+REASONS = ("truncated", "corrupt", "duplicate", "late", "old_epoch")
+MAX_RETIRED = 64  # old epochs remembered (a restart a second for a minute)
 
 
 class Packet(NamedTuple):
     """A decoded, valid packet."""
 
+    epoch: int
     seq: int
     ack: int
     stamp: float  # sender's monotonic clock [s]
@@ -45,10 +51,13 @@ def size(n: int) -> int:
     return HEADER.size + 8 * n + CRC.size
 
 
-def encode(magic: bytes, seq: int, ack: int, stamp: float, values) -> bytes:
+def encode(magic: bytes, epoch: int, seq: int, ack: int, stamp: float, values) -> bytes:
     """One packet; ``values`` is anything float64-convertible, flat."""
     values = np.ascontiguousarray(values, dtype="<f8").ravel()
-    body = HEADER.pack(magic, values.size, 0, seq % 2**32, ack % 2**32, stamp) + values.tobytes()
+    body = (
+        HEADER.pack(magic, values.size, 0, epoch % 2**32, seq % 2**32, ack % 2**32, stamp)
+        + values.tobytes()
+    )
     return body + CRC.pack(zlib.crc32(body))
 
 
@@ -57,15 +66,17 @@ def decode(buf: bytes, magic: bytes, n: int) -> Packet | str:
     ``"truncated"`` (shorter than announced or than a header) or ``"corrupt"``."""
     if len(buf) < HEADER.size + CRC.size:
         return "truncated"
-    got_magic, got_n, _, seq, ack, stamp = HEADER.unpack_from(buf)
+    got_magic, got_n, _, epoch, seq, ack, stamp = HEADER.unpack_from(buf)
     if got_magic != magic or got_n != n:
         return "corrupt"
     if len(buf) != size(n):
         return "truncated" if len(buf) < size(n) else "corrupt"
     if CRC.unpack_from(buf, len(buf) - CRC.size)[0] != zlib.crc32(memoryview(buf)[: -CRC.size]):
         return "corrupt"
+    if not math.isfinite(stamp):
+        return "corrupt"
     values = np.frombuffer(buf, "<f8", n, HEADER.size).astype(float)
-    return Packet(seq, ack, stamp, values)
+    return Packet(epoch, seq, ack, stamp, values)
 
 
 def newer(seq: int, last: int) -> bool:
@@ -74,22 +85,65 @@ def newer(seq: int, last: int) -> bool:
 
 
 class Receiver:
-    """Validates incoming packets of one kind and size; counts what it drops."""
+    """Validates incoming packets of one kind and size; counts what it drops.
+
+    ``epoch`` is the peer's current session (None before the first packet);
+    ``restarts`` counts the new sessions seen after the first.
+    """
 
     def __init__(self, magic: bytes, n: int):
         self.magic, self.n = magic, n
-        self.last_seq = None  # seq of the last accepted packet
+        self.epoch = None
+        self.retired = []  # epochs the peer has left, oldest first
+        self.last_seq = None  # seq of the last accepted packet in this epoch
         self.accepted = 0
+        self.restarts = 0
         self.dropped = dict.fromkeys(REASONS, 0)
 
     def accept(self, buf: bytes) -> Packet | None:
-        """The packet if it is valid and newer than every accepted one, else None."""
+        """The packet if valid and newer than every accepted one of its epoch, else None."""
         p = decode(buf, self.magic, self.n)
-        if isinstance(p, Packet) and self.last_seq is not None and not newer(p.seq, self.last_seq):
-            p = "duplicate" if p.seq == self.last_seq else "late"
+        if isinstance(p, Packet):
+            if p.epoch in self.retired:
+                p = "old_epoch"
+            elif p.epoch != self.epoch:
+                if self.epoch is not None:
+                    self.retired = [*self.retired[-MAX_RETIRED + 1 :], self.epoch]
+                    self.restarts += 1
+                self.epoch, self.last_seq = p.epoch, None
+            elif not newer(p.seq, self.last_seq):
+                p = "duplicate" if p.seq == self.last_seq else "late"
         if isinstance(p, str):
             self.dropped[p] += 1
             return None
         self.last_seq = p.seq
         self.accepted += 1
         return p
+
+
+class ClockMap:
+    """The peer's stamps on our clock: ``ours = stamp + offset``.
+
+    ``offset`` is the smallest ``received - stamp`` seen (transit time plus the clocks'
+    difference), allowed to grow by ``drift`` seconds a second (the clocks' rates may
+    differ by that much), so a packet that waited in a queue, or one whose stamp is
+    old, is seen as old. :meth:`reset` on a new epoch (the peer's clock may have jumped).
+    """
+
+    def __init__(self, drift: float = 1e-4):
+        self.drift = drift
+        self.reset()
+
+    def reset(self):
+        self.offset = None
+        self.last = None
+
+    def update(self, stamp: float, received: float) -> float:
+        """Take one packet's stamp and our time of receipt; its send time on our clock."""
+        gap = received - stamp
+        if self.offset is None:
+            self.offset = gap
+        else:
+            self.offset = min(self.offset + self.drift * max(received - self.last, 0), gap)
+        self.last = received
+        return stamp + self.offset
