@@ -1,10 +1,13 @@
 """Closed-loop rollout throughput: controller + plant steps per second against batch size.
 
 Both plants (kinematic, MJX), float32, vmapped over parameters and initial states, one
-jitted lax.scan each; beside the baseline a user would otherwise write: a Python loop of
-MuJoCo C ``mj_step`` with a NumPy float64 controller (``tests/reference.py``), one
-environment at a time. Prints a table and writes (or merges into) a JSON list of
-records ``{"plant", "batch", "dtype", "device", "steps_per_s"}``.
+jitted lax.scan each; beside the ceiling, ``mjx_physics``: ``mjx.step`` alone on the same
+model (arm limits off, a small constant control), at full matmul precision as the
+rollouts; and the baseline a user would otherwise write: a Python loop of MuJoCo C
+``mj_step`` with a NumPy float64 controller (``tests/reference.py``), one environment at
+a time. Prints a table and writes (or merges into) a JSON list of records ``{"plant",
+"batch", "dtype", "device", "steps_per_s"}``; closed-loop MJX records also hold
+``ratio_to_physics``, their rate over ``mjx_physics``'s at the same batch in this run.
 
     python benchmarks/rollout_throughput.py --json benchmarks/results/rollout_throughput.json
 """
@@ -26,8 +29,9 @@ import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxcollab import sim
+from jaxcollab import linalg, sim
 from jaxcollab.sim import operators  # noqa: E402
+from jaxcollab.sim._mjx import mjx  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 MODEL = ROOT / "models" / "mobile_lwr4.xml"
@@ -59,6 +63,28 @@ def batched_rollout(robot, plant, config, params, steps, batch):
         return traj.q[:, -1], jnp.sum(traj.base_cmd)  # keep outputs small
 
     return run, (ps, q0, qb0)
+
+
+def physics_only(robot, plant, steps, batch):
+    """``steps`` of ``mjx.step`` alone on ``batch`` copies of the plant's model (the
+    initial joints differ), a small constant control on every actuator."""
+    rng = np.random.default_rng(0)
+    q0 = jnp.asarray(np.asarray(robot.q_home) + rng.normal(0, 0.02, (batch, robot.nj)), jnp.float32)
+    qb0 = jnp.zeros((batch, 3), jnp.float32)
+
+    @jax.jit
+    @linalg.full_precision
+    def run(q0, qb0):
+        def one(q0, qb0):
+            d = plant.init(robot, q0, qb0)
+            d = d.replace(ctrl=jnp.full_like(d.ctrl, 0.01))
+            with jax.numpy_rank_promotion("allow"):
+                d = jax.lax.fori_loop(0, steps, lambda _, d: mjx.step(plant.mx, d), d)
+            return d.qpos
+
+        return jax.vmap(one)(q0, qb0)
+
+    return run, (q0, qb0)
 
 
 def time_call(run, args):
@@ -120,7 +146,7 @@ def baseline(steps):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batches", default="1,16,256,1024,4096,16384")
-    ap.add_argument("--plants", default="kinematic,mjx")
+    ap.add_argument("--plants", default="mjx_physics,kinematic,mjx")
     ap.add_argument("--steps", type=int, default=500, help="samples per rollout")
     ap.add_argument("--baseline-steps", type=int, default=2000)
     ap.add_argument("--no-baseline", action="store_true")
@@ -130,7 +156,9 @@ def main():
         default=60.0,
         help="stop growing the batch once a run took longer",
     )
-    ap.add_argument("--singular-values", default="svd", help="comma list of svd, gram")
+    ap.add_argument(
+        "--singular-values", default="auto", help="comma list of auto, jacobi, gram, svd"
+    )
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
 
@@ -150,9 +178,13 @@ def main():
             )
         )
         print(f"baseline MuJoCo C + NumPy controller: {rate:,.0f} steps/s", flush=True)
-    runs = [(p, s) for s in args.singular_values.split(",") for p in args.plants.split(",")]
+    plants = args.plants.split(",")
+    runs = [("mjx_physics", None)] if "mjx_physics" in plants else []
+    methods = args.singular_values.split(",")
+    runs += [(p, s) for s in methods for p in plants if p != "mjx_physics"]
+    physics = {}  # batch -> mjx_physics steps/s
     for plant_name, method in runs:
-        config = jc.ControllerConfig.paper("operator", singular_values=method)
+        config = jc.ControllerConfig.paper("operator", singular_values=method or "auto")
         plant = (
             sim.KinematicPlant()
             if plant_name == "kinematic"
@@ -169,7 +201,10 @@ def main():
                 print(f"{plant_name:>9} batch {batch:>6}: skipped (last run {last:.0f} s)")
                 break
             try:
-                run, inputs = batched_rollout(robot, plant, config, params, args.steps, batch)
+                if plant_name == "mjx_physics":
+                    run, inputs = physics_only(robot, plant, args.steps, batch)
+                else:
+                    run, inputs = batched_rollout(robot, plant, config, params, args.steps, batch)
                 seconds, compile_s = time_call(run, inputs)
             except Exception as e:  # out of memory: the largest batch that fits is the last
                 print(
@@ -178,19 +213,24 @@ def main():
                 break
             rate = batch * args.steps / seconds
             last = seconds
-            records.append(
-                dict(
-                    plant=plant_name,
-                    batch=batch,
-                    dtype="float32",
-                    device=device,
-                    steps_per_s=rate,
-                    singular_values=method,
-                )
+            record = dict(
+                plant=plant_name, batch=batch, dtype="float32", device=device, steps_per_s=rate
+            )
+            if plant_name == "mjx_physics":
+                physics[batch] = rate
+            else:
+                record["singular_values"] = method
+            if plant_name == "mjx" and batch in physics:
+                record["ratio_to_physics"] = rate / physics[batch]
+            records.append(record)
+            ratio = (
+                f", {record['ratio_to_physics']:.2f}x physics"
+                if "ratio_to_physics" in record
+                else ""
             )
             print(
-                f"{plant_name:>9} {method} batch {batch:>6}: {rate:14,.0f} steps/s "
-                f"({seconds:.3f} s run, {compile_s:.1f} s compile)",
+                f"{plant_name:>11} {method or '':>6} batch {batch:>6}: {rate:14,.0f} steps/s "
+                f"({seconds:.3f} s run, {compile_s:.1f} s compile{ratio})",
                 flush=True,
             )
     if args.json:

@@ -1,24 +1,53 @@
 """Inverse kinematics by adaptive damped least squares, Eqs. (7)-(9)."""
 
-import jax.numpy as jnp
-from jax.scipy.linalg import cho_factor, cho_solve
+import functools
 
+import jax
+import jax.numpy as jnp
+from jax.scipy.linalg import cho_solve
+
+from jaxcollab import linalg
 from jaxcollab.params import DlsParams
 
+# How each sample's small linear algebra (the singular values of J and the Cholesky
+# solve of Eq. 8) is computed; ``ControllerConfig.singular_values`` picks one.
+# "jacobi": plain jnp (fixed Jacobi sweeps, unrolled Cholesky), fuses on GPU.
+# "gram" / "svd": LAPACK or cuSOLVER custom calls (syevd or gesdd, potrf, trsm).
+# "auto": "gram" on the CPU, "jacobi" elsewhere (the fastest of each: docs/gpu.md).
+METHODS = ("auto", "jacobi", "gram", "svd")
 
-def singular_values(J, method="svd"):
-    """The ``min(6, nj)`` singular values of ``J``, descending.
 
-    ``"svd"``: ``jnp.linalg.svd``. ``"gram"``: square roots of the eigenvalues of the
-    smaller Gram matrix (``J J^T`` or ``J^T J``); equal up to round-off (~1e-7 relative
-    in float32 for the smallest) and much cheaper on GPUs. Gradients exist everywhere
-    for both (also at repeated values: only the values are differentiated); the
-    smallest is non-smooth where the two smallest cross.
+def _check(method):
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+
+
+def _per_platform(cpu, other, *args):
+    """``cpu(*args)`` when lowered for the CPU, else ``other(*args)`` (one branch is
+    compiled; both are differentiable)."""
+    return jax.lax.platform_dependent(*args, cpu=cpu, default=other)
+
+
+def singular_values(J, method="auto"):
+    """The ``min(6, nj)`` singular values of ``J``, descending (see :data:`METHODS`).
+
+    ``"jacobi"`` and ``"gram"``: square roots of the eigenvalues of the smaller Gram
+    matrix (``J J^T`` or ``J^T J``), by :func:`jaxcollab.linalg.eigvalsh` or LAPACK's
+    ``syevd``; ``"svd"``: ``jnp.linalg.svd``. They agree up to round-off relative to
+    ``σ_max² / σ_min`` (~1e-7 relative in float32 for the smallest here). Gradients
+    exist everywhere (also at repeated values: only the values are differentiated);
+    the smallest is non-smooth where the two smallest cross.
     """
+    _check(method)
+    if method == "auto":
+        part = functools.partial
+        return _per_platform(
+            part(singular_values, method="gram"), part(singular_values, method="jacobi"), J
+        )
     if method == "svd":
         return jnp.linalg.svd(J, compute_uv=False)
     G = J @ J.T if J.shape[1] >= 6 else J.T @ J
-    w = jnp.linalg.eigvalsh(G)[::-1]
+    w = linalg.eigvalsh(G) if method == "jacobi" else jnp.linalg.eigvalsh(G)[::-1]
     positive = w > 0
     return jnp.where(positive, jnp.sqrt(jnp.where(positive, w, 1)), 0)
 
@@ -28,18 +57,33 @@ def damping_factor(p: DlsParams, sigma_m):
     return jnp.where(sigma_m >= p.eps, 0, (1 - (sigma_m / p.eps) ** 2) * p.lambda_max**2)
 
 
-def operator(J, lambda2):
+def _spd_solver(A, method):
+    """``b -> A^-1 b`` for symmetric positive definite ``A``, factored once."""
+    lapack = lambda L, b: cho_solve((L, True), b)
+    if method == "jacobi":
+        L = linalg.cholesky(A)
+        return lambda b: linalg.cho_solve(L, b)
+    if method != "auto":
+        L = jnp.linalg.cholesky(A)
+        return lambda b: lapack(L, b)
+    L = _per_platform(jnp.linalg.cholesky, linalg.cholesky, A)
+    return lambda b: _per_platform(lapack, linalg.cho_solve, L, b)
+
+
+def operator(J, lambda2, method="auto"):
     r"""``T(q) = J^T (J J^T + λ² I)^-1`` of Eq. (8), as a function of a twist (6,).
 
-    Factors once (Cholesky; never an explicit inverse) and returns ``xdot -> qdot``.
-    For an arm with fewer than six joints ``J J^T`` is singular, so the same operator
-    is written for tall ``J``: ``(J^T J + λ² I)^-1 J^T`` (equal for ``λ > 0``, the
-    pseudo-inverse at ``λ = 0``). ``λ²`` must make the system positive definite,
-    which Eq. (9) guarantees for ``ε, λ̄ > 0``.
+    Factors once (Cholesky: LAPACK's or the unrolled :func:`jaxcollab.linalg.cholesky`
+    by ``method``, as for :func:`singular_values`; never an explicit inverse) and
+    returns ``xdot -> qdot``. For an arm with fewer than six joints ``J J^T`` is
+    singular, so the same operator is written for tall ``J``: ``(J^T J + λ² I)^-1 J^T``
+    (equal for ``λ > 0``, the pseudo-inverse at ``λ = 0``). ``λ²`` must make the
+    system positive definite, which Eq. (9) guarantees for ``ε, λ̄ > 0``.
     """
+    _check(method)
     nj = J.shape[1]
     if nj >= 6:
-        factor = cho_factor(J @ J.T + lambda2 * jnp.eye(6, dtype=J.dtype))
-        return lambda xdot: J.T @ cho_solve(factor, xdot)
-    factor = cho_factor(J.T @ J + lambda2 * jnp.eye(nj, dtype=J.dtype))
-    return lambda xdot: cho_solve(factor, J.T @ xdot)
+        solve = _spd_solver(J @ J.T + lambda2 * jnp.eye(6, dtype=J.dtype), method)
+        return lambda xdot: J.T @ solve(xdot)
+    solve = _spd_solver(J.T @ J + lambda2 * jnp.eye(nj, dtype=J.dtype), method)
+    return lambda xdot: solve(J.T @ xdot)

@@ -1,0 +1,151 @@
+"""Small dense linear algebra in plain jnp: fixed work, no LAPACK/cuSOLVER calls.
+
+The controller's matrices are at most 7 x 7 (``J J^T`` is 6 x 6). A library call
+(``syevd``, ``gesdd``, ``potrf``, ``trsm``) is an opaque custom call for XLA: every
+sample it ends a GPU fusion and launches a kernel of its own, batched or not. The
+versions here are unrolled at trace time into element-wise arithmetic over the batch,
+so they fuse with the rest of the step on any platform, and differentiate like any jnp
+code (the eigenvalues through an explicit JVP). docs/gpu.md has the measurements.
+
+:func:`full_precision` is the one place the library fixes the float32 matmul precision.
+"""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+# Matmul precision of every step and rollout the library builds: full float32 (or
+# float64) products, whatever the user's ``jax_default_matmul_precision``. On NVIDIA
+# GPUs JAX's default for float32 is TF32 (~1e-3 relative); the controller's
+# thresholds and deactivation state machine chatter at that precision (docs/gpu.md).
+MATMUL_PRECISION = "highest"
+
+# Cyclic Jacobi sweeps for eigenvalues of a symmetric n x n (n <= 7) matrix. Jacobi
+# converges quadratically once off-diagonal entries are small; on 6 x 6 Gram matrices
+# of random, near-singular and rank-deficient Jacobians the off-diagonal norm reaches
+# float64 round-off (~1e-15 of the norm) within 5 sweeps; one more for margin
+# (tests/test_linalg.py).
+JACOBI_SWEEPS = 6
+
+
+def full_precision(fn):
+    """``fn`` traced with matmul precision :data:`MATMUL_PRECISION` (decorator)."""
+
+    @functools.wraps(fn)
+    def wrapped(*args, **kwargs):
+        with jax.default_matmul_precision(MATMUL_PRECISION):
+            return fn(*args, **kwargs)
+
+    return wrapped
+
+
+def _rounds(n):
+    """Round-robin pairings of ``range(n)`` (Brent & Luk): ``n - 1`` rounds (``n``
+    for odd ``n``) of disjoint pairs, together every pair once; as, per round, each
+    index's partner (itself when idle) and whether it is the pair's first."""
+    m = n + n % 2
+    players = list(range(m))
+    rounds = []
+    for _ in range(m - 1):
+        partner, first = list(range(n)), [False] * n
+        for i in range(m // 2):
+            p, q = sorted((players[i], players[m - 1 - i]))
+            if q < n:
+                partner[p], partner[q], first[p] = q, p, True
+        rounds.append((np.array(partner), np.array(first)))
+        players = [players[0], players[-1], *players[1:-1]]
+    return rounds
+
+
+def jacobi_eigh(A, sweeps=JACOBI_SWEEPS):
+    """Eigenvalues (unsorted) and eigenvectors (columns) of symmetric ``A`` (n, n).
+
+    ``sweeps`` cyclic sweeps; each sweep applies, in round-robin order, one rotation
+    per pair (p, q) that zeros ``A[p, q]`` (Golub & Van Loan, Alg. 8.4.2 and §8.5.4),
+    the disjoint rotations of a round at once, as element-wise operations and fixed
+    permutations (no matmul, no loop). ``A = V diag(w) V^T``. Not differentiated:
+    see :func:`eigvalsh`.
+    """
+    n = A.shape[-1]
+    A = (A + A.T) / 2
+    V = jnp.eye(n, dtype=A.dtype)
+    tiny = jnp.finfo(A.dtype).tiny
+    for _ in range(sweeps):
+        for partner, first in _rounds(n):
+            d = jnp.diagonal(A)
+            apq = A[np.arange(n), partner]  # the pair's off-diagonal entry, per index
+            app = jnp.where(first, d, d[partner])  # the pair's (p, p), per index
+            aqq = jnp.where(first, d[partner], d)
+            small = (jnp.abs(apq) <= tiny) | (partner == np.arange(n))  # or idle
+            tau = (aqq - app) / (2 * jnp.where(small, 1, apq))
+            t = jnp.where(tau >= 0, 1, -1) / (jnp.abs(tau) + jnp.sqrt(1 + tau * tau))
+            t = jnp.where(small, 0, t).astype(A.dtype)
+            c = 1 / jnp.sqrt(1 + t * t)
+            s = jnp.where(first, -t * c, t * c)  # row p: c a_p - s a_q; row q: s a_p + c a_q
+            A = c[:, None] * A + s[:, None] * A[partner]
+            A = A * c[None, :] + A[:, partner] * s[None, :]
+            V = V * c[None, :] + V[:, partner] * s[None, :]
+    return jnp.diagonal(A), V
+
+
+def _sort_descending(w):
+    """``w`` (n,) in descending order by an odd-even transposition network (min/max
+    only: fuses, and differentiates as the sort does)."""
+    x = list(jnp.unstack(w)) if w.shape[0] else []
+    n = len(x)
+    for r in range(n):
+        for i in range(r % 2, n - 1, 2):
+            x[i], x[i + 1] = jnp.maximum(x[i], x[i + 1]), jnp.minimum(x[i], x[i + 1])
+    return jnp.stack(x) if x else w
+
+
+@jax.custom_jvp
+def _eigvalsh_unsorted(A):
+    return jacobi_eigh(A)[0]
+
+
+@_eigvalsh_unsorted.defjvp
+def _eigvalsh_jvp(primals, tangents):
+    (A,), (dA,) = primals, tangents
+    w, V = jacobi_eigh(A)
+    dA = (dA + dA.T) / 2
+    return w, jnp.einsum("ji,jk,ki->i", V, dA, V)  # dλ_i = v_i^T dA v_i
+
+
+def eigvalsh(A):
+    """Eigenvalues of symmetric ``A`` (n, n), descending, by cyclic Jacobi.
+
+    Matches ``numpy.linalg.eigvalsh`` to round-off (relative to ``|A|``). The
+    derivative is ``dλ_i = v_i^T dA v_i``, as ``jnp.linalg.eigvalsh``'s; finite at
+    repeated eigenvalues.
+    """
+    return _sort_descending(_eigvalsh_unsorted(A))
+
+
+def cholesky(A):
+    """Lower Cholesky factor ``L`` (n, n) of symmetric positive definite ``A``,
+    ``A = L L^T``; unrolled (Cholesky-Banachiewicz). Not positive definite: NaN."""
+    n = A.shape[-1]
+    L = [[None] * n for _ in range(n)]
+    for i in range(n):
+        for j in range(i + 1):
+            s = A[i, j] - sum((L[i][k] * L[j][k] for k in range(j)), jnp.zeros((), A.dtype))
+            L[i][j] = jnp.sqrt(s) if i == j else s / L[j][j]
+    zero = jnp.zeros((), A.dtype)
+    return jnp.stack([jnp.stack([L[i][j] if j <= i else zero for j in range(n)]) for i in range(n)])
+
+
+def cho_solve(L, b):
+    """``x`` with ``L L^T x = b`` for lower-triangular ``L`` (n, n) and ``b`` (n,):
+    forward then back substitution, unrolled."""
+    n = L.shape[-1]
+    y = []
+    for i in range(n):
+        y.append((b[i] - sum((L[i, k] * y[k] for k in range(i)), jnp.zeros((), b.dtype))) / L[i, i])
+    x = [None] * n
+    for i in reversed(range(n)):
+        s = sum((L[k, i] * x[k] for k in range(i + 1, n)), jnp.zeros((), b.dtype))
+        x[i] = (y[i] - s) / L[i, i]
+    return jnp.stack(x)

@@ -1,0 +1,169 @@
+"""Plain-jnp small linear algebra against NumPy/LAPACK, finite differences, and HLO."""
+
+import itertools
+import re
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax import export
+
+import jaxcollab as jc
+from jaxcollab import dls, linalg
+
+from helpers import DTYPE, X64, tol
+
+# Eigenvalue error relative to |A|_F: LAPACK's own is a few ulps of the norm.
+EIG_TOL = 1e-14 if X64 else 2e-6
+
+
+def gram_matrices(seed, n=6):
+    """J J^T of random, near-singular, rank-deficient and repeated n x (n + 1) J."""
+    rng = np.random.default_rng(seed)
+    J = rng.normal(size=(n, n + 1)) * rng.uniform(0.1, 2.0)
+    near = J.copy()
+    near[-1] = near[0] * (1 + 1e-7)  # two nearly equal rows: sigma_min ~ 1e-7
+    scale = np.array([1, 1, 1, 1e-3, 1e-3, 0.0, 0.5])[:n]
+    deficient = scale[:, None] * rng.normal(size=(n, n + 1))
+    repeated = np.eye(n, n + 1)  # all eigenvalues 1
+    return [M @ M.T for M in (J, near, deficient, repeated)]
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 5, 6, 7])
+@pytest.mark.parametrize("seed", range(5))
+def test_jacobi_eigenvalues_match_numpy(n, seed):
+    for G in gram_matrices(seed, n):
+        got = jax.jit(linalg.eigvalsh)(jnp.asarray(G, DTYPE))
+        want = np.linalg.eigvalsh(G)[::-1]
+        assert np.all(np.diff(np.asarray(got)) <= 0), "not descending"
+        np.testing.assert_allclose(got, want, rtol=0, atol=EIG_TOL * np.linalg.norm(G))
+
+
+def test_jacobi_sweeps_reach_round_off():
+    """The fixed number of sweeps is enough: the off-diagonal part is round-off, and
+    one sweep fewer than the default is already (so the default has a margin)."""
+    for seed in range(10):
+        for G in gram_matrices(seed):
+            A = jnp.asarray(G, DTYPE)
+            w, V = linalg.jacobi_eigh(A, linalg.JACOBI_SWEEPS - 1)
+            D = V.T @ A @ V
+            off = np.asarray(D - jnp.diag(jnp.diagonal(D)))
+            assert np.linalg.norm(off) <= 50 * EIG_TOL * np.linalg.norm(G)
+            np.testing.assert_allclose(V.T @ V, np.eye(6), atol=50 * EIG_TOL)
+
+
+def test_jacobi_eigenvalue_gradient_matches_finite_differences():
+    if not X64:
+        pytest.skip("finite differences need float64")
+    rng = np.random.default_rng(3)
+    G = gram_matrices(3)[0]
+    dG = rng.normal(size=G.shape)
+    dG = dG + dG.T
+    f = lambda G: linalg.eigvalsh(G) @ jnp.arange(1.0, 7.0)  # distinct weights
+    _, jvp = jax.jvp(f, (jnp.asarray(G),), (jnp.asarray(dG),))
+    h = 1e-6
+    fd = (f(jnp.asarray(G + h * dG)) - f(jnp.asarray(G - h * dG))) / (2 * h)
+    np.testing.assert_allclose(jvp, fd, rtol=1e-6)
+    g = jax.grad(f)(jnp.asarray(gram_matrices(0)[-1]))  # repeated eigenvalues: finite
+    assert np.all(np.isfinite(g))
+
+
+def test_sorting_network_sorts_every_zero_one_input():
+    """0-1 principle: a comparator network that sorts every 0/1 input sorts all."""
+    for n in range(1, 8):
+        for bits in itertools.product([0.0, 1.0], repeat=n):
+            got = np.asarray(linalg._sort_descending(jnp.asarray(bits)))
+            np.testing.assert_array_equal(got, sorted(bits, reverse=True))
+
+
+@pytest.mark.parametrize("n", [1, 2, 6, 7])
+def test_cholesky_and_solve_match_lapack(n):
+    rng = np.random.default_rng(n)
+    M = rng.normal(size=(n, n + 1))
+    A = M @ M.T + 0.01 * np.eye(n)
+    b = rng.normal(size=n)
+    L = linalg.cholesky(jnp.asarray(A, DTYPE))
+    np.testing.assert_allclose(L, np.linalg.cholesky(A), **tol(f64=1e-11, f32=1e-4))
+    x = linalg.cho_solve(L, jnp.asarray(b, DTYPE))
+    np.testing.assert_allclose(x, np.linalg.solve(A, b), **tol(f64=1e-9, f32=2e-3))
+
+
+def test_unrolled_solve_gradient_matches_finite_differences():
+    if not X64:
+        pytest.skip("finite differences need float64")
+    rng = np.random.default_rng(0)
+    M = rng.normal(size=(6, 7))
+    A, dA = M @ M.T + 0.1 * np.eye(6), rng.normal(size=(6, 6))
+    dA = dA + dA.T
+    b = rng.normal(size=6)
+    f = lambda A: linalg.cho_solve(linalg.cholesky(A), jnp.asarray(b))
+    _, jvp = jax.jvp(f, (jnp.asarray(A),), (jnp.asarray(dA),))
+    h = 1e-6
+    fd = (f(jnp.asarray(A + h * dA)) - f(jnp.asarray(A - h * dA))) / (2 * h)
+    np.testing.assert_allclose(jvp, fd, rtol=1e-6, atol=1e-9)
+
+
+# Library calls that end a fusion: LAPACK/cuSOLVER custom calls, and the HLO ops XLA
+# hands to cuSOLVER/cuBLAS on GPU.
+LIBRARY_OPS = re.compile(
+    r"custom_call @\w*(lapack|cusolver|cublas|hipsolver)\w*|stablehlo\.(cholesky|triangular_solve)"
+)
+
+
+def step_module(method, platform):
+    robot = jc.load_robot("mobile_lwr4")
+    params = jc.ControllerParams.paper("operator", dtype=DTYPE)
+    config = jc.ControllerConfig.paper("operator", singular_values=method)
+    q0 = jnp.asarray(robot.q_home, DTYPE)
+    state = jc.init(robot, params, q0, config)
+    inputs = jc.ControllerInputs.create(q0)
+    f = jax.jit(lambda *a: jc.step(*a, config))
+    return export.export(f, platforms=[platform])(robot, params, state, inputs).mlir_module()
+
+
+@pytest.mark.parametrize(
+    "method, platform", [("jacobi", "cpu"), ("jacobi", "cuda"), ("auto", "cuda")]
+)
+def test_step_makes_no_library_calls(method, platform):
+    """On the GPU (lowered for CUDA here, no GPU needed) the default step is plain
+    HLO that XLA can fuse; the check itself sees the calls the LAPACK methods make."""
+    found = sorted(set(m.group(0) for m in LIBRARY_OPS.finditer(step_module(method, platform))))
+    assert found == [], f"{method} on {platform}: {found}"
+
+
+def test_library_call_check_sees_lapack_and_cusolver():
+    assert LIBRARY_OPS.search(step_module("gram", "cpu"))
+    assert LIBRARY_OPS.search(step_module("gram", "cuda"))
+
+
+def test_methods_agree_on_a_rollout():
+    """The plain-jnp path gives the LAPACK path's commands along a closed loop."""
+    robot = jc.load_robot("mobile_lwr4")
+    params = jc.ControllerParams.paper("operator", dtype=DTYPE)
+    from jaxcollab import sim
+    from jaxcollab.sim import operators
+
+    scenario = jax.tree.map(
+        jnp.asarray, operators.twist_profile(300, 1e-3, speed=0.3, t_start=0.0, t_reverse=0.15)
+    )
+    q0 = jnp.asarray(robot.q_home, DTYPE)
+    out = {}
+    for method in ("gram", "jacobi", "svd"):
+        config = jc.ControllerConfig.paper("operator", singular_values=method)
+        traj = sim.make_rollout(robot, config)(params, scenario, q0, jnp.zeros(3, DTYPE))
+        out[method] = traj
+    for method in ("jacobi", "svd"):
+        np.testing.assert_allclose(
+            out[method].q, out["gram"].q, **tol(f64=1e-10, f32=1e-4), err_msg=method
+        )
+        np.testing.assert_allclose(
+            out[method].out.diag.sigma, out["gram"].out.diag.sigma, **tol(f64=1e-10, f32=1e-4)
+        )
+
+
+def test_unknown_method_is_refused():
+    with pytest.raises(ValueError, match="method must be one of"):
+        dls.singular_values(jnp.eye(6, 7), "qr")
+    with pytest.raises(jc.InvalidConfig, match="singular_values must be"):
+        jc.ControllerConfig(singular_values="qr")
