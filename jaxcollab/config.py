@@ -25,7 +25,10 @@ class ControllerConfig:
         compensate_base_rotation: subtract w_z ẑ × r from the base's linear command
             so the base pivots about the TCP (extension, docs/method.md §3).
         limit_velocities: scale joint and base commands uniformly to their limits.
-        singular_values: ``"svd"`` or ``"gram"`` (eigenvalues of J J^T; faster on GPU).
+        singular_values: each sample's linear algebra (``jaxcollab.dls.METHODS``):
+            ``"jacobi"`` (plain jnp: fixed Jacobi sweeps on J J^T, unrolled Cholesky;
+            fuses on GPU), ``"gram"`` or ``"svd"`` (LAPACK/cuSOLVER calls), ``"auto"``
+            (``"gram"`` on the CPU, ``"jacobi"`` elsewhere; docs/gpu.md).
         joint_limits: clip joint commands so no joint passes its position limit
             (``jaxcollab.safety.clamp_to_joint_limits``, docs/safety.md).
         joint_limit_decel: the braking deceleration of that clip [rad/s^2], > 0.
@@ -39,7 +42,7 @@ class ControllerConfig:
     deactivation_start: str = "real"
     compensate_base_rotation: bool = False
     limit_velocities: bool = True
-    singular_values: str = "svd"
+    singular_values: str = "auto"
     joint_limits: bool = True
     joint_limit_decel: float = 5.0
 
@@ -60,9 +63,10 @@ class ControllerConfig:
             raise InvalidConfig(
                 f"deactivation_start must be 'real' or 'last', got {self.deactivation_start!r}"
             )
-        if self.singular_values not in ("svd", "gram"):
+        if self.singular_values not in ("auto", "jacobi", "gram", "svd"):
             raise InvalidConfig(
-                f"singular_values must be 'svd' or 'gram', got {self.singular_values!r}"
+                "singular_values must be 'auto', 'jacobi', 'gram' or 'svd', "
+                f"got {self.singular_values!r}"
             )
         if not self.joint_limit_decel > 0:
             raise InvalidConfig(

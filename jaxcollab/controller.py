@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollab import damping, deactivation, dls, kinematics, redundancy, safety, spatial
+from jaxcollab import damping, deactivation, dls, kinematics, linalg, redundancy, safety, spatial
 from jaxcollab.config import ControllerConfig
 from jaxcollab.constraints import REGISTRY, Context, distance, merge
 from jaxcollab.errors import InvalidInputs
@@ -109,6 +109,7 @@ def _check_shapes(robot, state, inputs, config):
 
 
 @functools.partial(jax.jit, static_argnames="config")
+@linalg.full_precision  # full float32 matmuls whatever the user's default (docs/gpu.md)
 def step(
     robot: Robot,
     params: ControllerParams,
@@ -139,7 +140,7 @@ def step(
     p_world_base, R_world_base = kinematics.base_pose(robot, q_base)
     objects = distance.to_base(robot.objects, R_world_base, p_world_base)
     a_real, rank_real, meas = constraint_values(robot, params, q, kin, objects, state.R_ref, config)
-    T = dls.operator(kin.J, meas.lambda2)  # Eqs. (8)-(9)
+    T = dls.operator(kin.J, meas.lambda2, config.singular_values)  # Eqs. (8)-(9)
 
     if config.deactivation:
         q_v = deactivation.virtual_joints(q, T(xdot), config.ts)  # Eq. (18)

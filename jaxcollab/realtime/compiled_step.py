@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollab import controller, kinematics
+from jaxcollab import controller, kinematics, linalg
 from jaxcollab import safety as _safety
 from jaxcollab.config import ControllerConfig
 from jaxcollab.deactivation import DeactivationState
@@ -213,6 +213,7 @@ class CompiledStep:
         self.reset(state)
         x = jax.ShapeDtypeStruct(self.shape, dtype)
         donate = tuple(range(1, 1 + len(layout)))
+        tick = linalg.full_precision(tick)  # full float32 matmuls (docs/gpu.md)
         self._exe = jax.jit(tick, donate_argnums=donate).lower(x, *self._state).compile()
         fresh = lambda q: _pack_state(
             (
@@ -221,6 +222,7 @@ class CompiledStep:
             ),
             layout,
         )
+        fresh = linalg.full_precision(fresh)
         self._fresh = jax.jit(fresh).lower(jax.ShapeDtypeStruct((nj,), dtype)).compile()
         self._x = np.zeros(self.shape, dtype)
         self(pack_inputs(robot, robot.q_home))  # warm up

@@ -8,7 +8,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxcollab import controller, kinematics, spatial
+from jaxcollab import controller, kinematics, linalg, spatial
 from jaxcollab.config import ControllerConfig
 from jaxcollab.robot import Robot
 from jaxcollab.sim.plants import KinematicPlant, Plant
@@ -128,4 +128,5 @@ def make_rollout(
         _, tail = jax.lax.scan(tick, carry, jax.tree.map(lambda x: x[m * checkpoint :], xs))
         return jax.tree.map(lambda a, b: jnp.concatenate([a, b]), ys, tail)
 
+    rollout = linalg.full_precision(rollout)  # MJX's matmuls too (docs/gpu.md)
     return jax.jit(rollout) if jit else rollout
