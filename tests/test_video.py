@@ -48,7 +48,8 @@ def test_experiment_video(renderer, tmp_path):
 def test_cli_video(tmp_path, monkeypatch, capsys):
     from jaxcollab import cli
 
-    monkeypatch.setitem(experiments.SPECS["angular"], "duration", 0.5)
+    get = experiments.presets.get
+    monkeypatch.setattr(experiments.presets, "get", lambda n: get(n)._replace(duration=0.5))
     seen = []
     monkeypatch.setattr(video, "save_experiment", lambda r, p, **kw: seen.append(p) or p)
     argv = ["experiment", "angular", "--out", str(tmp_path), "--video"]

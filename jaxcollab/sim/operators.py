@@ -5,34 +5,35 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxcollab import presets
 from jaxcollab.sim.rollout import HandGains, Scenario
 
 NO_HAND = HandGains(*(np.zeros(()) for _ in range(4)))
-HAND = HandGains(
-    stiffness=np.asarray(150.0),
-    damping=np.asarray(20.0),
-    rot_stiffness=np.asarray(10.0),
-    rot_damping=np.asarray(1.0),
-)
+HAND = HandGains(**{k: np.asarray(v) for k, v in presets.HAND_GAINS.items()})  # Sec. IV-C
 
 
 def smooth_steps(t, times, values, ramp=0.5):
-    """Piecewise-constant ``values`` switched at ``times`` [s], each switch a quintic
-    ramp of ``ramp`` seconds; ``values[0]`` holds before ``times[0]``. Works per
-    column for ``values`` of shape (k, d)."""
+    """Piecewise-constant ``values`` switched at ``times`` [s]: from each switch, a
+    quintic of ``ramp`` seconds (a scalar, or one per switch) from where the path is to
+    the next value; ``values[0]`` holds before ``times[0]``. A switch that comes
+    before the previous ramp has ended starts from where that ramp had got (the path
+    stays continuous). Works per column for ``values`` of shape (k, d)."""
     values = np.asarray(values, float)
+    ramps = np.broadcast_to(np.asarray(ramp, float), (len(times),))
+    col = (...,) + (None,) * (values.ndim - 1)
     out = np.broadcast_to(values[0], t.shape + values.shape[1:]).copy()
-    for t0, prev, new in zip(times, values[:-1], values[1:]):
-        u = np.clip((t - t0) / ramp, 0, 1)
-        s = (u**3 * (10 - 15 * u + 6 * u**2))[(...,) + (None,) * (values.ndim - 1)]
-        out = np.where(
-            (t >= t0)[(...,) + (None,) * (values.ndim - 1)], prev + (new - prev) * s, out
-        )
+    for t0, r, new in zip(times, ramps, values[1:]):
+        i0 = min(int(np.searchsorted(t, t0)), t.size - 1)
+        start = out[i0].copy()
+        u = np.clip((t - t0) / r, 0, 1)
+        s = (u**3 * (10 - 15 * u + 6 * u**2))[col]
+        out = np.where((t >= t0)[col], start + (new - start) * s, out)
     return out
 
 
-def twist_profile(n, ts, *, axis=0, speed=0.05, t_start=0.5, t_reverse=9.5, t_stop=None):
-    """Sec. IV-A's reference: ``speed`` along ``axis`` of B, reversed at ``t_reverse``.
+def twist_profile(n, ts, *, axis=0, speed=0.05, t_start=0.5, t_reverse=9.5, t_stop=None, ramp=0.5):
+    """Sec. IV-A's reference: ``speed`` along ``axis`` of B, reversed at ``t_reverse``
+    (``presets.Reference``), each switch a quintic ramp of ``ramp`` seconds.
 
     ``axis`` 0-5 indexes (vx, vy, vz, wx, wy, wz); a negative ``speed`` first moves
     toward the base (the distance test). Returns a :class:`Scenario` without a hand.
@@ -41,7 +42,7 @@ def twist_profile(n, ts, *, axis=0, speed=0.05, t_start=0.5, t_reverse=9.5, t_st
     times = [t_start, t_reverse] + ([t_stop] if t_stop is not None else [])
     values = [0.0, speed, -speed] + ([0.0] if t_stop is not None else [])
     twists = np.zeros((n, 6))
-    twists[:, axis] = smooth_steps(t, times, values)
+    twists[:, axis] = smooth_steps(t, times, values, ramp)
     return scenario(n, xdot_ref_base=twists)
 
 
@@ -59,34 +60,36 @@ def scenario(
     )
 
 
-# Waypoints of the Sec. IV-C operator, relative to the TCP's start in the world frame:
-# (time [s], dx, dy, dz [m], yaw [rad]). Local work, a far target reached in stages
-# (out of the arm's reach: the base must move), local work, a push toward the base
-# body (the distance constraint), and local work again.
-OPERATOR_WAYPOINTS = (
-    (0.0, 0.0, 0.0, 0.0, 0.0),
-    (1.0, 0.08, 0.06, 0.05, 0.0),  # local work
-    (4.0, -0.06, -0.08, 0.0, 0.0),
-    (7.0, 0.0, 0.0, 0.0, 0.0),
-    (10.0, 0.45, 0.1, 0.0, 0.1),  # to a far area, in stages
-    (14.0, 0.9, 0.3, 0.0, 0.3),
-    (18.0, 1.4, 0.6, 0.0, 0.6),
-    (23.0, 1.0, 0.45, 0.0, 0.6),  # back a little: the arm is freed (deactivation)
-    (27.0, 1.05, 0.5, 0.06, 0.6),  # local work there
-    (31.0, 0.45, 0.1, 0.0, 0.6),  # toward the base body: the distance constraint
-    (36.0, 0.8, 0.33, 0.0, 0.6),  # away again: deactivation, base at rest
-    (40.0, 0.85, 0.3, 0.05, 0.6),
-)
-
-
-def hand_scenario(n, ts, p_start, waypoints=OPERATOR_WAYPOINTS, hand=HAND, ramp=3.0):
-    """The simulated hand of Sec. IV-C pulling the TCP through ``waypoints``."""
+def hand_scenario(n, ts, p_start, waypoints=presets.OPERATOR_WAYPOINTS, hand=HAND, ramp=3.0):
+    """The simulated hand of Sec. IV-C pulling the TCP through ``waypoints``
+    (``presets.Hand``: time [s], dx, dy, dz [m], yaw [rad] from the TCP's start, and
+    optionally the move's own duration [s] instead of ``ramp``)."""
     t = np.arange(n) * ts
-    w = np.asarray(waypoints, float)
-    path = smooth_steps(t, w[1:, 0], w[:, 1:], ramp=ramp)
+    w = np.asarray([tuple(p[:5]) for p in waypoints], float)
+    ramps = [p[5] if len(p) > 5 else ramp for p in waypoints[1:]]
+    path = smooth_steps(t, w[1:, 0], w[:, 1:], ramp=ramps)
     return scenario(
         n, target_pos=np.asarray(p_start) + path[:, :3], target_yaw=path[:, 3], hand=hand
     )
+
+
+def from_preset(preset: presets.Preset, n, ts, p_start):
+    """The :class:`Scenario` of one of the paper's experiments, ``n`` samples of ``ts``;
+    ``p_start``: the TCP's start in the world (where the hand's path is anchored)."""
+    sc = preset.scenario
+    if isinstance(sc, presets.Reference):
+        return twist_profile(
+            n,
+            ts,
+            axis=sc.axis,
+            speed=sc.speed,
+            t_start=sc.t_start,
+            t_reverse=sc.t_reverse,
+            t_stop=sc.t_stop,
+            ramp=sc.ramp,
+        )
+    gains = HandGains(**{k: np.asarray(v) for k, v in sc.gains.items()})
+    return hand_scenario(n, ts, p_start, sc.waypoints, gains, sc.ramp)
 
 
 def random_scenario(key, n, ts, p_start, *, reach=1.5, segments=6):

@@ -1,0 +1,60 @@
+"""Run the paper's experiments on one or both plants (as ``jaxcollab experiment all``)
+and commit what they measured: ``benchmarks/results/experiments_PLANT.json`` (each
+experiment's summary: events, instants beside the paper's, rule, parameters) and the
+figures under ``media/experiments/PLANT/``. Then ``python benchmarks/instants_table.py``
+rewrites the README's table of instants from those files.
+
+    python benchmarks/experiments.py --plant kinematic mjx
+"""
+
+import argparse
+import json
+import platform
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "benchmarks" / "results"
+MEDIA = ROOT / "media" / "experiments"
+
+
+def run(plant):
+    import jax
+
+    from jaxcollab import cli, presets
+
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        if cli.main(["experiment", "all", "--plant", plant, "--out", tmp]) != 0:
+            raise SystemExit(f"jaxcollab experiment all --plant {plant} failed")
+        seconds = time.perf_counter() - start
+        out = {name: json.loads((Path(tmp) / f"{name}.json").read_text()) for name in presets.NAMES}
+        (MEDIA / plant).mkdir(parents=True, exist_ok=True)
+        for name in presets.NAMES:
+            shutil.copy(Path(tmp) / f"{name}.png", MEDIA / plant / f"{name}.png")
+    data = {
+        "command": f"jaxcollab experiment all --plant {plant}",
+        "plant": plant,
+        "dtype": str(jax.numpy.result_type(float)),
+        "machine": f"{platform.processor() or platform.machine()}, {jax.default_backend()}",
+        "seconds": round(seconds, 1),
+        "experiments": out,
+    }
+    path = RESULTS / f"experiments_{plant}.json"
+    path.write_text(json.dumps(data, indent=1) + "\n")
+    print(f"wrote {path} and {MEDIA / plant}/*.png ({seconds:.0f} s)")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--plant", nargs="+", choices=["kinematic", "mjx"], default=["kinematic"])
+    for plant in parser.parse_args(argv).plant:
+        run(plant)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
