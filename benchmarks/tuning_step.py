@@ -1,14 +1,17 @@
-"""One gradient-tuning step: memory and time against the rollout horizon, with and
-without ``jax.checkpoint`` (issue 4).
+"""One gradient-tuning step at two batch sizes: time per step and peak memory for
+4 scenarios x 4 starts and 1,024 scenarios x 8 starts (6 s horizon), and their ratio
+(target on one GPU: <= 3x).
 
-The step is ``jax.value_and_grad`` of the loss of ``tuning/mth_dth.toml`` with respect to
-``m_th`` and ``d_th`` over its scenarios, at Ts = 1 ms. Memory is XLA's own account of
-the compiled program (``memory_analysis``: temporaries + arguments + outputs), also for
-the rollout's gradient alone (without the trajectory the metrics read, which is stored
-whole: about 300 bytes per sample); time is the median of a few warm calls. Prints a
-table and writes a JSON list of records.
+The step is :func:`jaxcollab.studies.tuning.make_tuning_step` (Adam on ``m_th`` and
+``d_th``) of ``tuning/mth_dth.toml``'s loss, its batch sized for the device
+(:func:`jaxcollab.studies.tuning.auto_chunk`: all scenarios in one pass if they fit).
+Time is the median of a few warm calls; memory is XLA's account of the compiled step
+(``memory_analysis``) and, where the device reports it, the peak in use. Prints a
+table and writes ``benchmarks/results/tuning_step.json`` (with a ``device`` field; a
+GPU run keeps the CPU run's records as ``cpu_reference``).
 
     python benchmarks/tuning_step.py --json benchmarks/results/tuning_step.json
+    python benchmarks/tuning_step.py --small   # a quick check (CPU)
 """
 
 # isort: off
@@ -17,102 +20,112 @@ import jaxcollab  # noqa: F401  (first: it sets the CPU XLA flag before jax is i
 
 import argparse
 import json
-import math
+import platform
 import time
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
+import optax
 
-from jaxcollab import sim
-from jaxcollab.studies import study_file
+from jaxcollab.studies import study_file, tuning
 
 ROOT = Path(__file__).resolve().parent.parent
+SIZES = ((4, 4), (1024, 8))  # (scenarios, starts)
+SMALL = ((2, 2), (8, 4))
 
 
-def rollout_memory(prob):
-    """Temporaries of the gradient of the rollout alone (one float kept per sample):
-    what checkpointing bounds, without the trajectory the metrics read."""
-    rollout = sim.make_rollout(
-        prob.robot,
-        prob.config,
-        base_period=prob.base_period,
-        record=lambda s: s.q[0],
-        checkpoint=prob.checkpoint,
-        jit=False,
-    )
-    scenario = jax.tree.map(lambda x: x[0], prob.scenarios)
+def measure(cfg, scenarios, starts, horizon, calls):
+    problem = dict(cfg["problem"], duration=horizon, scenarios=scenarios)
+    prob = study_file.problem(dict(cfg, problem=problem))
+    if jax.device_count() > 1 and scenarios % jax.device_count() == 0:
+        prob = prob.shard()
+    names = ("m_th", "d_th")
+    reparam = tuning.Reparam.create(names, prob.params)
+    box = {"m_th": np.linspace(0.03, 0.09, starts), "d_th": np.linspace(0.03, 0.22, starts)}
+    us = [
+        reparam.from_params(prob.params.replace(**{n: box[n][k] for n in names}))
+        for k in range(starts)
+    ]
     dtype = prob.local.dtype
-    q0, qb0 = jnp.asarray(prob.robot.q_home, dtype), jnp.zeros(3, dtype)
-    f = lambda x: rollout(prob.params.replace(m_th=x), scenario, q0, qb0)[-1]
-    compiled = jax.jit(jax.grad(f)).lower(jnp.asarray(0.06, dtype)).compile()
-    return compiled.memory_analysis().temp_size_in_bytes / 1e6
-
-
-def measure(prob, calls):
-    def loss(x):
-        return prob.loss(prob.params.replace(m_th=x[0], d_th=x[1]))[0]
-
-    x = jnp.asarray([0.06, 0.12], prob.local.dtype)
+    u = prob.replicated({n: np.asarray([np.asarray(x[n]) for x in us], dtype) for n in names})
+    optimizer = optax.adam(0.1)
+    opt_state = prob.replicated(jax.tree.map(np.asarray, optimizer.init(u)))
     t0 = time.perf_counter()
-    compiled = jax.jit(jax.value_and_grad(loss)).lower(x).compile()
+    sized, compiled = tuning.auto_chunk(prob, reparam, optimizer, u, opt_state)
+    step = tuning.make_tuning_step(sized, reparam, optimizer)
+    compiled = compiled or step.lower(u, opt_state).compile()
     compile_s = time.perf_counter() - t0
     mem = compiled.memory_analysis()
-    jax.block_until_ready(compiled(x))
+    run = lambda: jax.block_until_ready(compiled(u, opt_state, sized.data))
+    run()
     times = []
     for _ in range(calls):
         t0 = time.perf_counter()
-        jax.block_until_ready(compiled(x))
+        out = run()
         times.append(time.perf_counter() - t0)
-    stats = jax.devices()[0].memory_stats() or {}
+    stats = jax.local_devices()[0].memory_stats() or {}
+    peak = stats.get("peak_bytes_in_use")
     return {
-        "temp_mb": mem.temp_size_in_bytes / 1e6,
-        "total_mb": (mem.temp_size_in_bytes + mem.argument_size_in_bytes + mem.output_size_in_bytes)
-        / 1e6,
-        "peak_mb": stats.get("peak_bytes_in_use", float("nan")) / 1e6,
+        "scenarios": scenarios,
+        "starts": starts,
+        "rollouts": scenarios * starts,
+        "horizon_s": horizon,
+        "chunk": sized.chunk or scenarios // sized.n_shards,
         "step_s": float(np.median(times)),
         "compile_s": compile_s,
+        "temp_mb": mem.temp_size_in_bytes / 1e6,
+        "argument_mb": mem.argument_size_in_bytes / 1e6,
+        "peak_mb": None if peak is None else peak / 1e6,
+        "loss_finite": bool(np.all(np.isfinite(tuning._host(out[2])))),
+        "dtype": str(dtype),
     }
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--config", type=Path, default=ROOT / "tuning" / "mth_dth.toml")
-    ap.add_argument("--horizons", type=float, nargs="+", default=[2.5, 5.0, 10.0, 20.0])
-    ap.add_argument("--scenarios", type=int, default=1)
+    ap.add_argument("--horizon", type=float, default=6.0, help="[s]")
     ap.add_argument("--calls", type=int, default=3)
+    ap.add_argument("--small", action="store_true", help=f"sizes {SMALL}, 0.3 s: a quick check")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
     cfg = study_file.load(args.config)
-    device = f"{jax.devices()[0].platform}:{jax.devices()[0].device_kind}"
-    rows = []
+    sizes, horizon = (SMALL, 0.3) if args.small else (SIZES, args.horizon)
+    d = jax.devices()[0]
+    device = f"{d.platform}:{d.device_kind}"
     print(
-        f"{'horizon [s]':>11} {'checkpoint':>10} {'temp MB':>9} {'total MB':>9} "
-        f"{'rollout MB':>10} {'step s':>8} {'compile s':>9}"
+        f"{'scenarios':>9} {'starts':>6} {'chunk':>6} {'step s':>8} {'compile s':>9} {'temp MB':>9} {'peak MB':>9}"
     )
-    for horizon in args.horizons:
-        n = int(round(horizon / 1e-3))
-        for segment in (None, int(math.sqrt(n))):
-            problem = dict(cfg["problem"], duration=horizon, scenarios=args.scenarios)
-            problem["checkpoint"] = segment
-            prob = study_file.problem(dict(cfg, problem=problem))
-            r = measure(prob, args.calls)
-            r["rollout_only_temp_mb"] = rollout_memory(prob)
-            r |= {"device": device, "horizon_s": horizon, "samples": n, "checkpoint": segment}
-            r |= {"scenarios": args.scenarios, "dtype": str(prob.local.dtype)}
-            rows.append(r)
-            print(
-                f"{horizon:11.1f} {segment or '-':>10} {r['temp_mb']:9.1f} {r['total_mb']:9.1f} "
-                f"{r['rollout_only_temp_mb']:10.2f} "
-                f"{r['step_s']:8.3f} {r['compile_s']:9.1f}",
-                flush=True,
-            )
+    rows = []
+    for scenarios, starts in sizes:
+        r = measure(cfg, scenarios, starts, horizon, args.calls)
+        rows.append(r)
+        peak = "-" if r["peak_mb"] is None else f"{r['peak_mb']:.0f}"
+        print(
+            f"{scenarios:9d} {starts:6d} {r['chunk']:6d} {r['step_s']:8.3f} {r['compile_s']:9.1f} "
+            f"{r['temp_mb']:9.0f} {peak:>9}",
+            flush=True,
+        )
+    ratio = rows[-1]["step_s"] / rows[0]["step_s"]
+    print(f"step time {sizes[-1]} / {sizes[0]}: {ratio:.2f}x (target on one GPU: <= 3x)")
+    out = {
+        "device": device,
+        "machine": f"{platform.machine()}, {jax.device_count()} device(s), "
+        f"{jax.process_count()} process(es), jax {jax.__version__}",
+        "small": args.small,
+        "records": rows,
+        "ratio": ratio,
+        "target_ratio": 3.0,
+    }
     if args.json:
-        old = json.loads(args.json.read_text()) if args.json.exists() else []
-        old = [o for o in old if o.get("device") != device]
+        old = json.loads(args.json.read_text()) if args.json.exists() else {}
+        old = old if isinstance(old, dict) else {}
+        cpu = old if str(old.get("device", "")).startswith("cpu") else old.get("cpu_reference")
+        if cpu and not device.startswith("cpu"):
+            out["cpu_reference"] = {k: cpu[k] for k in ("device", "records", "ratio") if k in cpu}
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(old + rows, indent=2) + "\n")
+        args.json.write_text(json.dumps(out, indent=2) + "\n")
         print(f"wrote {args.json}")
 
 

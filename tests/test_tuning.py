@@ -145,6 +145,8 @@ d_th = [0.15, 0.3]
 [tune]
 params = ["m_th", "d_th"]
 steps = 2
+held_out = 2
+operator = false
 [tune.starts]
 m_th = [0.09]
 d_th = [0.2]
@@ -160,8 +162,19 @@ def test_cli_sweep_and_tune(tmp_path, capsys):
     assert (tmp_path / "sw_loss.png").exists() and (tmp_path / "sw_t_activation.png").exists()
     assert cli.main(["tune", str(path), "--out", str(tmp_path / "tu")]) == 0
     tuned = jc.ControllerParams.load(tmp_path / "tu" / "params.json")
+    doc = json.loads((tmp_path / "tu" / "params.json").read_text())
+    assert doc["rules"] == {  # the rules it was tuned under (the robot's, but the ray)
+        "deactivation_start": "real",
+        "axis_distance": "ray",
+        "constraints": ["singularity", "manipulability", "distance", "angular"],
+    }
     summary = json.loads((tmp_path / "tu" / "summary.json").read_text())
-    assert summary["best_loss"] <= summary["check"]["loss_preset"]
+    ev = summary["evaluation"]
+    assert set(ev) == {"training", "held_out"} and summary["scenarios"]["held_out"] == 2
+    assert summary["best_loss"] == pytest.approx(ev["training"]["study"]["tuned"]["loss"], rel=1e-5)
+    tuned_train = ev["training"]["study"]["tuned"]
+    assert sum(tuned_train["terms"].values()) == pytest.approx(tuned_train["loss"], rel=1e-5)
+    assert ev["held_out"]["paper_rules"]["paper"]["loss"] > 0
     assert float(tuned.manipulability.m_th) == pytest.approx(
         summary["best_params"]["m_th"], rel=1e-6
     )

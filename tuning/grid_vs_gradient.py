@@ -15,6 +15,7 @@ import jaxcollab  # noqa: F401  (first: it sets the CPU XLA flag before jax is i
 
 import argparse
 import json
+import os
 import platform
 import time
 from pathlib import Path
@@ -32,9 +33,10 @@ def main():
     ap.add_argument("--config", type=Path, default=HERE / "mth_dth.toml")
     ap.add_argument("--grid", type=int, default=32, help="points per axis")
     ap.add_argument("--steps", type=int, default=None, help="default: the config's")
+    ap.add_argument("--set", action="append", default=[], help="SECTION.KEY=VALUE overrides")
     ap.add_argument("--json", type=Path, default=Path("benchmarks/results/grid_vs_gradient.json"))
     args = ap.parse_args()
-    cfg = study_file.load(args.config)
+    cfg = study_file.override(study_file.load(args.config), args.set)
     prob = study_file.problem(cfg)
     t_cfg, g_cfg = cfg["tune"], cfg["sweep"]["grid"]
     axes = {
@@ -43,12 +45,20 @@ def main():
     points = sweep.grid(**axes)
     study_file.check_points(prob, points)
 
+    chunk = study_file._chunk(cfg["sweep"].get("chunk", "auto"))
+    run_grid = lambda: sweep.run(study_file.evaluator(prob), points, chunk=chunk, data=prob.data)
     start = time.perf_counter()
-    results = sweep.run(study_file.evaluator(prob), points, chunk=int(cfg["sweep"]["chunk"]))
-    grid_seconds = time.perf_counter() - start
+    results = run_grid()
+    grid_seconds = time.perf_counter() - start  # compilation included
+    warm_seconds = None
+    if jax.default_backend() != "cpu":  # cheap there: time it again, compiled
+        start = time.perf_counter()
+        run_grid()
+        warm_seconds = time.perf_counter() - start
     i = int(np.nanargmin(results["loss"]))
     grid_best = {k: float(v[i]) for k, v in points.items()}
-    sweep.save(Path(args.json).with_name("grid_vs_gradient_grid"), points, results, {"config": cfg})
+    meta = {"config": cfg, "device": str(jax.devices()[0].device_kind)}
+    sweep.save(Path(args.json).with_name("grid_vs_gradient_grid"), points, results, meta)
 
     steps = args.steps or int(t_cfg["steps"])
     res = tuning.tune(
@@ -68,6 +78,7 @@ def main():
         "grad_best_loss": res["best_loss"],
         "grad_rollouts": int(res["rollouts"]),
         "grid_seconds": grid_seconds,
+        "grid_seconds_compiled": warm_seconds,
         "grad_seconds": res["seconds"],
         "grid_best_params": grid_best,
         "grad_best_params": grad_best,
@@ -86,8 +97,15 @@ def main():
         "starts": len(next(iter(t_cfg["starts"].values()))),
         "steps": steps,
         "device": str(jax.devices()[0].device_kind),
+        "load_average_1min_at_end": os.getloadavg()[0],  # shared machines: timings inflate
         "machine": f"{platform.machine()}, {jax.device_count()} {jax.default_backend()} device(s), jax {jax.__version__}",
     }
+    old = json.loads(args.json.read_text()) if args.json.exists() else {}
+    cpu = old if str(old.get("device", "")).lower() == "cpu" else old.get("cpu_reference")
+    if cpu and jax.default_backend() != "cpu":
+        out["cpu_reference"] = {k: cpu[k] for k in ("grid_seconds", "grid", "machine") if k in cpu}
+        out["grid_speedup_vs_cpu"] = cpu["grid_seconds"] / (warm_seconds or grid_seconds)
+    out["targets"] = {"loss_gap": 0.01, "rollout_ratio": 0.1, "grid_speedup_vs_cpu": 50}
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(out, indent=2) + "\n")
     print(f"{'':>10} {'best loss':>10} {'rollouts':>9} {'seconds':>8}  best (m_th, d_th)")

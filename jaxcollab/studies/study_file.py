@@ -6,7 +6,9 @@ a ``[loss]`` table of metric weights, and ``[sweep]`` and/or ``[tune]`` sections
 ``tuning/mth_dth.toml`` for every key. Errors in the file are reported by name.
 """
 
+import copy
 import json
+import os
 import time
 import tomllib
 from pathlib import Path
@@ -16,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcollab.errors import InvalidStudy
-from jaxcollab.params import validate
+from jaxcollab.params import ControllerParams, validate
 from jaxcollab.studies import metrics, sweep, tuning
 
 PROBLEM_KEYS = {
@@ -29,10 +31,21 @@ PROBLEM_KEYS = {
     "controller",
     "params",
     "checkpoint",
+    "generator",
 }
 SECTION_KEYS = {
     "sweep": {"chunk", "out", "grid", "samples", "ranges", "seed"},
-    "tune": {"params", "starts", "steps", "learning_rate", "out"},
+    "tune": {
+        "params",
+        "starts",
+        "steps",
+        "learning_rate",
+        "out",
+        "chunk",
+        "held_out",
+        "held_out_seed",
+        "operator",
+    },
 }
 
 
@@ -42,6 +55,11 @@ def load(path):
         cfg = tomllib.loads(Path(path).read_text())
     except (OSError, tomllib.TOMLDecodeError) as e:
         raise InvalidStudy(f"cannot read study config {path}: {e}") from None
+    return check(cfg, path)
+
+
+def check(cfg, path="the study"):
+    """Check a study config's sections and keys (``path`` names it in errors)."""
     for section in ("problem", "loss"):
         if section not in cfg:
             raise InvalidStudy(f"{path}: missing the [{section}] section")
@@ -66,6 +84,46 @@ def load(path):
     return cfg
 
 
+def override(cfg, settings):
+    """``cfg`` with ``SECTION.KEY=VALUE`` settings applied (VALUE in TOML syntax, a bare
+    word taken as a string), checked again; e.g. ``problem.scenarios=1024``."""
+    cfg = copy.deepcopy(cfg)
+    for setting in settings or ():
+        key, sep, text = setting.partition("=")
+        if not sep or not key.strip():
+            raise InvalidStudy(f"--set needs SECTION.KEY=VALUE, got {setting!r}")
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text.strip()
+        *tables, leaf = key.strip().split(".")
+        node = cfg
+        for t in tables:
+            node = node.setdefault(t, {})
+            if not isinstance(node, dict):
+                raise InvalidStudy(f"--set {setting!r}: {t!r} is not a table")
+        node[leaf] = value
+    return check(cfg, "the study (with --set)")
+
+
+def distributed(coordinator=None, num_processes=None, process_id=None):
+    """Join a ``jax.distributed`` run (before anything runs on a device) when a
+    coordinator is given, here or as ``JAX_COORDINATOR_ADDRESS`` (with
+    ``JAX_NUM_PROCESSES`` and ``JAX_PROCESS_ID``; unset ones are left to JAX's cluster
+    detection, e.g. SLURM's). Returns whether this is a multi-process run."""
+    env = os.environ
+    coordinator = coordinator or env.get("JAX_COORDINATOR_ADDRESS")
+    if num_processes is None and env.get("JAX_NUM_PROCESSES"):
+        num_processes = int(env["JAX_NUM_PROCESSES"])
+    if process_id is None and env.get("JAX_PROCESS_ID"):
+        process_id = int(env["JAX_PROCESS_ID"])
+    if coordinator is None and num_processes is None and process_id is None:
+        return False
+    if not jax.distributed.is_initialized():
+        jax.distributed.initialize(coordinator, num_processes, process_id)
+    return jax.process_count() > 1
+
+
 def check_points(prob, points):
     """Validate every sweep point on the host (:func:`jaxcollab.validate`), before
     anything compiles, so no point is silently evaluated with zero commands."""
@@ -79,14 +137,24 @@ def check_points(prob, points):
 
 def problem(cfg) -> tuning.Problem:
     """The :class:`jaxcollab.studies.tuning.Problem` of a config's ``[problem]`` and ``[loss]``."""
-    return tuning.reach_problem(cfg["loss"], **cfg["problem"])
+    try:
+        return tuning.reach_problem(cfg["loss"], **cfg["problem"])
+    except ValueError as e:
+        raise InvalidStudy(f"[problem]: {e}") from None
+
+
+def _chunk(value):
+    if value == "auto" or (isinstance(value, int) and value > 0):
+        return value
+    raise InvalidStudy(f'chunk must be "auto" or a positive integer, got {value!r}')
 
 
 def evaluator(prob: tuning.Problem):
-    """``values -> {loss, metric: mean over scenarios}`` for :func:`jaxcollab.studies.sweep.run`."""
+    """``(values, data=None) -> {loss, metric: mean over scenarios}`` for
+    :func:`jaxcollab.studies.sweep.run` (pass ``data=prob.data``)."""
 
-    def evaluate(values):
-        loss, m = prob.loss(prob.params.replace(**values))
+    def evaluate(values, data=None):
+        loss, m = prob.loss(prob.params.replace(**values), data)
         return {"loss": loss, **{k: jnp.mean(v, axis=0) for k, v in m._asdict().items()}}
 
     return evaluate
@@ -128,7 +196,12 @@ def run_sweep(cfg, out=None, *, devices=None, progress=True):
     check_points(prob, points)
     start = time.perf_counter()
     results = sweep.run(
-        evaluator(prob), points, chunk=int(s.get("chunk", 64)), devices=devices, progress=progress
+        evaluator(prob),
+        points,
+        chunk=_chunk(s.get("chunk", "auto")),
+        data=prob.data,
+        devices=devices,
+        progress=progress,
     )
     seconds = time.perf_counter() - start
     best = int(np.nanargmin(results["loss"]))
@@ -142,6 +215,8 @@ def run_sweep(cfg, out=None, *, devices=None, progress=True):
             **{k: float(v[best]) for k, v in points.items()},
         },
     }
+    if jax.process_index() != 0:  # every process has the results; one writes them
+        return out.with_suffix(".npz"), meta, []
     path = sweep.save(out, points, results, meta)
     plots = []
     if "grid" in s and len(points) == 2:
@@ -163,17 +238,23 @@ def run_sweep(cfg, out=None, *, devices=None, progress=True):
 
 def run_tune(cfg, out=None, *, progress=print):
     """Run a config's ``[tune]``: ``params`` (names), ``starts`` (``{name: [K values]}``),
-    ``steps``, ``learning_rate``. Writes ``out/``: ``params.json`` (the best parameters,
-    :meth:`ControllerParams.load` reads it), ``history.npz`` (loss and parameter values
-    per step and start), ``loss.png`` and ``summary.json``, which also gives the loss of
-    the preset's values and of the result under both rules of Algorithm 1. With several
-    devices and S a multiple of their number, the scenarios are split over them."""
+    ``steps``, ``learning_rate``, ``chunk``. Writes ``out/``: ``params.json`` (the best
+    parameters and the controller rules they were tuned under; :meth:`ControllerParams.load`
+    reads it), ``history.npz`` (loss and parameter values per step and start),
+    ``loss.png`` and ``summary.json``, whose ``evaluation`` gives the loss and its terms
+    for the paper's values and the tuned ones on the training scenarios, on
+    ``held_out`` other scenarios of the same generator (seed ``held_out_seed``) and on
+    the Sec. IV-C experiment (``operator``), under the study's rules and the paper's
+    Algorithm 1. With several devices and S a multiple of their number, the scenarios
+    are split over them (every process of a ``jax.distributed`` run takes part;
+    process 0 writes)."""
     if "tune" not in cfg:
         raise InvalidStudy("the config has no [tune] section")
     t = cfg["tune"]
     out = Path(out or t.get("out", "results/tune"))
     names = tuple(t["params"])
     prob = problem(cfg)
+    train = prob
     if jax.device_count() > 1 and prob.n_scenarios % jax.device_count() == 0:
         prob = prob.shard()  # data-parallel over every device (of every host)
     result = tuning.tune(
@@ -182,28 +263,65 @@ def run_tune(cfg, out=None, *, progress=print):
         t["starts"],
         steps=int(t.get("steps", 25)),
         learning_rate=float(t.get("learning_rate", 0.1)),
-        progress=progress,
+        progress=progress if jax.process_index() == 0 else None,
+        chunk=_chunk(t.get("chunk", "auto")),
     )
     best = prob.params.replace(**result["best_params"])
+    paper = ControllerParams.paper(cfg["problem"].get("experiment", "operator"))
+    paper = prob.params.replace(**{n: paper.flat()[n] for n in names})
+    sets = {"training": train}
+    held_out = int(t.get("held_out", 16))
+    if held_out:
+        seed = int(t.get("held_out_seed", int(cfg["problem"].get("seed", 0)) + 1000))
+        sets["held_out"] = train.resample(seed, held_out)
+    if t.get("operator", True):
+        sets["operator"] = tuning.operator_problem(train)
+    evaluation = {
+        name: {
+            rules: {"paper": report(p, paper), "tuned": report(p, best)}
+            for rules, p in (
+                ("study", s),
+                ("paper_rules", s.replace(config=dict(axis_distance="paper"))),
+            )
+        }
+        for name, s in sets.items()
+    }
+    summary = {k: result[k] for k in ("best_loss", "best_params", "rollouts", "seconds", "chunk")}
+    summary |= {
+        "paper_params": {n: float(paper.flat()[n]) for n in names},
+        "scenarios": {k: v.n_scenarios for k, v in sets.items()},
+        "evaluation": evaluation,
+        "device": f"{jax.devices()[0].platform}:{jax.devices()[0].device_kind}",
+        "devices": jax.device_count(),
+        "processes": jax.process_count(),
+        "config": cfg,
+    }
+    if jax.process_index() != 0:
+        return out, summary
     out.mkdir(parents=True, exist_ok=True)
-    best.save(out / "params.json")
+    best.save(out / "params.json", config=prob.config)
     np.savez(
         out / "history.npz",
         loss=result["loss"],
         **{f"param/{k}": v for k, v in result["params"].items()},
     )
-    paper = prob.replace(config=dict(axis_distance="paper"))
-    check = {  # the preset's values against the result, on both rules of Algorithm 1
-        "loss_preset": float(prob.loss(prob.params)[0]),
-        "loss_best": result["best_loss"],
-        "paper_rules_loss_preset": float(paper.loss(prob.params)[0]),
-        "paper_rules_loss_best": float(paper.loss(best)[0]),
-    }
-    summary = {k: result[k] for k in ("best_loss", "best_params", "rollouts", "seconds")}
-    summary |= {"check": check, "config": cfg}
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
     _plot_tuning(out / "loss.png", result)
     return out, summary
+
+
+def report(prob: tuning.Problem, params):
+    """The loss of ``params`` on ``prob``, its terms (weight x mean metric) and the
+    figures that say whether the base stayed still while the operator worked locally."""
+    loss, m = jax.jit(prob.loss)(params, prob.data)
+    mean = {k: float(np.mean(v)) for k, v in m._asdict().items() if np.ndim(v) <= 1}
+    return {
+        "loss": float(loss),
+        "terms": {k: w * mean[k] for k, w in prob.weights.items()},
+        "base_travel_local": mean["base_travel_local"],
+        "t_activation": mean["t_activation"],
+        "n_deactivations": mean["n_deactivations"],
+    }
 
 
 def _plot_tuning(path, result):
@@ -222,3 +340,18 @@ def _plot_tuning(path, result):
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def evaluation_table(summary):
+    """The ``evaluation`` of :func:`run_tune`'s summary as a text table."""
+    lines = [
+        f"{'set':>10} {'rules':>12} {'loss paper':>11} {'loss tuned':>11} "
+        f"{'base local paper':>16} {'base local tuned':>16}"
+    ]
+    for name, by_rules in summary["evaluation"].items():
+        for rules, r in by_rules.items():
+            lines.append(
+                f"{name:>10} {rules:>12} {r['paper']['loss']:11.5g} {r['tuned']['loss']:11.5g} "
+                f"{r['paper']['base_travel_local']:15.4f}m {r['tuned']['base_travel_local']:15.4f}m"
+            )
+    return "\n".join(lines)
