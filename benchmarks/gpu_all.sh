@@ -6,13 +6,14 @@
 #   1. numerics:   benchmarks/gpu_check.py, the GPU against its own host's CPU, float32
 #                  -> benchmarks/results/gpu_check.json (exit 1 if a check fails)
 #   2. throughput: benchmarks/rollout_throughput.py at B = 262,144, 500 samples:
-#                  mjx_physics, closed-loop MJX and kinematic, singular_values auto (the
-#                  default: plain jnp on GPU) and gram (cuSOLVER), -> rollout_throughput.json
+#                  mjx_physics, closed-loop MJX and kinematic with singular_values auto
+#                  (the default: plain jnp on GPU), and closed-loop MJX with gram
+#                  (cuSOLVER calls) for comparison -> rollout_throughput.json
 #   3. tuning:     HOOK: benchmarks/gpu_tuning.sh, if present (another part of issue 12)
 #
 #   bash benchmarks/gpu_all.sh                # everything (< 9 min on one H100)
-#   bash benchmarks/gpu_all.sh numerics throughput   # only those parts; then, if the
-#   bash benchmarks/gpu_all.sh tuning                # tuning needs longer, a 2nd call
+#   bash benchmarks/gpu_all.sh numerics throughput   # only those parts; a part cut
+#   bash benchmarks/gpu_all.sh tuning                # short by the budget: a 2nd call
 #   GPU_ALL_SMOKE=1 bash benchmarks/gpu_all.sh       # CPU-sized dry run, CPU vs CPU,
 #                                                    # results under /tmp/gpu_all_smoke
 # Each part's output is also kept in $RESULTS/gpu_all_<part>.log. The script goes on
@@ -35,26 +36,33 @@ if [ "$SMOKE" = 1 ]; then
     CHECK=(--devices cpu,cpu --experiments singularity,operator --duration 0.3 --points 4
            --scenarios 1 --study-duration 0.3)
     THROUGHPUT=(--batches 64 --steps 50)
-    LIMIT=600
+    LIMIT=900
+    GPU_ALL_BUDGET=${GPU_ALL_BUDGET:-3600}
 else
     RESULTS=${RESULTS:-benchmarks/results}
     CHECK=(--devices gpu,cpu)
     THROUGHPUT=(--batches 262144 --steps 500)
-    LIMIT=240  # seconds per part: the three parts stay inside one 10-minute call ...
-    [ "$PARTS" = tuning ] && LIMIT=540  # ... or the tuning part alone, a second call
+    LIMIT=300  # seconds per part at most; all parts together stop at BUDGET
     nvidia-smi -L || true
 fi
 export RESULTS
 mkdir -p "$RESULTS"
 python3 -c "import jax; print('jax', jax.__version__, jax.devices())"
 
+BUDGET=${GPU_ALL_BUDGET:-530}  # [s] for all parts: one device call of < 9 minutes
 failed=()
 part() {  # part NAME COMMAND...: run it with a time limit, log it, note a failure
     local name=$1
     shift
-    echo "== $name: $*"
+    local limit=$((BUDGET - SECONDS < LIMIT ? BUDGET - SECONDS : LIMIT))
+    if [ "$limit" -lt 20 ]; then
+        echo "== $name: skipped, the budget is spent (run: bash benchmarks/gpu_all.sh $name)"
+        failed+=("$name")
+        return
+    fi
+    echo "== $name (at most $limit s): $*"
     local start=$SECONDS
-    timeout "$LIMIT" "$@" 2>&1 | tee "$RESULTS/gpu_all_$name.log"
+    timeout "$limit" "$@" 2>&1 | tee "$RESULTS/gpu_all_$name.log"
     local rc=${PIPESTATUS[0]}
     echo "== $name: exit $rc after $((SECONDS - start)) s"
     [ "$rc" = 0 ] || failed+=("$name")
@@ -67,7 +75,7 @@ for p in $PARTS; do
         ;;
     throughput)
         part throughput python3 benchmarks/rollout_throughput.py "${THROUGHPUT[@]}" \
-            --plants mjx_physics,mjx,kinematic --singular-values auto,gram --no-baseline \
+            --plants mjx_physics,mjx,kinematic,mjx:gram --singular-values auto --no-baseline \
             --json "$RESULTS/rollout_throughput.json"
         ;;
     tuning)

@@ -9,7 +9,7 @@ devices and compares them:
 - the study's losses within 1e-3 relative.
 
 Writes ``{"device", "reference", "checks": [{"name", "max_error", "tolerance", "ok"}],
-"ok"}`` and exits 1 when a check fails.
+"complete", "ok"}`` (rewritten after every check) and exits 1 when a check fails.
 
     python benchmarks/gpu_check.py --json benchmarks/results/gpu_check.json
     python benchmarks/gpu_check.py --devices cpu,cpu --duration 0.3 --points 4  # smoke
@@ -121,6 +121,17 @@ def main():
         sys.exit(f"--points must be a square, got {args.points}")
     checks = []
     t0 = time.perf_counter()
+    kind = lambda d: f"{d.platform}:{d.device_kind}"
+    result = {"device": kind(dev), "reference": kind(ref), "dtype": "float32"}
+
+    def write(complete):
+        """The JSON so far (after every check: a run cut short still leaves its part)."""
+        result.update(checks=checks, complete=complete)
+        result["ok"] = complete and all(c["ok"] for c in checks)
+        if args.json:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(result, indent=2) + "\n")
+
     for name in args.experiments.split(","):
         a, times, ts = experiment_on(dev, name, args.duration)
         a_ref, times_ref, _ = experiment_on(ref, name, args.duration)
@@ -129,34 +140,23 @@ def main():
             check(f"{name}: event instants [samples]", time_error(times, times_ref) / ts,
                   EVENT_SAMPLES)
         )  # fmt: skip
-        print(f"{name}: {checks[-2]['max_error']:.2e} (a), {checks[-1]['max_error']:g} samples",
-              flush=True)  # fmt: skip
+        print(f"{name}: {checks[-2]['max_error']:.2e} (a), {checks[-1]['max_error']:g} samples "
+              f"({time.perf_counter() - t0:.0f} s)", flush=True)  # fmt: skip
+        write(False)
     loss = study_on(dev, side, args.scenarios, args.study_duration)
     loss_ref = study_on(ref, side, args.scenarios, args.study_duration)
     rel = np.abs(loss - loss_ref) / np.maximum(np.abs(loss_ref), np.finfo(np.float32).tiny)
     rel = np.where(np.isnan(loss) | np.isnan(loss_ref), np.inf, rel)
     checks.append(check(f"{STUDY.name}: {args.points}-point sweep loss (relative)", rel.max(),
                         LOSS_RTOL))  # fmt: skip
-    ok = all(c["ok"] for c in checks)
+    result["sweep_losses"] = {"device": loss.tolist(), "reference": loss_ref.tolist()}
+    write(True)
     print(f"{'check':<58} {'max error':>11} {'tolerance':>10}  ok")
     for c in checks:
         print(f"{c['name']:<58} {c['max_error']:11.3g} {c['tolerance']:10.3g}  {c['ok']}")
-    kind = lambda d: f"{d.platform}:{d.device_kind}"
-    print(
-        f"{kind(dev)} vs {kind(ref)}: {'ok' if ok else 'FAILED'} ({time.perf_counter() - t0:.0f} s)"
-    )
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        result = {
-            "device": kind(dev),
-            "reference": kind(ref),
-            "dtype": "float32",
-            "sweep_losses": {"device": loss.tolist(), "reference": loss_ref.tolist()},
-            "checks": checks,
-            "ok": ok,
-        }
-        args.json.write_text(json.dumps(result, indent=2) + "\n")
-    sys.exit(0 if ok else 1)
+    status = "ok" if result["ok"] else "FAILED"
+    print(f"{kind(dev)} vs {kind(ref)}: {status} ({time.perf_counter() - t0:.0f} s)")
+    sys.exit(0 if result["ok"] else 1)
 
 
 if __name__ == "__main__":

@@ -146,7 +146,12 @@ def baseline(steps):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batches", default="1,16,256,1024,4096,16384")
-    ap.add_argument("--plants", default="mjx_physics,kinematic,mjx")
+    ap.add_argument(
+        "--plants",
+        default="mjx_physics,kinematic,mjx",
+        help="comma list of mjx_physics, kinematic, mjx; PLANT:METHOD adds a run of that "
+        "plant with that singular_values method only (e.g. mjx:gram)",
+    )
     ap.add_argument("--steps", type=int, default=500, help="samples per rollout")
     ap.add_argument("--baseline-steps", type=int, default=2000)
     ap.add_argument("--no-baseline", action="store_true")
@@ -178,10 +183,11 @@ def main():
             )
         )
         print(f"baseline MuJoCo C + NumPy controller: {rate:,.0f} steps/s", flush=True)
-    plants = args.plants.split(",")
-    runs = [("mjx_physics", None)] if "mjx_physics" in plants else []
+    plants = [p.partition(":") for p in args.plants.split(",")]
+    runs = [("mjx_physics", None)] if ("mjx_physics", "", "") in plants else []
     methods = args.singular_values.split(",")
-    runs += [(p, s) for s in methods for p in plants if p != "mjx_physics"]
+    runs += [(p, s) for s in methods for p, _, m in plants if p != "mjx_physics" and not m]
+    runs += [(p, m) for p, _, m in plants if m]
     physics = {}  # batch -> mjx_physics steps/s
     for plant_name, method in runs:
         config = jc.ControllerConfig.paper("operator", singular_values=method or "auto")

@@ -2,7 +2,7 @@
 
 Side by side in one run: a jitted ``jaxcollab.step`` called from Python (median, p99
 over many calls) and the same step inside ``lax.scan`` (per step), in float64 and
-float32; our pure-JAX kinematics against MJX's (``mjx.kinematics`` + ``com_pos`` +
+float32, for each ``singular_values`` method (``auto`` is ``gram`` on the CPU); our pure-JAX kinematics against MJX's (``mjx.kinematics`` + ``com_pos`` +
 ``jac``) for the same TCP Jacobian. Prints a table and writes JSON.
 
     python benchmarks/step_timing.py --json benchmarks/results/step_timing.json
@@ -59,6 +59,9 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--calls", type=int, default=5000)
     ap.add_argument("--scan", type=int, default=20000)
+    ap.add_argument(
+        "--singular-values", default="auto,jacobi,gram,svd", help="methods timed for the step"
+    )
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
 
@@ -69,27 +72,29 @@ def main():
     for dtype in (jnp.float64, jnp.float32):
         name = jnp.dtype(dtype).name
         params = jc.ControllerParams.paper("operator", dtype=dtype)
-        config = jc.ControllerConfig()
         q0 = jnp.asarray(robot.q_home, dtype)
-        state = jc.init(robot, params, q0, config)
         inputs = jc.ControllerInputs.create(q0, h_ext=jnp.asarray([5.0, 0, 0, 0, 0, 0], dtype))
-        t = per_call(jc.step, (robot, params, state, inputs, config), args.calls)
+        for method in args.singular_values.split(","):
+            config = jc.ControllerConfig(singular_values=method)
+            state = jc.init(robot, params, q0, config)
+            t = per_call(jc.step, (robot, params, state, inputs, config), args.calls)
 
-        def body(c):
-            s, q = c
-            s, out = jc.step(robot, params, s, inputs._replace(q=q), config)
-            return s, q + out.qdot * config.ts
+            def body(c, config=config):
+                s, q = c
+                s, out = jc.step(robot, params, s, inputs._replace(q=q), config)
+                return s, q + out.qdot * config.ts
 
-        scan = per_scan_step(body, (state, q0), args.scan)
-        rows.append(
-            dict(
-                what="step",
-                dtype=name,
-                median_us=float(np.median(t)),
-                p99_us=float(np.percentile(t, 99)),
-                scan_us=scan,
+            scan = per_scan_step(body, (state, q0), args.scan)
+            rows.append(
+                dict(
+                    what=f"step ({method})",
+                    singular_values=method,
+                    dtype=name,
+                    median_us=float(np.median(t)),
+                    p99_us=float(np.percentile(t, 99)),
+                    scan_us=scan,
+                )
             )
-        )
 
         fk = jax.jit(jc.kinematics.forward)
         t = per_call(fk, (robot, q0), args.calls)

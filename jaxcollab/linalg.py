@@ -54,7 +54,8 @@ def _rounds(n):
             p, q = sorted((players[i], players[m - 1 - i]))
             if q < n:
                 partner[p], partner[q], first[p] = q, p, True
-        rounds.append((np.array(partner), np.array(first)))
+        # unsigned: constant indices jnp need not check for negative values
+        rounds.append((np.array(partner, np.uint32), np.array(first)))
         players = [players[0], players[-1], *players[1:-1]]
     return rounds
 
@@ -72,22 +73,25 @@ def jacobi_eigh(A, sweeps=JACOBI_SWEEPS):
     A = (A + A.T) / 2
     V = jnp.eye(n, dtype=A.dtype)
     tiny = jnp.finfo(A.dtype).tiny
+    eye = np.eye(n, dtype=bool)
+    diagonal = lambda M: jnp.sum(jnp.where(eye, M, 0), axis=1)  # no gather
     for _ in range(sweeps):
         for partner, first in _rounds(n):
-            d = jnp.diagonal(A)
-            apq = A[np.arange(n), partner]  # the pair's off-diagonal entry, per index
-            app = jnp.where(first, d, d[partner])  # the pair's (p, p), per index
-            aqq = jnp.where(first, d[partner], d)
+            A_pi = A[partner]  # row i is row partner[i] (the only gathers: static indices)
+            apq = diagonal(A_pi)  # the pair's (p, q) entry, per index
+            d = diagonal(A)
+            d_pi = jnp.sum(jnp.where(eye[partner], d[None, :], 0), axis=1)  # d[partner]
+            app, aqq = jnp.where(first, d, d_pi), jnp.where(first, d_pi, d)
             small = (jnp.abs(apq) <= tiny) | (partner == np.arange(n))  # or idle
             tau = (aqq - app) / (2 * jnp.where(small, 1, apq))
             t = jnp.where(tau >= 0, 1, -1) / (jnp.abs(tau) + jnp.sqrt(1 + tau * tau))
             t = jnp.where(small, 0, t).astype(A.dtype)
             c = 1 / jnp.sqrt(1 + t * t)
             s = jnp.where(first, -t * c, t * c)  # row p: c a_p - s a_q; row q: s a_p + c a_q
-            A = c[:, None] * A + s[:, None] * A[partner]
+            A = c[:, None] * A + s[:, None] * A_pi
             A = A * c[None, :] + A[:, partner] * s[None, :]
             V = V * c[None, :] + V[:, partner] * s[None, :]
-    return jnp.diagonal(A), V
+    return diagonal(A), V
 
 
 def _sort_descending(w):
