@@ -1,13 +1,18 @@
 """Latency of the AOT-compiled controller step from Python, and the 1 kHz loop.
 
-In one run: >= 100,000 calls of ``compiled_step.CompiledStep`` (float64, the process set up
-by ``compiled_step.configure_cpu``: pinned to one core, inline dispatch, no Eigen pool)
+In one run: >= 100,000 calls of ``compiled_step.CompiledStep`` (float64, with the
+safety layer, as ``jaxcollab run``; the process set up by
+``compiled_step.configure_cpu``: pinned to one core, inline dispatch, no Eigen pool)
 beside the same step in plain NumPy float64 (``tests/reference.py``); where the time
 goes (an empty AOT call, the same arguments through an identity, the step inside
-``lax.scan``); the same compiled step in a child process left at JAX's defaults; and
-the loop at 1 kHz for 60 s against the loopback robot (a separate process pinned to
-the other core), both under SCHED_FIFO where permitted (``--fifo 0``: not). Records
-the load average. About 90 s.
+``lax.scan``); the same compiled step in a child process left at JAX's defaults; the
+loop at 1 kHz for 60 s against the loopback robot (a separate process pinned to the
+other core), spinning as ``jaxcollab run`` does (``--fifo N``: both under SCHED_FIFO
+N); and the *floor loop* in the same run: the same loop, processes and pinning, with
+the step replaced by a busy wait of the step's median (``floor_*`` keys). With
+``--variants``, also the loop without the collector frozen and without mlockall
+(``variants``, shorter runs). Records the load average (the machine is shared:
+compare the loop with its floor, in one run). About 3 min.
 
     python benchmarks/step_latency.py --json benchmarks/results/step_latency.json
 """
@@ -71,9 +76,31 @@ def setup():
 
     robot = jc.load_robot(MODEL)
     params = jc.ControllerParams.paper("operator")
-    config = jc.ControllerConfig.paper("operator", deactivation_start="last")
+    config = jc.ControllerConfig.paper("operator", deactivation_start="last", axis_distance="ray")
     state = jc.init(robot, params, robot.q_home, config)
     return robot, params, config, compiled_step.CompiledStep(robot, params, state, config)
+
+
+class BusyStep:
+    """The floor: a stand-in for the compiled step that busy-waits ``seconds`` and
+    returns zero commands with ``ok = 1`` (no safety layer: the loop zeroes faults)."""
+
+    safety = None
+
+    def __init__(self, compiled, seconds):
+        self.robot, self.shape, self.config = compiled.robot, compiled.shape, compiled.config
+        self.seconds = seconds
+        self.y = np.zeros(self.robot.nj + 11)
+        self.y[self.robot.nj + 9] = 1.0
+
+    def restart(self, q0):
+        pass
+
+    def __call__(self, x):
+        end = time.perf_counter() + self.seconds
+        while time.perf_counter() < end:
+            pass
+        return self.y
 
 
 def breakdown(compiled, xs):
@@ -127,9 +154,11 @@ def numpy_step(robot, params, config):
     )
 
 
-def run_loop(compiled, duration, core, priority):
+def run_loop(compiled, duration, core, priority, prefix="loop_", cfg_changes=None):
     """The 1 kHz loop for ``duration`` s against ``jaxcollab robot-sim`` on ``core``,
     both under SCHED_FIFO at ``priority`` where permitted (0: not)."""
+    import dataclasses
+
     from jaxcollab.realtime import loop
     from jaxcollab.realtime.bridge import UdpBridge
 
@@ -145,6 +174,7 @@ def run_loop(compiled, duration, core, priority):
     bridge = UdpBridge((host, int(port)), compiled.robot.nj)
     fifo = bool(priority) and compiled_step.fifo(priority)
     cfg = loop.LoopConfig(spin=0.2e-3) if fifo else loop.LoopConfig()  # as jaxcollab run
+    cfg = dataclasses.replace(cfg, **(cfg_changes or {}))
     try:
         rec = loop.run(bridge, compiled, duration=duration, config=cfg)
     finally:
@@ -152,10 +182,12 @@ def run_loop(compiled, duration, core, priority):
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     robot = json.loads(proc.communicate(timeout=60)[0].strip().splitlines()[-1])
     s = loop.summary(rec)
-    out = {f"loop_{k}": v for k, v in s.items()}
-    out["loop_robot"] = {k: robot[k] for k in ("commands_lost", "commands_dropped", "sim_overruns")}
-    out["loop_measurements_dropped"] = bridge.receiver.dropped
-    out["loop_fifo_priority"] = priority if fifo else None
+    out = {f"{prefix}{k}": v for k, v in s.items()}
+    keep = ("commands_lost", "commands_dropped", "sim_overruns")
+    out[f"{prefix}robot"] = {k: robot[k] for k in keep}
+    out[f"{prefix}measurements_dropped"] = bridge.receiver.dropped
+    out[f"{prefix}fifo_priority"] = priority if fifo else None
+    out[f"{prefix}freeze_gc"] = cfg.freeze_gc
     return out, rec
 
 
@@ -165,7 +197,8 @@ def main():
     ap.add_argument("--numpy-calls", type=int, default=5000)
     ap.add_argument("--loop-duration", type=float, default=60.0, help="[s]; 0: no loop")
     ap.add_argument("--core", type=int, default=(os.cpu_count() or 1) - 1, help="-1: no pinning")
-    ap.add_argument("--fifo", type=int, default=50, help="loop's SCHED_FIFO priority; 0: none")
+    ap.add_argument("--fifo", type=int, default=0, help="loop's SCHED_FIFO priority; 0: spin")
+    ap.add_argument("--variants", type=float, default=0.0, help="[s] per variant run; 0: none")
     ap.add_argument("--defaults", action="store_true", help="JAX defaults, step only (child)")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--plot", type=Path, help="loop timing histograms (PNG)")
@@ -194,9 +227,39 @@ def main():
         .splitlines()[-1]
     )
     if args.loop_duration > 0:
+        from jaxcollab.realtime import loop
+
         other = None if core is None else (core + 1) % (os.cpu_count() or 1)
+        result["mlockall"] = loop.lock_memory()  # as jaxcollab run
         loop_result, rec = run_loop(compiled, args.loop_duration, other, args.fifo)
         result |= loop_result
+        busy = BusyStep(compiled, result["median_us"] * 1e-6)
+        floor, _ = run_loop(busy, args.loop_duration, other, args.fifo, prefix="floor_")
+        result |= floor
+        ticks = result["loop_ticks"]
+        result["targets"] = {
+            "loop_compute_p999_us <= 150": result["loop_compute_p999_us"] <= 150,
+            "missed <= floor + 0.05% of ticks": result["loop_missed_deadlines"]
+            <= result["floor_missed_deadlines"] + 5e-4 * ticks,
+            "longest stall <= 2x floor": result["loop_longest_stall_us"]
+            <= 2 * result["floor_longest_stall_us"],
+            "median_us <= 50": result["median_us"] <= 50,
+            "numpy_over_compiled >= 8": result["numpy_over_compiled"] >= 8,
+        }
+        if args.variants > 0:
+            import ctypes
+
+            variants = {}
+            for name, changes in (("no_gc_freeze", {"freeze_gc": False}), ("all", {})):
+                r, _ = run_loop(compiled, args.variants, other, args.fifo, "", changes)
+                variants[name] = r
+            if result["mlockall"]:
+                ctypes.CDLL(None).munlockall()
+                variants["no_mlockall"], _ = run_loop(compiled, args.variants, other, args.fifo, "")
+            keys = ("missed_deadlines", "longest_stall_us", "compute_median_us", "compute_p999_us")
+            result["variants"] = {
+                n: {k: v[k] for k in ("ticks", *keys)} for n, v in variants.items()
+            }
         if args.plot:
             from jaxcollab.realtime import loop
 

@@ -425,7 +425,6 @@ def test_far_offset_objects_do_not_lock_axes_in_any_dtype(lwr):
     p = params_for("distance")
     rng = np.random.default_rng(3)
     for _ in range(20):
-        R = np.asarray(jc.spatial.axis_angle(jnp.asarray([0.0, 0.0, 1.0]), rng.uniform(-1, 1)))
         box = jc.geometry.Box(
             center=np.array([1.8 + rng.uniform(0, 1), 0.0, 1.2]),
             R=np.eye(3),
@@ -440,7 +439,57 @@ def test_far_offset_objects_do_not_lock_axes_in_any_dtype(lwr):
         assert float(out.diag.distance[0]) > 0.3
         # The box faces B's x axis: only x may be constrained (and it is far: a = 1).
         np.testing.assert_array_equal(np.asarray(out.diag.d_axes[0, 1:]), 1.0)
-        del R
+
+
+@pytest.mark.parametrize("turned", ["object", "base"])
+def test_far_rotated_wall_locks_no_axis_under_the_ray_rule(lwr, turned):
+    """A far wall turned about z (the box itself, or the base's yaw): under the ``ray``
+    rule (the hardware path's, docs/safety.md) no axis is constrained at any angle."""
+    config = jc.ControllerConfig.paper("distance", axis_distance="ray")
+    p = params_for("distance")
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        yaw = rng.uniform(-1, 1)
+        R = np.asarray(jc.spatial.axis_angle(jnp.asarray([0.0, 0.0, 1.0]), jnp.asarray(yaw)))
+        box = jc.geometry.Box(
+            center=np.array([1.8 + rng.uniform(0, 1), 0.0, 1.2]),
+            R=R if turned == "object" else np.eye(3),
+            half_size=np.array([0.1, 2.0, 2.0]),
+            frame="world",
+        )
+        robot = lwr.with_objects((box,))
+        q = np.asarray(lwr.q_home) + np.r_[rng.uniform(-0.3, 0.3), np.zeros(6)]
+        state = jc.init(robot, p, q, config)
+        q_base = [0.0, 0.0, yaw if turned == "base" else 0.0]
+        inputs = jc.ControllerInputs.create(jnp.asarray(q, DTYPE), q_base=q_base)
+        _, out = jc.step(robot, p, state, inputs, config)
+        assert float(out.diag.distance[0]) > 0.3
+        np.testing.assert_array_equal(np.asarray(out.diag.d_axes[0]), 1.0, err_msg=f"yaw {yaw}")
+
+
+def test_paper_rule_locks_for_a_far_wall_seen_slightly_turned(lwr):
+    """Why the hardware path uses ``ray``: under the paper's |dp_i| rule a wall 1.18 m
+    away, with the base yawed 0.02 rad, constrains the sideways axis (|dp_y| ~ 2.4 cm is
+    below d_th), so the base moves during local work; the ``ray`` rule does not."""
+    box = jc.geometry.Box(
+        center=np.array([2.3, 0.0, 1.2]),
+        R=np.eye(3),
+        half_size=np.array([0.1, 2.0, 2.0]),
+        frame="world",
+    )
+    robot = lwr.with_objects((box,))
+    p = params_for("distance")
+    q = np.asarray(lwr.q_home)
+    got = {}
+    for rule in ("paper", "ray"):
+        config = jc.ControllerConfig.paper("distance", axis_distance=rule)
+        state = jc.init(robot, p, q, config)
+        inputs = jc.ControllerInputs.create(jnp.asarray(q, DTYPE), q_base=[0.0, 0.0, 0.02])
+        _, out = jc.step(robot, p, state, inputs, config)
+        assert 1.0 < float(out.diag.distance[0]) < 1.4
+        got[rule] = np.asarray(out.diag.d_axes[0])
+    assert got["paper"][1] < 0.9, got
+    np.testing.assert_array_equal(got["ray"], 1.0)
 
 
 @pytest.mark.parametrize(

@@ -58,6 +58,7 @@ class LoopConfig:
     spin: float = 1e-3
     connect_timeout: float = 30.0  # wait this long for the robot's first measurement
     stop_timeout: float = 2.0  # on SIGINT/SIGTERM, decelerate for at most this long
+    freeze_gc: bool = True  # gc.freeze() and gc.disable() during the loop
 
 
 @dataclasses.dataclass
@@ -166,17 +167,19 @@ def run(
     rec = Record.empty(int(duration / cfg.period) + 1, robot.nj + 3, cfg.period)
     t0 = time.monotonic() + cfg.period
     gc_was_enabled, logged = gc.isenabled(), {}
-    gc.collect()
-    gc.freeze()  # what exists now is never scanned again
-    gc.disable()  # no collector pauses inside the loop (reference counting still frees)
+    if cfg.freeze_gc:
+        gc.collect()
+        gc.freeze()  # what exists now is never scanned again
+        gc.disable()  # no collector pauses inside the loop (reference counting still frees)
     try:
         _ticks(robot_io, step, rec, t0, duration, cfg, logged, m.epoch)
     finally:  # whatever happened: zero commands, collector back
         for _ in range(3):
             robot_io.send(zero_q, zero_b)
-        gc.unfreeze()
-        if gc_was_enabled:
-            gc.enable()
+        if cfg.freeze_gc:
+            gc.unfreeze()
+            if gc_was_enabled:
+                gc.enable()
     return rec.trim()
 
 
@@ -292,6 +295,7 @@ def summary(rec: Record) -> dict:
     T = rec.period
     periods = np.diff(rec.start)
     jitter = np.abs(periods - T) if periods.size else np.zeros(1)
+    stall = float((periods.max() - T) * 1e6) if periods.size else None
     computed = rec.compute[rec.compute > 0]
     pct = lambda x, p: float(np.percentile(x, p) * 1e6) if x.size else None
     # A missed deadline: a tick whose commands went out after the next tick was due.
@@ -308,6 +312,7 @@ def summary(rec: Record) -> dict:
         "jitter_p99_us": pct(jitter, 99),
         "jitter_p999_us": pct(jitter, 99.9),
         "jitter_max_us": float(jitter.max() * 1e6),
+        "longest_stall_us": stall,  # the longest gap between tick starts, less a period
         "late_max_us": float(rec.late.max() * 1e6) if rec.n else None,
         "compute_median_us": pct(computed, 50),
         "compute_p99_us": pct(computed, 99),
