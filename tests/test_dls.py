@@ -24,45 +24,72 @@ def test_damping_factor_matches_reference(seed):
     np.testing.assert_allclose(got, want, **tol(got, f32=1e-6))
 
 
+METHODS = ["jacobi", "gram", "svd", "auto"]
+
+
+@pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("nj", [2, 6, 7])
 @pytest.mark.parametrize("seed", range(5))
-def test_operator_is_pseudo_inverse_when_undamped(nj, seed):
+def test_operator_is_pseudo_inverse_when_undamped(nj, seed, method):
     rng = np.random.default_rng(seed)
     U, _, Vt = np.linalg.svd(rng.normal(size=(6, nj)), full_matrices=False)
     J = U @ np.diag(rng.uniform(0.3, 2.0, min(6, nj))) @ Vt  # condition number <= ~7
     v = np.random.default_rng(seed + 100).normal(size=6)
-    got = dls.operator(jnp.asarray(J, DTYPE), jnp.asarray(0.0, DTYPE))(jnp.asarray(v, DTYPE))
+    T = dls.operator(jnp.asarray(J, DTYPE), jnp.asarray(0.0, DTYPE), method)
+    got = T(jnp.asarray(v, DTYPE))
     np.testing.assert_allclose(got, np.linalg.pinv(J) @ v, **tol(f64=1e-9, f32=2e-4))
 
 
+@pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("nj", [2, 7])
-def test_damped_operator_matches_reference_and_is_bounded(nj):
+def test_damped_operator_matches_reference_and_is_bounded(nj, method):
     rng = np.random.default_rng(nj)
     J = rng.normal(size=(6, nj))
     J[:, -1] = J[:, 0] * 1.0001  # nearly singular
     lam2 = 0.01
     T = jax.vmap(
-        dls.operator(jnp.asarray(J, DTYPE), jnp.asarray(lam2, DTYPE)), in_axes=1, out_axes=1
+        dls.operator(jnp.asarray(J, DTYPE), jnp.asarray(lam2, DTYPE), method), in_axes=1, out_axes=1
     )(jnp.eye(6, dtype=DTYPE))
     want = np.stack([reference.dls(J, lam2, e) for e in np.eye(6)], axis=1)
     np.testing.assert_allclose(T, want, **tol(f64=1e-9, f32=1e-3))
     assert np.linalg.norm(np.asarray(T, float), 2) <= 1 / (2 * np.sqrt(lam2)) + 1e-6
 
 
-def test_singular_values_gradient_finite_at_repeated_values():
+@pytest.mark.parametrize("method", METHODS)
+def test_singular_values_gradient_finite_at_repeated_values(method):
     J = jnp.zeros((6, 7), DTYPE).at[:6, :6].set(jnp.eye(6, dtype=DTYPE))  # all sigma = 1
-    g = jax.grad(lambda J: jnp.prod(dls.singular_values(J)) + dls.singular_values(J)[-1])(J)
+    sv = lambda J: dls.singular_values(J, method)
+    g = jax.grad(lambda J: jnp.prod(sv(J)) + sv(J)[-1])(J)
     assert np.all(np.isfinite(g))
 
 
+@pytest.mark.parametrize("method", ["gram", "jacobi", "auto"])
 @pytest.mark.parametrize("nj", [2, 6, 7])
-def test_gram_singular_values_equal_svd(nj):
+def test_gram_singular_values_equal_svd(nj, method):
     rng = np.random.default_rng(nj)
     for _ in range(10):
         J = jnp.asarray(rng.normal(size=(6, nj)), DTYPE)
         np.testing.assert_allclose(
-            dls.singular_values(J, "gram"), dls.singular_values(J, "svd"), **tol(f64=1e-9, f32=1e-4)
+            dls.singular_values(J, method), dls.singular_values(J, "svd"), **tol(f64=1e-9, f32=1e-4)
         )
     J = jnp.zeros((6, 7), DTYPE).at[:3, :3].set(jnp.eye(3, dtype=DTYPE))  # rank 3, repeated
-    g = jax.grad(lambda J: jnp.sum(dls.singular_values(J, "gram")))(J)
+    g = jax.grad(lambda J: jnp.sum(dls.singular_values(J, method)))(J)
     assert np.all(np.isfinite(g))
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_singular_value_and_operator_gradients_match_finite_differences(method):
+    if DTYPE != jnp.float64:
+        pytest.skip("finite differences need float64")
+    rng = np.random.default_rng(7)
+    J, dJ = rng.normal(size=(6, 7)), rng.normal(size=(6, 7))
+    v = jnp.asarray(rng.normal(size=6))
+    f = lambda J: jnp.concatenate(
+        [dls.singular_values(J, method), dls.operator(J, jnp.asarray(0.01), method)(v)]
+    )
+    _, jvp = jax.jvp(f, (jnp.asarray(J),), (jnp.asarray(dJ),))
+    h = 1e-6
+    fd = (f(jnp.asarray(J + h * dJ)) - f(jnp.asarray(J - h * dJ))) / (2 * h)
+    np.testing.assert_allclose(jvp, fd, rtol=1e-6, atol=1e-8)
+    g = jax.grad(lambda J: f(J) @ jnp.arange(13.0))(jnp.asarray(J))  # reverse mode too
+    np.testing.assert_allclose(jnp.sum(g * dJ), jvp @ jnp.arange(13.0), rtol=1e-9)
