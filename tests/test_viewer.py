@@ -93,3 +93,65 @@ def test_no_display_is_said_clearly(monkeypatch, capsys):
     monkeypatch.setattr(viewer.sys, "platform", "linux")
     assert cli.main(["viewer"]) == 2
     assert "no display (DISPLAY and WAYLAND_DISPLAY are unset)" in capsys.readouterr().err
+
+
+def test_viewer_keeps_real_time_under_a_virtual_display():
+    """``jaxcollab viewer`` under Xvfb (Mesa's software OpenGL): 1 kHz control in real
+    time whatever the rendering speed (all due steps under one lock per frame)."""
+    import json
+    import os
+    import shutil
+    import subprocess
+    import sys
+    import time
+
+    xvfb = shutil.which("Xvfb")
+    if xvfb is None:
+        pytest.skip("no virtual display here (apt-get install -y xvfb)")
+    display = f":{100 + os.getpid() % 400}"
+    server = subprocess.Popen(
+        [xvfb, display, "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    # Headless first: what one control step costs on this machine (shared, maybe
+    # loaded), so that the check is on the viewer, not on the machine's load.
+    code = (
+        "import json, time, mujoco; from jaxcollab import models; "
+        "from jaxcollab.tools import viewer; "
+        "m = mujoco.MjModel.from_xml_path(str(models.path())); d = mujoco.MjData(m); "
+        "mujoco.mj_resetDataKeyframe(m, d, 0); p = viewer.ControlPath(m, data=d); "
+        "pert = mujoco.MjvPerturb(); mujoco.mjv_defaultPerturb(pert); "
+        "viewer.step(m, d, p, pert); t = time.perf_counter(); "
+        "[viewer.step(m, d, p, pert) for _ in range(1000)]; "
+        "cost = (time.perf_counter() - t) / 1000; "
+        "s = viewer.run(models.path(), duration=5.0); "
+        "print(json.dumps(dict(steps=s.steps, frames=s.frames, rtf=s.real_time_factor, "
+        "time=s.data.time, step_s=cost)))"
+    )
+    try:
+        time.sleep(1.0)
+        env = {**os.environ, "DISPLAY": display}
+        env.pop("MUJOCO_GL", None)
+        run = subprocess.run(
+            [sys.executable, "-X", "faulthandler", "-c", code],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+    finally:
+        server.terminate()
+        server.wait(timeout=10)
+    if run.returncode and "could not open a window" in run.stderr:
+        pytest.skip(f"Xvfb runs but GLFW cannot use it: {run.stderr.strip()[-300:]}")
+    lines = run.stdout.strip().splitlines()
+    # A crash after the stats are printed is MuJoCo's GLFW teardown under Xvfb (seen
+    # at times here, rc -11, no Python frame); the run itself completed.
+    assert lines and lines[-1].startswith("{"), (run.returncode, run.stderr[-2000:])
+    stats = json.loads(lines[-1])
+    assert stats["steps"] == 5000 and stats["time"] == pytest.approx(5.0), "1 kHz control"
+    assert stats["frames"] >= 3, "it redraws"
+    reachable = min(1.0, 1e-3 / stats["step_s"])  # this machine's real-time factor, headless
+    # Software OpenGL renders on the same (2, shared) cores: allow it half of them.
+    assert stats["rtf"] > 0.5 * reachable, f"rendering must not slow the control: {stats}"

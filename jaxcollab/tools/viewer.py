@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from jaxcollab import controller, kinematics, sim
+from jaxcollab import controller, kinematics, presets, sim
 from jaxcollab.config import ControllerConfig
 from jaxcollab.mjcf import joint_actuators
 from jaxcollab.params import ControllerParams
@@ -19,8 +19,11 @@ from jaxcollab.robot import load_robot
 from jaxcollab.tools.video import A_AXES
 from jaxcollab.types import ControllerInputs
 
-HAND_STIFFNESS = 150.0  # [N/m] of a mouse drag, as the simulated hand (operators.HAND)
-HAND_ROT_STIFFNESS = 10.0  # [N m/rad]
+# A mouse drag pulls like the simulated hand of Sec. IV-C (presets.HAND_GAINS).
+HAND_STIFFNESS = presets.HAND_GAINS["stiffness"]  # [N/m]
+HAND_ROT_STIFFNESS = presets.HAND_GAINS["rot_stiffness"]  # [N m/rad]
+FRAME_RATE = 60.0  # [Hz] redraws; the control steps that fall due between two run together
+MAX_STEPS_PER_FRAME = 2000  # beyond this the simulation falls behind real time (reported)
 
 
 class NoDisplay(RuntimeError):
@@ -142,8 +145,19 @@ def step(m, d, path: ControlPath, perturb: mujoco.MjvPerturb) -> Readout:
     return readout
 
 
-def overlay_text(r: Readout, rate):
-    """Left and right columns of the viewer's text overlay."""
+class Session(NamedTuple):
+    """What :func:`run` did."""
+
+    data: mujoco.MjData  # the final state
+    steps: int  # control steps (one mj_step each)
+    frames: int  # redraws
+    wall_s: float  # [s] from the first step to the last
+    real_time_factor: float  # simulated time / wall time (1: real time)
+
+
+def overlay_text(r: Readout, rate, real_time_factor=None):
+    """Left and right columns of the viewer's text overlay (``rate``: control steps per
+    wall-clock second)."""
     left = [*A_AXES, "active", "releasing", "|f|, |tau|", "base (vx, vy, wz)", "rate"]
     right = [f"{r.a[k]:.3f}" for k in A_AXES.values()] + [
         ", ".join(r.active) or "none (arm only)",
@@ -152,6 +166,9 @@ def overlay_text(r: Readout, rate):
         "{:+.2f} {:+.2f} {:+.2f}".format(*r.xdot_base),
         f"{rate:.0f} Hz",
     ]
+    if real_time_factor is not None:
+        left.append("real time")
+        right.append(f"{real_time_factor:.2f} x")
     return "\n".join(left), "\n".join(right)
 
 
@@ -167,11 +184,22 @@ def check_display():
 
 
 def run(model, *, duration=None, params=None, config=None):
-    """Open the passive viewer and run the controller at 1 kHz until it is closed.
+    """Open the passive viewer and run the controller at 1 kHz of simulated time, in
+    real time, until it is closed (or ``duration`` [s] of simulated time).
 
-    Drag the tool with Ctrl + right mouse button (translate) or Ctrl + left (rotate):
-    the perturbation spring pulls with ``HAND_STIFFNESS`` [N/m] per metre of drag
-    (``HAND_ROT_STIFFNESS`` for rotations). Returns the final ``MjData``.
+    Like MuJoCo's ``simulate``, each redraw (``FRAME_RATE``) runs every control step
+    that has fallen due since the last one under a single hold of the viewer's lock,
+    so the rendering's speed does not slow the simulation; the overlay reports the
+    step rate and the real-time factor. Drag the tool with Ctrl + right mouse button
+    (translate) or Ctrl + left (rotate): the perturbation spring pulls with
+    ``HAND_STIFFNESS`` [N/m] per metre of drag (``HAND_ROT_STIFFNESS`` for rotations).
+
+    Args:
+        params: a :class:`ControllerParams` (None: the operator preset's).
+        config: a :class:`ControllerConfig` (None: the operator preset's).
+
+    Returns:
+        a :class:`Session` (final ``MjData``, steps, frames, real-time factor).
 
     Raises:
         NoDisplay: where there is no screen or GLFW cannot open a window.
@@ -184,28 +212,44 @@ def run(model, *, duration=None, params=None, config=None):
     mujoco.mj_resetDataKeyframe(m, d, max(0, mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home")))
     path = ControlPath(m, params, config, d)
     path(d)  # compile before the clock starts
+    mujoco.mj_forward(m, d)
     try:
         handle = mujoco.viewer.launch_passive(m, d)
     except Exception as e:  # GLFW without a usable screen
         raise NoDisplay(f"MuJoCo's viewer could not open a window: {e}") from e
-    ts, start, n, shown = m.opt.timestep, time.perf_counter(), 0, 0.0
+    ts = m.opt.timestep
+    total = None if duration is None else int(round(duration / ts))
+    n = frames = 0
     with handle as v:
-        while v.is_running() and (duration is None or d.time < duration):
-            with v.lock():
-                readout = step(m, d, path, v.perturb)
-            n += 1
+        with v.lock():
+            mujoco.mjv_defaultFreeCamera(m, v.cam)  # the model's default view of the robot
+        start = last = time.perf_counter()
+        while v.is_running() and (total is None or n < total):
             now = time.perf_counter()
-            if now - shown > 1 / 30:  # redraw at ~30 Hz
+            due = int((now - start) / ts) - n  # steps of simulated time owed to the clock
+            if total is not None:
+                due = min(due, total - n)
+            if due > MAX_STEPS_PER_FRAME:  # slower than real time: fall behind, say so
+                start += (due - MAX_STEPS_PER_FRAME) * ts
+                due = MAX_STEPS_PER_FRAME
+            readout = None
+            with v.lock():  # one hold per frame, for every step due
+                for _ in range(max(due, 0)):
+                    readout = step(m, d, path, v.perturb)
+            n += max(due, 0)
+            if readout is not None:  # set_texts takes the lock itself
+                wall = max(time.perf_counter() - last, 1e-9)
                 v.set_texts(
                     (
                         None,
                         mujoco.mjtGridPos.mjGRID_TOPLEFT,
-                        *overlay_text(readout, n / (now - start)),
+                        *overlay_text(readout, n / wall, d.time / wall),
                     )
                 )
-                v.sync()
-                shown = now
-            lag = start + n * ts - time.perf_counter()
-            if lag > 0:
-                time.sleep(lag)
-    return d
+            v.sync()
+            frames += 1
+            wait = last + frames / FRAME_RATE - time.perf_counter()
+            if wait > 0:
+                time.sleep(wait)
+        wall = time.perf_counter() - last
+    return Session(d, n, frames, wall, d.time / max(wall, 1e-9))
