@@ -158,7 +158,9 @@ def main():
         )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"machine": machine, "rows": rows}, indent=2) + "\n")
+        load = dict(zip(("1 min", "5 min", "15 min"), os.getloadavg()))  # shared machines
+        out = {"machine": machine, "load_average": load, "rows": rows}
+        args.json.write_text(json.dumps(out, indent=2) + "\n")
 
 
 if __name__ == "__main__":
