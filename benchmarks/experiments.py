@@ -21,29 +21,33 @@ RESULTS = ROOT / "benchmarks" / "results"
 MEDIA = ROOT / "media" / "experiments"
 
 
-def run(plant):
+def run(plant, names=None):
     import jax
 
     from jaxcollab import cli, presets
 
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
-        if cli.main(["experiment", "all", "--plant", plant, "--out", tmp]) != 0:
-            raise SystemExit(f"jaxcollab experiment all --plant {plant} failed")
+        names = names or presets.NAMES
+        for name in names:
+            if cli.main(["experiment", name, "--plant", plant, "--out", tmp]) != 0:
+                raise SystemExit(f"jaxcollab experiment {name} --plant {plant} failed")
         seconds = time.perf_counter() - start
-        out = {name: json.loads((Path(tmp) / f"{name}.json").read_text()) for name in presets.NAMES}
+        path = RESULTS / f"experiments_{plant}.json"
+        old = json.loads(path.read_text())["experiments"] if path.exists() else {}
+        new = {name: json.loads((Path(tmp) / f"{name}.json").read_text()) for name in names}
+        out = {name: new.get(name, old.get(name)) for name in presets.NAMES}
         (MEDIA / plant).mkdir(parents=True, exist_ok=True)
-        for name in presets.NAMES:
+        for name in names:
             shutil.copy(Path(tmp) / f"{name}.png", MEDIA / plant / f"{name}.png")
     data = {
         "command": f"jaxcollab experiment all --plant {plant}",
         "plant": plant,
         "dtype": str(jax.numpy.result_type(float)),
         "machine": f"{platform.processor() or platform.machine()}, {jax.default_backend()}",
-        "seconds": round(seconds, 1),
+        "seconds": round(seconds, 1),  # of the last (re)run
         "experiments": out,
     }
-    path = RESULTS / f"experiments_{plant}.json"
     path.write_text(json.dumps(data, indent=1) + "\n")
     print(f"wrote {path} and {MEDIA / plant}/*.png ({seconds:.0f} s)")
 
@@ -51,8 +55,10 @@ def run(plant):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--plant", nargs="+", choices=["kinematic", "mjx"], default=["kinematic"])
-    for plant in parser.parse_args(argv).plant:
-        run(plant)
+    parser.add_argument("--names", nargs="+", default=None, help="rerun only these")
+    args = parser.parse_args(argv)
+    for plant in args.plant:
+        run(plant, args.names)
     return 0
 
 

@@ -122,8 +122,8 @@ OPERATOR_WAYPOINTS = (
     (8.6, 1.5, 0.7, 0.0, 0.6, 21.2),  # b: to the far area, turning the tool
     (29.8, *_from_far(0.2, 0.0), 0.0, 0.6, 2.0),  # c: back a little, local work
     (32.0, *_from_far(0.15, 0.1), 0.05, 0.6, 2.0),
-    (35.8, *_from_far(0.55, 0.0), 0.0, 0.6, 2.6),  # d: toward the base body
-    (38.4, *_from_far(1.1, 0.15), 0.0, 0.6, 8.4),  # pushing: the base backs up
+    (35.6, *_from_far(0.55, 0.0), 0.0, 0.6, 2.6),  # d: toward the base body
+    (38.2, *_from_far(1.1, 0.15), 0.0, 0.6, 8.6),  # pushing: the base backs up
     (46.8, *_from_far(0.85, 0.15), 0.0, 0.6, 2.0),  # e: away again
 )
 

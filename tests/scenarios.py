@@ -42,6 +42,8 @@ def reference_for(mjcf, robot, params, config, q0):
         compensate_base_rotation=config.compensate_base_rotation,
         limit_velocities=config.limit_velocities,
         deactivation=config.deactivation,
+        deactivation_start=config.deactivation_start,
+        joint_limit_decel=config.joint_limit_decel if config.joint_limits else None,
         objects=object_dicts(robot),
         q0=q0,
     )

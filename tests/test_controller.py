@@ -46,8 +46,9 @@ def params_for(kind="operator", **kw):
     return jc.ControllerParams.paper(kind, dtype=DTYPE, **kw)
 
 
-CASES = {
+CASES = {  # every deactivation rule offered: "real" (the spec's) and "last" (extension)
     "paper": (jc.ControllerConfig(ts=5e-3), 0),
+    "paper_last": (jc.ControllerConfig(ts=5e-3, deactivation_start="last"), 0),
     "min_ray_compensated": (
         jc.ControllerConfig(
             ts=5e-3, merge="min", axis_distance="ray", compensate_base_rotation=True
@@ -113,6 +114,9 @@ def test_rollout_matches_reference(lwr_objects, case):
             seen.add("ramp")
     expected = set(config.constraints) | ({"ramp"} if config.deactivation else set())
     assert seen == expected, f"scenario must exercise every constraint: saw {seen}"
+    if config.deactivation_start == "last":  # the rule must matter in this scenario
+        real = rollout(lwr, params, CASES["paper"][0], q0, twists, q_base=q_base)[1]
+        assert np.abs(np.asarray(real.a) - np.asarray(outs.a)).max() > 1e-3
 
 
 @pytest.mark.parametrize("model", ["lwr", "ur"])
