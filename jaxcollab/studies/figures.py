@@ -206,10 +206,10 @@ def _operator(plt, r):
             width=0.004,
             length_includes_head=True,
         )
-    top.set_aspect("equal", adjustable="datalim")
+    top.set_aspect("equal", adjustable="box")
     top.set_xlabel("world x [m]")
     top.set_ylabel("world y [m]")
-    top.set_title("top view: paths on the floor (arrows: base heading at each phase's start)")
+    top.set_title("top view (arrows: base heading\nat the start of each phase)")
     top.legend(loc="upper left")
     top.grid(alpha=0.3)
     fig.suptitle(
