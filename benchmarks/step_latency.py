@@ -11,7 +11,7 @@ other core), spinning as ``jaxcollab run`` does (``--fifo N``: both under SCHED_
 N); and the *floor loop* in the same run: the same loop, processes and pinning, with
 the step replaced by a busy wait of the step's median (``floor_*`` keys). With
 ``--variants``, also the loop without the collector frozen and without mlockall
-(``variants``, shorter runs). Records the load average (the machine is shared:
+and without warming the step's caches before each deadline (``variants``, shorter runs). Records the load average (the machine is shared:
 compare the loop with its floor, in one run). About 3 min.
 
     python benchmarks/step_latency.py --json benchmarks/results/step_latency.json
@@ -250,7 +250,12 @@ def main():
             import ctypes
 
             variants = {}
-            for name, changes in (("no_gc_freeze", {"freeze_gc": False}), ("all", {})):
+            runs = (
+                ("no_gc_freeze", {"freeze_gc": False}),
+                ("no_warm", {"warm_before": None}),
+                ("all", {}),
+            )
+            for name, changes in runs:
                 r, _ = run_loop(compiled, args.variants, other, args.fifo, "", changes)
                 variants[name] = r
             if result["mlockall"]:

@@ -29,9 +29,9 @@ class ControllerConfig:
             ``"jacobi"`` (plain jnp: fixed Jacobi sweeps on J J^T, unrolled Cholesky;
             fuses on GPU), ``"gram"`` or ``"svd"`` (LAPACK/cuSOLVER calls), ``"auto"``
             (``"gram"`` on the CPU, ``"jacobi"`` elsewhere; docs/gpu.md).
-        joint_limits: clip joint commands so no joint passes its position limit
-            (``jaxcollab.safety.clamp_to_joint_limits``, docs/safety.md).
-        joint_limit_decel: the braking deceleration of that clip [rad/s^2], > 0.
+        joint_limits: scale joint commands so no joint passes its position limit
+            (``jaxcollab.safety.scale_to_joint_limits``, docs/safety.md).
+        joint_limit_decel: the braking deceleration of that bound [rad/s^2], > 0.
     """
 
     constraints: tuple[str, ...] = CONSTRAINTS

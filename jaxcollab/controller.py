@@ -172,7 +172,7 @@ def step(
         qdot, qdot_scale = redundancy.scale_to_limits(qdot, robot.qdot_max)
         xdot_base, base_scale = redundancy.scale_base_to_limits(xdot_base, robot.base_vel_max)
     if config.joint_limits:  # no joint past its position limit (docs/safety.md)
-        qdot = safety.clamp_to_joint_limits(robot, q, qdot, config.joint_limit_decel, config.ts)
+        qdot, _ = safety.scale_to_joint_limits(robot, q, qdot, config.joint_limit_decel, config.ts)
 
     deact = jax.tree.map(lambda new, old: jnp.where(ok, new, old), deact, state.deactivation)
     sing, man = meas.each["singularity"], meas.each["manipulability"]

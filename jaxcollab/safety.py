@@ -2,7 +2,7 @@
 
 Two parts (``docs/safety.md`` gives each default and the standard behind it):
 
-- :func:`clamp_to_joint_limits`, inside :func:`jaxcollab.step` by default
+- :func:`scale_to_joint_limits`, inside :func:`jaxcollab.step` by default
   (``ControllerConfig.joint_limits``): a joint never moves past its position limit.
   Pure, differentiable (no NaN gradient at a limit), stateless.
 - The hardware layer, straight after the step on the hardware path
@@ -124,11 +124,25 @@ def joint_velocity_bounds(q, q_lo, q_hi, limited, decel, ts):
     )
 
 
-def clamp_to_joint_limits(robot: Robot, q, qdot, decel, ts):
-    """``qdot`` clipped per joint to :func:`joint_velocity_bounds` (other joints keep
-    their commands; the admittance loop absorbs the change of direction)."""
+def scale_to_joint_limits(robot: Robot, q, qdot, decel, ts):
+    """``qdot`` scaled uniformly (direction kept) into :func:`joint_velocity_bounds`;
+    ``(qdot, scale)`` with ``scale`` in [0, 1].
+
+    Uniform, as the paper's velocity limits: the arm keeps the twist the constraints
+    chose (a per-joint clip would turn it, into a locked axis too), and slows as a
+    whole near a limit; at a limit it moves only where that joint comes back. Each
+    ratio ``bound_i / qdot_i`` is formed only where ``qdot_i`` passes its bound (so
+    ``qdot_i`` is nonzero there): no division by zero in values or gradients.
+    """
     lo, hi = joint_velocity_bounds(q, robot.q_lo, robot.q_hi, robot.limited, decel, ts)
-    return jnp.clip(qdot, lo, hi)
+    up, down = qdot > hi, qdot < lo
+    ratio = jnp.where(
+        up,
+        hi / jnp.where(up, qdot, 1),
+        jnp.where(down, lo / jnp.where(down, qdot, 1), 1),
+    )
+    scale = jnp.minimum(jnp.min(ratio, initial=1), 1)
+    return qdot * scale, scale
 
 
 def tcp_twist(J, p_base_tcp, qdot, xdot_base):
@@ -204,8 +218,8 @@ def limit_commands(
     joint and base velocity limits; move from the last command toward the target by at
     most ``qddot_max Ts`` per joint and ``base_acc_max Ts`` per base axis (one scale for
     all, so the direction is kept; this is the category-2 stop and the ramp back);
-    last, the joint position limits (:func:`clamp_to_joint_limits`, braking at
-    ``decel`` <= ``qddot_max``, so the two agree away from the one-sample bound).
+    last, the joint position limits (:func:`scale_to_joint_limits` on the arm, braking
+    at ``decel`` <= ``qddot_max``, so the two agree away from the one-sample bound).
     """
     nj = robot.nj
     held = fault | (s.clear < _ticks(p.clear_time, ts)) | (s.n_tare < _ticks(p.tare_time, ts))
@@ -221,7 +235,7 @@ def limit_commands(
     delta = target - s.cmd
     cmd = s.cmd + delta / jnp.maximum(1, jnp.max(jnp.abs(delta) / step_max))
     q_ok = jnp.all(jnp.isfinite(q))
-    clamped = clamp_to_joint_limits(robot, jnp.where(q_ok, q, robot.q_home), cmd[:nj], decel, ts)
-    cmd = cmd.at[:nj].set(jnp.where(q_ok, clamped, cmd[:nj]))
+    scaled, _ = scale_to_joint_limits(robot, jnp.where(q_ok, q, robot.q_home), cmd[:nj], decel, ts)
+    cmd = cmd.at[:nj].set(jnp.where(q_ok, scaled, cmd[:nj]))
     clear = jnp.where(fault, 0, jnp.minimum(s.clear + 1, 2**30))
     return s._replace(clear=clear, cmd=cmd), cmd[:nj], cmd[nj:], held

@@ -462,7 +462,8 @@ class ReferenceController:
         base_scale = base_velocity_scale(xdot_base, self.base_max) if self.limit_velocities else 1.0
 
         qdot = qdot * qdot_scale
-        for i, lim in enumerate(self.q_lim):  # no joint past its limit (docs/safety.md)
+        scale = 1.0  # no joint past its limit: uniform scaling (docs/safety.md)
+        for i, lim in enumerate(self.q_lim):
             if lim is None or self.joint_limit_decel is None:
                 continue
             room_up, room_down = lim[1] - q[i], q[i] - lim[0]
@@ -470,9 +471,10 @@ class ReferenceController:
             up = max(0.0, min(math.sqrt(a2 * max(room_up, 0.0)), room_up / self.ts))
             down = max(0.0, min(math.sqrt(a2 * max(room_down, 0.0)), room_down / self.ts))
             if qdot[i] > up:
-                qdot[i] = up
+                scale = min(scale, up / qdot[i])
             elif qdot[i] < -down:
-                qdot[i] = -down
+                scale = min(scale, -down / qdot[i])
+        qdot = qdot * scale
 
         return {
             "ok": True,

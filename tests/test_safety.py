@@ -49,7 +49,7 @@ def test_bounds_brake_and_never_pass_the_limit():
 @pytest.mark.skipif(not X64, reason="finite differences in float64")
 @pytest.mark.parametrize("room", [0.3, 1e-3, 1e-7, 0.0])
 def test_clamp_gradients_match_finite_differences(lwr, room):
-    """Gradients of the clipped command w.r.t. q and the braking deceleration: finite at
+    """Gradients of the scaled command w.r.t. q and the braking deceleration: finite at
     the limit (no NaN) and equal to central differences away from the kinks."""
     hi = np.asarray(lwr.q_hi)
     q0 = np.asarray(lwr.q_home, float).copy()
@@ -57,7 +57,7 @@ def test_clamp_gradients_match_finite_differences(lwr, room):
     qdot = jnp.asarray(np.full(7, 1.5))
 
     def f(q, a):
-        return jnp.sum(safety.clamp_to_joint_limits(lwr, q, qdot, a, 1e-3) * jnp.arange(1.0, 8))
+        return jnp.sum(safety.scale_to_joint_limits(lwr, q, qdot, a, 1e-3)[0] * jnp.arange(1.0, 8))
 
     g_q, g_a = jax.grad(f, argnums=(0, 1))(jnp.asarray(q0), 5.0)
     assert np.all(np.isfinite(g_q)) and np.isfinite(g_a)

@@ -224,7 +224,7 @@ class CompiledStep:
         )
         fresh = linalg.full_precision(fresh)
         self._fresh = jax.jit(fresh).lower(jax.ShapeDtypeStruct((nj,), dtype)).compile()
-        self._x = np.zeros(self.shape, dtype)
+        self._scratch = self._fresh(np.asarray(robot.q_home, dtype))
         self(pack_inputs(robot, robot.q_home))  # warm up
         self.reset(state)
 
@@ -269,6 +269,12 @@ class CompiledStep:
             )
         y, *self._state = self._exe(x, *self._state)
         return np.asarray(y)
+
+    def warm(self, x):
+        """Run the tick on ``x`` against a scratch state, outputs thrown away: the
+        current state is untouched; the program's code and data stay in the caches
+        (the loop calls it while it would otherwise spin before a deadline)."""
+        self._scratch = self._exe(x, *self._scratch)[1:]
 
     def split(self, y):
         """``(qdot, xdot_base, a, ok)`` of a packed output."""

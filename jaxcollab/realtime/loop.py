@@ -59,6 +59,9 @@ class LoopConfig:
     connect_timeout: float = 30.0  # wait this long for the robot's first measurement
     stop_timeout: float = 2.0  # on SIGINT/SIGTERM, decelerate for at most this long
     freeze_gc: bool = True  # gc.freeze() and gc.disable() during the loop
+    # While at least this long [s] remains before a deadline, run the step once on a
+    # scratch state (CompiledStep.warm) to keep its caches warm; None: never.
+    warm_before: float | None = 0.4e-3
 
 
 @dataclasses.dataclass
@@ -188,6 +191,7 @@ def _ticks(robot_io, step, rec, t0, duration, cfg, logged, epoch):
     robot = step.robot
     nj, nb = robot.nj, robot.base.n
     layer = getattr(step, "safety", None) is not None
+    warm = cfg.warm_before is not None and hasattr(step, "warm")
     qdot_max, base_max = np.asarray(robot.qdot_max), np.asarray(robot.base_vel_max)
     x = np.zeros(step.shape)  # reused every tick
     qdot, xdot_base = np.zeros(nj), np.zeros(3)
@@ -202,6 +206,8 @@ def _ticks(robot_io, step, rec, t0, duration, cfg, logged, epoch):
                 or deadline - stopping > cfg.stop_timeout
             ):
                 break
+            if warm and deadline - time.monotonic() > cfg.warm_before:
+                step.warm(x)
             wait_until(deadline, cfg.spin)
             start = time.monotonic()
             m = robot_io.read()
