@@ -110,8 +110,20 @@ def main():
     ap.add_argument("--points", type=int, default=64, help="sweep points (a square grid)")
     ap.add_argument("--scenarios", type=int, help="study scenarios (default: the study's)")
     ap.add_argument("--study-duration", type=float, help="[s] (default: the study's)")
+    ap.add_argument(
+        "--same-method",
+        choices=["jacobi", "gram"],
+        help="use this singular-value method on both devices (default: 'auto', each "
+        "platform's own: gram on the CPU, jacobi on the GPU), to separate the platform's "
+        "round-off from the method's",
+    )
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
+    if args.same_method:
+        from jaxcollab import dls
+
+        pick = {"jacobi": 1, "gram": 0}[args.same_method]
+        dls._per_platform = lambda cpu, other, *xs: (cpu, other)[pick](*xs)
 
     if jax.config.jax_enable_x64:
         sys.exit("gpu_check compares float32 runs: unset JAX_ENABLE_X64")
@@ -122,7 +134,8 @@ def main():
     checks = []
     t0 = time.perf_counter()
     kind = lambda d: f"{d.platform}:{d.device_kind}"
-    result = {"device": kind(dev), "reference": kind(ref), "dtype": "float32"}
+    result = {"device": kind(dev), "reference": kind(ref), "dtype": "float32",
+              "singular_values": args.same_method or "auto"}  # fmt: skip
 
     def write(complete):
         """The JSON so far (after every check: a run cut short still leaves its part)."""

@@ -29,12 +29,12 @@ import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxcollab import linalg, sim
+from jaxcollab import linalg, models, sim
 from jaxcollab.sim import operators  # noqa: E402
 from jaxcollab.sim._mjx import mjx  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-MODEL = ROOT / "models" / "mobile_lwr4.xml"
+MODEL = models.path("mobile_lwr4")
 
 
 def device_name():

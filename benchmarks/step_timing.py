@@ -27,9 +27,10 @@ import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
+from jaxcollab import models  # noqa: E402
 from jaxcollab.sim._mjx import mjx  # noqa: E402
 
-MODEL = Path(__file__).resolve().parent.parent / "models" / "mobile_lwr4.xml"
+MODEL = models.path("mobile_lwr4")
 
 
 def per_call(fn, args, calls):

@@ -206,7 +206,7 @@ def main(argv=None):
         "--deactivation-start",
         choices=["real", "last"],
         default=None,
-        help="where an Eq. (21) ramp starts: a_r (the spec's, the presets' default) or the "
+        help="where an Eq. (21) ramp starts: a_r (docs/method.md §7, the default) or the "
         "last output (an extension); docs/experiments.md",
     )
     exp.add_argument(

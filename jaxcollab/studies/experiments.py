@@ -64,7 +64,7 @@ def setup(
 
     Args:
         deactivation_start: Eq. (21)'s rule, ``"real"`` or ``"last"`` (None: the
-            preset's, the spec's ``"real"``).
+            preset's, the default ``"real"``).
         params: a :class:`ControllerParams` (None: the preset's; validated, and cast to
             ``dtype`` when given).
         model: a path or an ``MjModel``. The preset's start pose is for the bundled
@@ -140,7 +140,7 @@ def run(
 
 def extension_for(result: Result, **kwargs):
     """The same experiment under the other deactivation rule where that is the
-    extension ``"last"`` and it is better (the spec's ``"real"`` makes ``a`` jump when a
+    extension ``"last"`` and it is better (the default ``"real"`` makes ``a`` jump when a
     ramp ends inside the band: docs/experiments.md); else None. ``kwargs`` as :func:`run`
     (without ``deactivation_start``)."""
     if result.config.deactivation_start != "real":

@@ -90,7 +90,7 @@ def _column(ax, r):
     ax[2].legend(loc="lower left")
     ax[0].set_title(
         f'deactivation start "{r.config.deactivation_start}"'
-        + (" (spec)" if r.config.deactivation_start == "real" else " (extension)")
+        + (" (default)" if r.config.deactivation_start == "real" else " (extension)")
     )
 
 
