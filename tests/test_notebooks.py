@@ -36,7 +36,9 @@ def texts(nb):
 def same_beyond_round_off(want, got):
     """The same text, numbers within one unit of their last printed digit (or 1e-6
     relative); temporary paths are not compared."""
-    clean = lambda s: re.sub(r"/tmp/\S+", "<tmp>", s)
+    clean = lambda s: re.sub(
+        r"\bin \d+(\.\d+)? s\b", "in <wall> s", re.sub(r"/tmp/\S+", "<tmp>", s)
+    )
     want, got = clean(want), clean(got)
     if NUMBER.sub("#", want) != NUMBER.sub("#", got):
         return False
@@ -52,6 +54,7 @@ def test_round_off_rule():
     assert same_beyond_round_off("loss 0.1436 at 2 s", "loss 0.1437 at 2 s")
     assert not same_beyond_round_off("loss 0.1436 at 2 s", "loss 0.1439 at 2 s")
     assert not same_beyond_round_off("activation 6.71 s", "deactivation 6.71 s")
+    assert same_beyond_round_off("32 rollouts in 80 s", "32 rollouts in 95 s"), "wall time"
 
 
 @pytest.mark.skipif(not X64, reason="notebooks run once, in the float64 pass")
