@@ -20,8 +20,10 @@ a second per condition), if
   restart at its joints (tare, hold, ramp).
 
 Inside the loop the garbage collector is frozen and off, memory is locked where the
-process may (:func:`lock_memory`), and the input vector is reused (no per-tick arrays
-beyond the packets' own).
+process may (:func:`lock_memory`, by ``jaxcollab run``), the input vector is reused (no
+per-tick arrays beyond the packets' own), and the step is run once on a scratch state
+before each deadline while time remains (``LoopConfig.warm_before``), so its caches are
+warm when the tick comes.
 
 Every tick is recorded (start, period, computation time, lateness, fault, measurement
 seq, commands); :func:`summary` and :func:`plot` report them.
@@ -376,7 +378,7 @@ def main(args):
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     robot = jc.load_robot(args.model)
-    # The one default deactivation rule (the spec's "real", as the tuner and the
+    # The one default deactivation rule ("real", docs/method.md §7, as the tuner and the
     # experiments) and the distance rule that does not lock for far objects ("ray",
     # as the tuner); docs/decisions.md.
     config = jc.ControllerConfig.paper("operator", axis_distance="ray")
