@@ -99,6 +99,11 @@ def _results(tmp, tag):
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
+    if not X64:
+        # Six processes compiling sweeps and tuning steps: run once per CI, in the
+        # float64 pass (the runtime path does not depend on the dtype; float32 sweeps
+        # and tuning are tested in-process in test_sweep.py and test_tuning.py).
+        pytest.skip("multi-process run: float64 pass only (CI time)")
     tmp = tmp_path_factory.mktemp("multiprocess")
     study = tmp / "study.toml"
     study.write_text(STUDY.format(dtype="float64" if X64 else "float32"))
