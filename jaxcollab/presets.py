@@ -82,7 +82,7 @@ class Preset(NamedTuple):
     duration: float  # [s]
     direction: int  # the twist component (0-5) the figure plots
     q0: tuple | None = None  # arm's start pose [rad]; None: the model's keyframe "home"
-    deactivation_start: str = "real"  # Eq. (21)'s a_start: a_r, the default rule (docs/method.md §7)
+    deactivation_start: str = "real"  # Eq. (21)'s a_start: a_r, the default (method.md §7)
     base_period: float = 1e-3  # [s] the base takes a new command this often
     paper_instants: MappingProxyType = MappingProxyType({})  # [s] what the paper reports
 
