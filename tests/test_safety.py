@@ -38,7 +38,8 @@ def test_bounds_brake_and_never_pass_the_limit():
     assert qs[-1] > hi - 1e-3  # it gets there
     # Braking: the speed is below the curve of deceleration a from the limit.
     speed = np.diff(qs) / ts
-    assert np.all(speed <= np.sqrt(2 * a * np.maximum(hi - qs[:-1], 0)) + 1e-6)
+    roundoff = 4 * EPS / ts + 1e-6  # speeds from differences of positions in the test dtype
+    assert np.all(speed <= np.sqrt(2 * a * np.maximum(hi - qs[:-1], 0)) + roundoff)
     # Past a limit the outward bound is 0 and the inward one is free of it.
     lo_b, hi_b = safety.joint_velocity_bounds(jnp.asarray(1.2, DTYPE), lo, hi, 1.0, a, ts)
     assert float(hi_b) == 0 and float(lo_b) < -1
