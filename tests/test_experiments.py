@@ -70,7 +70,9 @@ def test_common_properties(name, plant):
     base = np.abs(tr.base_cmd).max(axis=1)
     assert r.config.deactivation_start == "real", "the spec's rule"
     assert ev["t_activation"] is not None, "the constraint activates"
-    assert base[before(r, ev["t_activation"])].max() < 1e-9, "base still until then"
+    # Still up to round-off: float32's flicker of a near 1 (~6e-8) is no activation.
+    still = 1e-9 if np.dtype(DTYPE) == np.float64 else 1e-6
+    assert base[before(r, ev["t_activation"])].max() < still, "base still until then"
     assert base.max() > 0.005, "then the base takes over"
     assert np.all((tr.out.a >= 0) & (tr.out.a <= 1))
     end = ev["t_deactivation_start"] or r.t[-1]
