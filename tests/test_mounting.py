@@ -144,7 +144,7 @@ def test_an_arm_we_did_not_write_for_runs_the_operator_experiment(name):
     assert np.linalg.norm(tr.q_base[-1, :2]) > 0.6, "and the base takes over"
     _, _, _, _, scenario = experiments.setup("operator", model=mounted(name).model)
     err = np.linalg.norm(tr.p_tcp_world - np.asarray(scenario.target_pos), axis=1)
-    far = np.searchsorted(t, 22.9)  # the far target, before stepping back (operators.py)
+    far = np.searchsorted(t, 29.7)  # the far target, before stepping back (presets.py, c)
     assert err[far] < 0.01 and err[-1] < 0.01, "the operator's motion is done"
     assert np.all(tr.q >= np.asarray(robot.q_lo)) and np.all(tr.q <= np.asarray(robot.q_hi))
     assert tr.out.diag.distance[:, 0].min() > 0, "the TCP sphere stays out of the base box"
