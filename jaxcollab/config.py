@@ -32,6 +32,10 @@ class ControllerConfig:
         joint_limits: scale joint commands so no joint passes its position limit
             (``jaxcollab.safety.scale_to_joint_limits``, docs/safety.md).
         joint_limit_decel: the braking deceleration of that bound [rad/s^2], > 0.
+        object_limits: scale the arm's command so the TCP sphere never closes on an
+            object past ``d_min`` (``jaxcollab.safety.scale_to_objects``); on for the
+            robot (``jaxcollab run``), off by default (the paper's controller).
+        object_decel: the braking deceleration of that bound [m/s^2], > 0.
     """
 
     constraints: tuple[str, ...] = CONSTRAINTS
@@ -45,6 +49,8 @@ class ControllerConfig:
     singular_values: str = "auto"
     joint_limits: bool = True
     joint_limit_decel: float = 5.0
+    object_limits: bool = False
+    object_decel: float = 2.0
 
     def __post_init__(self):
         object.__setattr__(self, "constraints", tuple(self.constraints))
@@ -68,6 +74,8 @@ class ControllerConfig:
                 "singular_values must be 'auto', 'jacobi', 'gram' or 'svd', "
                 f"got {self.singular_values!r}"
             )
+        if not self.object_decel > 0:
+            raise InvalidConfig(f"object_decel must be > 0 [m/s^2], got {self.object_decel}")
         if not self.joint_limit_decel > 0:
             raise InvalidConfig(
                 f"joint_limit_decel must be > 0 [rad/s^2], got {self.joint_limit_decel}"

@@ -173,6 +173,11 @@ def step(
         xdot_base, base_scale = redundancy.scale_base_to_limits(xdot_base, robot.base_vel_max)
     if config.joint_limits:  # no joint past its position limit (docs/safety.md)
         qdot, _ = safety.scale_to_joint_limits(robot, q, qdot, config.joint_limit_decel, config.ts)
+    if config.object_limits:  # the TCP sphere stops at d_min (docs/safety.md)
+        contacts = meas.each["distance"].contacts
+        qdot, _ = safety.scale_to_objects(
+            kin.J, qdot, contacts, params.distance.d_min, config.object_decel, config.ts
+        )
 
     deact = jax.tree.map(lambda new, old: jnp.where(ok, new, old), deact, state.deactivation)
     sing, man = meas.each["singularity"], meas.each["manipulability"]

@@ -145,6 +145,35 @@ def scale_to_joint_limits(robot: Robot, q, qdot, decel, ts):
     return qdot * scale, scale
 
 
+def approach_bound(gap, decel, ts):
+    """The speed [m/s] at which a gap [m] can still close to 0 braking at ``decel``
+    [m/s²], and that one sample at it does not overshoot: ``max(0, min(sqrt(2 a g),
+    g / Ts))`` (0 where the gap is already closed); finite gradients at ``g = 0``."""
+    tiny = jnp.finfo(jnp.result_type(gap, float)).tiny ** 0.5
+    brake = jnp.sqrt(2 * decel * jnp.maximum(gap, tiny))
+    return jnp.maximum(jnp.minimum(brake, gap / ts), 0)
+
+
+def scale_to_objects(J, qdot, contacts, d_min, decel, ts):
+    """``qdot`` scaled uniformly so the TCP sphere approaches no object faster than
+    :func:`approach_bound` of its gap to ``d_min``; ``(qdot, scale)``, scale in [0, 1].
+
+    The paper's distance constraint (Alg. 1, Eq. 16) gives the base an axis as the
+    sphere nears an object, but the arm's damped least squares does not track its
+    share exactly, so the sphere can still drift past ``d_min`` (4 in 1,000 random
+    60 s operators, up to 7 mm into the base body: docs/safety.md). This bound acts
+    on the arm's own motion relative to B, which is all of it for objects attached to
+    the base; the base's motion toward world objects is not bounded here.
+    """
+    v = J[:3] @ qdot  # the arm's TCP velocity in B [m/s]
+    approach = contacts.normal @ v  # (n,) toward each object (normal: into it)
+    allowed = approach_bound(contacts.distance - d_min, decel, ts)
+    over = approach > allowed
+    ratio = jnp.where(over, allowed / jnp.where(over, approach, 1), 1)
+    scale = jnp.minimum(jnp.min(ratio, initial=1), 1)
+    return qdot * scale, scale
+
+
 def tcp_twist(J, p_base_tcp, qdot, xdot_base):
     """The TCP twist in B (v, w) that arm rates ``qdot`` and base twist (vx, vy, wz)
     produce together (docs/method.md §3: the base's twist moved to the TCP)."""

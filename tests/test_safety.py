@@ -209,11 +209,13 @@ def test_tcp_speed_cap(compiled):
     assert speeds.max() > 0.2, "the cap is reached"
 
 
-def random_operator_counts(robot, n_ops, seconds, seed=0, plant=None, dtype=DTYPE):
+def random_operator_counts(
+    robot, n_ops, seconds, seed=0, plant=None, dtype=DTYPE, object_limits=True
+):
     """Random hand operators in batch (kinematic plant unless ``plant``): counts of
     joint-limit violations, non-finite commands, and samples with the TCP sphere closer
     to an object than d_min minus round-off. Shared with benchmarks/safety_sweep.py."""
-    config = jc.ControllerConfig.paper("operator")
+    config = jc.ControllerConfig.paper("operator", object_limits=object_limits)
     params = jc.ControllerParams.paper("operator", dtype=dtype)
     ts, n = config.ts, int(round(seconds / config.ts))
     eps = float(jnp.finfo(dtype).eps)
@@ -257,3 +259,46 @@ def test_random_operators_in_batch(lwr):
     assert got["joint_limit_violations"] == 0, got
     assert got["nonfinite_commands"] == 0, got
     assert got["closer_than_d_min"] == 0, got
+
+
+EPS = 1e-9 if X64 else 1e-5  # [m/s], [m]: round-off and the one-sample linearization
+
+
+def test_object_bound_keeps_the_approach_speed_under_its_braking_curve():
+    rng = np.random.default_rng(0)
+    d_min, decel, ts = 0.001, 2.0, 1e-3
+    for _ in range(50):
+        J = jnp.asarray(rng.normal(size=(6, 7)), DTYPE)
+        qdot = jnp.asarray(rng.normal(size=7), DTYPE)
+        normal = rng.normal(size=(3, 3))
+        normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+        distance = rng.uniform(-0.01, 0.05, size=3)
+        c = jc.geometry.Contact(
+            p_obj=jnp.zeros((3, 3), DTYPE),
+            p_sphere=jnp.zeros((3, 3), DTYPE),
+            distance=jnp.asarray(distance, DTYPE),
+            normal=jnp.asarray(normal, DTYPE),
+        )
+        out, scale = safety.scale_to_objects(J, qdot, c, d_min, decel, ts)
+        approach = normal @ np.asarray(J[:3] @ out)
+        allowed = np.asarray(safety.approach_bound(jnp.asarray(distance - d_min), decel, ts))
+        assert np.all(approach <= allowed + EPS), (approach, allowed)
+        assert 0 <= float(scale) <= 1
+        np.testing.assert_allclose(out, float(scale) * np.asarray(qdot), **tol(f32=1e-6))
+
+
+def test_object_bound_stops_the_sphere_at_d_min_where_the_constraint_is_off(lwr):
+    """Push the TCP toward the base body with the distance constraint off: the arm
+    runs the sphere into the body, unless the object bound (the robot's) is on."""
+    params = jc.ControllerParams.paper("distance", dtype=DTYPE)
+    q0 = jnp.asarray(lwr.q_home, DTYPE)
+    n = 12000
+    scenario = operators.twist_profile(n, 1e-3, axis=0, speed=-0.1, t_reverse=100.0)
+    d_min = float(params.distance.d_min)
+    closest = {}
+    for on in (False, True):
+        config = jc.ControllerConfig(constraints=("singularity",), object_limits=on)
+        rollout = make_rollout(lwr, config, record=lambda s: s.out.diag.distance.min())
+        closest[on] = float(np.min(rollout(params, scenario, q0, jnp.zeros(3, DTYPE))))
+    assert closest[False] < d_min - 0.01, "without the bound the sphere enters the body"
+    assert closest[True] >= d_min - EPS, closest

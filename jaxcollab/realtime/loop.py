@@ -294,7 +294,7 @@ def main(args):
     # The one default deactivation rule ("real", docs/method.md §7, as the tuner and the
     # experiments) and the distance rule that does not lock for far objects ("ray",
     # as the tuner); docs/decisions.md.
-    config = jc.ControllerConfig.paper("operator", axis_distance="ray")
+    config = jc.ControllerConfig.paper("operator", axis_distance="ray", object_limits=True)
     if getattr(args, "params", None) is not None:
         params = jc.ControllerParams.load(args.params, dtype=args.dtype, config=config)
     else:
