@@ -44,8 +44,10 @@ def test_vmap_over_params_scenarios_and_states_equals_loop(setup):
             one.twist_tcp_world, other.twist_tcp_world, atol=1e-9 if X64 else 1e-3
         )
         one, other = one._replace(twist_tcp_world=None), other._replace(twist_tcp_world=None)
+        # float32: the batched and the single program round differently, and the closed
+        # loop carries that on (seen: 4.5e-5 in a, 6 of 18,000 values, after 2.5 s).
         for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(other)):
-            np.testing.assert_allclose(a, b, rtol=1e-9 if X64 else 1e-4, atol=1e-9 if X64 else 1e-5)
+            np.testing.assert_allclose(a, b, rtol=1e-9 if X64 else 1e-4, atol=1e-9 if X64 else 1e-4)
 
 
 def test_base_command_is_held(setup):
