@@ -228,6 +228,11 @@ def main():
         "Machines are shared and noisy: compare figures of one run only.",
         "Regenerate this file with `python benchmarks/tables.py`.",
         "",
+        "**GPU figures below predate the full-precision fix (docs/gpu.md):** they were",
+        "measured at JAX's default float32 matmul precision (TF32), where the controller",
+        "chatters; `benchmarks/gpu_all.sh` remeasures them (not yet run: no GPU machine",
+        "could be started in this session). The CPU figures stand.",
+        "",
     ]
     (Path(__file__).resolve().parent.parent / "BENCHMARKS.md").write_text(
         "\n".join(
