@@ -80,7 +80,9 @@ def test_gram_singular_values_equal_svd(nj, method):
 @pytest.mark.parametrize("method", METHODS)
 def test_singular_value_and_operator_gradients_match_finite_differences(method):
     if DTYPE != jnp.float64:
-        pytest.skip("finite differences need float64")
+        pytest.skip(
+            "finite differences need float64 (a float32 central difference is round-off: eps / h ~ 1e-3 at h = 1e-4); the float64 pass runs it"
+        )
     rng = np.random.default_rng(7)
     J, dJ = rng.normal(size=(6, 7)), rng.normal(size=(6, 7))
     v = jnp.asarray(rng.normal(size=6))

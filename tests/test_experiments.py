@@ -155,7 +155,14 @@ COMMITTED = [
         plant,
         name,
         key,
-        marks=[pytest.mark.xfail(strict=True, reason="MJX null-space drift")]
+        marks=[
+            pytest.mark.xfail(
+                strict=True,
+                reason="known miss of the paper's instant by more than 0.2 s on MJX: the "
+                "servos let the arm drift in its null space during transport "
+                "(docs/experiments.md); strict, so a fix shows",
+            )
+        ]
         if (plant, name, key) in KNOWN_MISSES
         else [],
         id=f"{plant}-{name}-{key}",

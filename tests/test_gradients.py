@@ -60,7 +60,10 @@ def in_band_params(robot, q):
     )
 
 
-@pytest.mark.skipif(not X64, reason="finite differences need float64")
+@pytest.mark.skipif(
+    not X64,
+    reason="finite differences need float64 (a float32 central difference is round-off: eps / h ~ 1e-3 at h = 1e-4); the float64 pass runs it",
+)
 def test_rollout_gradients_match_finite_differences(lwr):
     q0 = jnp.asarray(lwr.q_home, DTYPE)
     params = in_band_params(lwr, q0)

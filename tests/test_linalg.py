@@ -55,7 +55,9 @@ def test_jacobi_sweeps_reach_round_off():
 
 def test_jacobi_eigenvalue_gradient_matches_finite_differences():
     if not X64:
-        pytest.skip("finite differences need float64")
+        pytest.skip(
+            "finite differences need float64 (a float32 central difference is round-off: eps / h ~ 1e-3 at h = 1e-4); the float64 pass runs it"
+        )
     rng = np.random.default_rng(3)
     G = gram_matrices(3)[0]
     dG = rng.normal(size=G.shape)
@@ -91,7 +93,9 @@ def test_cholesky_and_solve_match_lapack(n):
 
 def test_unrolled_solve_gradient_matches_finite_differences():
     if not X64:
-        pytest.skip("finite differences need float64")
+        pytest.skip(
+            "finite differences need float64 (a float32 central difference is round-off: eps / h ~ 1e-3 at h = 1e-4); the float64 pass runs it"
+        )
     rng = np.random.default_rng(0)
     M = rng.normal(size=(6, 7))
     A, dA = M @ M.T + 0.1 * np.eye(6), rng.normal(size=(6, 6))

@@ -103,7 +103,10 @@ def runs(tmp_path_factory):
         # Six processes compiling sweeps and tuning steps: run once per CI, in the
         # float64 pass (the runtime path does not depend on the dtype; float32 sweeps
         # and tuning are tested in-process in test_sweep.py and test_tuning.py).
-        pytest.skip("multi-process run: float64 pass only (CI time)")
+        pytest.skip(
+            "multi-process run: float64 pass only (six processes compiling; the float32 "
+            "sweep and tuning run in-process in test_sweep.py and test_tuning.py)"
+        )
     tmp = tmp_path_factory.mktemp("multiprocess")
     study = tmp / "study.toml"
     study.write_text(STUDY.format(dtype="float64" if X64 else "float32"))
