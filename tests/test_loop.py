@@ -25,7 +25,7 @@ from jaxcollab.realtime.bridge import UdpBridge
 from helpers import DTYPE, MODELS
 
 # A real 1 kHz loop against a robot process: run alone, not beside other tests
-# (tests/run_all.sh runs the realtime tests in a serial pass of their own).
+# (the README's test command runs the realtime tests in a serial pass of their own).
 pytestmark = pytest.mark.realtime
 
 DTYPE_NAME = np.dtype(DTYPE).name

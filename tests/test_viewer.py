@@ -95,7 +95,7 @@ def test_no_display_is_said_clearly(monkeypatch, capsys):
     assert "no display (DISPLAY and WAYLAND_DISPLAY are unset)" in capsys.readouterr().err
 
 
-@pytest.mark.realtime  # its rate is measured: run alone (tests/run_all.sh)
+@pytest.mark.realtime  # its rate is measured: run alone (the README's test command)
 def test_viewer_keeps_real_time_under_a_virtual_display():
     """``jaxcollab viewer`` under Xvfb (Mesa's software OpenGL): 1 kHz control in real
     time whatever the rendering speed (all due steps under one lock per frame)."""
