@@ -100,6 +100,15 @@ def validate(p: SafetyParams, robot: Robot | None = None, joint_limit_decel=None
 # -- joint position limits (inside jc.step) ------------------------------------------
 
 
+def approach_bound(gap, decel, ts):
+    """The speed at which a gap to a limit ([m] or [rad]) can still close to 0 braking at
+    ``decel``, and one sample at which does not overshoot: ``max(0, min(sqrt(2 a g),
+    g / Ts))``; 0 where the gap is closed, finite gradients at ``g = 0``."""
+    tiny = jnp.finfo(jnp.result_type(gap, float)).tiny ** 0.5
+    brake = jnp.sqrt(2 * decel * jnp.maximum(gap, tiny))
+    return jnp.maximum(jnp.minimum(brake, gap / ts), 0)
+
+
 def joint_velocity_bounds(q, q_lo, q_hi, limited, decel, ts):
     r"""Per-joint velocity bounds that keep ``q`` inside ``[q_lo, q_hi]``.
 
@@ -111,16 +120,10 @@ def joint_velocity_bounds(q, q_lo, q_hi, limited, decel, ts):
     ``±inf``. The square root is taken of at least a tiny distance, so its gradient
     stays finite at the limit (where the one-sample bound is the smaller anyway).
     """
-    tiny = jnp.finfo(jnp.result_type(q, float)).tiny ** 0.5
-
-    def bound(d):
-        brake = jnp.sqrt(2 * decel * jnp.maximum(d, tiny))
-        return jnp.maximum(jnp.minimum(brake, d / ts), 0)
-
     free = limited == 0
     return (
-        jnp.where(free, -jnp.inf, -bound(q - q_lo)),
-        jnp.where(free, jnp.inf, bound(q_hi - q)),
+        jnp.where(free, -jnp.inf, -approach_bound(q - q_lo, decel, ts)),
+        jnp.where(free, jnp.inf, approach_bound(q_hi - q, decel, ts)),
     )
 
 
@@ -143,15 +146,6 @@ def scale_to_joint_limits(robot: Robot, q, qdot, decel, ts):
     )
     scale = jnp.minimum(jnp.min(ratio, initial=1), 1)
     return qdot * scale, scale
-
-
-def approach_bound(gap, decel, ts):
-    """The speed [m/s] at which a gap [m] can still close to 0 braking at ``decel``
-    [m/s²], and that one sample at it does not overshoot: ``max(0, min(sqrt(2 a g),
-    g / Ts))`` (0 where the gap is already closed); finite gradients at ``g = 0``."""
-    tiny = jnp.finfo(jnp.result_type(gap, float)).tiny ** 0.5
-    brake = jnp.sqrt(2 * decel * jnp.maximum(gap, tiny))
-    return jnp.maximum(jnp.minimum(brake, gap / ts), 0)
 
 
 def scale_to_objects(J, qdot, contacts, d_min, decel, ts):
