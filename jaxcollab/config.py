@@ -2,6 +2,7 @@
 
 import dataclasses
 
+from jaxcollab import presets
 from jaxcollab.constraints import REGISTRY
 from jaxcollab.errors import InvalidConfig
 
@@ -87,8 +88,6 @@ class ControllerConfig:
     def paper(cls, experiment="operator", **options):
         """The constraint set and deactivation rule of one of the paper's experiments
         (``jaxcollab.presets``, docs/method.md §10)."""
-        from jaxcollab import presets  # the table of the paper's experiments
-
         preset = presets.get(experiment)  # UnknownExperiment if not one of presets.NAMES
         options.setdefault("deactivation_start", preset.deactivation_start)
         return cls(constraints=preset.constraints, **options)
