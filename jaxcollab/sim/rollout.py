@@ -1,6 +1,7 @@
 """Closed-loop simulation: operator, controller and plant, scanned over time.
 
-The plant is any :class:`jaxcollab.sim.plants.Plant`. The base command is held for ``base_period`` (the paper's base took one every 25 ms).
+The plant is any :class:`jaxcollab.sim.plants.Plant`. The base command is held for
+``base_period`` (the paper's base took one every 25 ms).
 """
 
 from typing import NamedTuple
