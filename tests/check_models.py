@@ -1,8 +1,9 @@
-"""Checks for the MJCF models in this folder; prints the figures quoted in README.md.
+"""Checks for the bundled MJCF models (``models/``); prints the figures quoted in
+models/README.md. A script, not a test (pytest collects ``test_*.py`` only).
 
-Run:  XLA_FLAGS=--xla_cpu_use_fusion_emitters=false python models/check_models.py [--sigma-bound]
+Run:  XLA_FLAGS=--xla_cpu_use_fusion_emitters=false python tests/check_models.py [--sigma-bound]
 
-Standalone (numpy + mujoco + mujoco-mjx); it does not import jaxcollab.
+numpy + mujoco (+ scipy for --sigma-bound); only the MJX check imports jaxcollab.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
 import mujoco
 import numpy as np
 
-HERE = pathlib.Path(__file__).resolve().parent
+HERE = pathlib.Path(__file__).resolve().parent.parent / "models"
 LWR = HERE / "mobile_lwr4.xml"
 UR = HERE / "ur_offset6.xml"
 
