@@ -11,7 +11,8 @@ from jaxcollab.params import DlsParams
 
 # How each sample's small linear algebra (the singular values of J and the Cholesky
 # solve of Eq. 8) is computed; ``ControllerConfig.singular_values`` picks one.
-# "jacobi": plain jnp (fixed Jacobi sweeps, unrolled Cholesky), fuses on GPU.
+# "jacobi": plain jnp (Householder tridiagonal form and bisection for the values,
+# Jacobi for their derivative, unrolled Cholesky), fuses on GPU.
 # "gram" / "svd": LAPACK or cuSOLVER custom calls (syevd or gesdd, potrf, trsm).
 # "auto": "gram" on the CPU, "jacobi" elsewhere (the fastest of each: docs/gpu.md).
 METHODS = ("auto", "jacobi", "gram", "svd")
@@ -32,8 +33,8 @@ def singular_values(J, method="auto"):
     """The ``min(6, nj)`` singular values of ``J``, descending (see :data:`METHODS`).
 
     ``"jacobi"`` and ``"gram"``: square roots of the eigenvalues of the smaller Gram
-    matrix (``J J^T`` or ``J^T J``), by :func:`jaxcollab.linalg.eigvalsh` or LAPACK's
-    ``syevd``; ``"svd"``: ``jnp.linalg.svd``. They agree up to round-off relative to
+    matrix (``J J^T`` or ``J^T J``), by :func:`jaxcollab.linalg.eigvalsh` (plain jnp)
+    or LAPACK's ``syevd``; ``"svd"``: ``jnp.linalg.svd``. They agree up to round-off relative to
     ``σ_max² / σ_min`` (~1e-7 relative in float32 for the smallest here). Gradients
     exist everywhere (also at repeated values: only the values are differentiated);
     the smallest is non-smooth where the two smallest cross.

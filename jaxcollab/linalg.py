@@ -22,12 +22,17 @@ import numpy as np
 # thresholds and deactivation state machine chatter at that precision (docs/gpu.md).
 MATMUL_PRECISION = "highest"
 
-# Cyclic Jacobi sweeps for eigenvalues of a symmetric n x n (n <= 7) matrix. Jacobi
-# converges quadratically once off-diagonal entries are small; on 6 x 6 Gram matrices
-# of random, near-singular and rank-deficient Jacobians the off-diagonal norm reaches
-# float64 round-off (~1e-15 of the norm) within 5 sweeps; one more for margin
-# (tests/test_linalg.py).
+# Cyclic Jacobi sweeps for the eigenvectors of a symmetric n x n (n <= 7) matrix (the
+# derivative of :func:`eigvalsh`). Jacobi converges quadratically once off-diagonal
+# entries are small; on 6 x 6 Gram matrices of random, near-singular and rank-deficient
+# Jacobians the off-diagonal norm reaches float64 round-off (~1e-15 of the norm) within
+# 5 sweeps; one more for margin (tests/test_linalg.py).
 JACOBI_SWEEPS = 6
+
+# Bisection's halvings (:func:`tridiagonal_eigvalsh`) as a loop (False: compiled once,
+# the step compiles about as fast as with Jacobi) or unrolled (True: no loop in the
+# step, one fusion on GPU, several times the compilation). docs/gpu.md has both timed.
+BISECTION_UNROLL = False
 
 
 def full_precision(fn):
@@ -67,7 +72,7 @@ def jacobi_eigh(A, sweeps=JACOBI_SWEEPS):
     per pair (p, q) that zeros ``A[p, q]`` (Golub & Van Loan, Alg. 8.4.2 and §8.5.4),
     the disjoint rotations of a round at once, as element-wise operations and fixed
     permutations (no matmul, no loop). ``A = V diag(w) V^T``. Not differentiated:
-    see :func:`eigvalsh`.
+    :func:`eigvalsh`'s derivative uses its ``V``.
     """
     n = A.shape[-1]
     A = (A + A.T) / 2
@@ -105,27 +110,98 @@ def _sort_descending(w):
     return jnp.stack(x) if x else w
 
 
+def tridiagonal(A):
+    """Diagonal ``a`` (n,) and off-diagonal ``b`` (n - 1,) of a symmetric tridiagonal
+    matrix orthogonally similar to symmetric ``A`` (n, n): ``n - 2`` Householder
+    reflections ``A <- H A H`` (Golub & Van Loan, Alg. 8.3.1), each as element-wise
+    operations and sums over one axis (no matmul, no loop)."""
+    n = A.shape[-1]
+    S = (A + A.T) / 2
+    tiny = jnp.finfo(A.dtype).tiny
+    index = np.arange(n)
+    for k in range(n - 2):
+        x = jnp.where(index > k, S[:, k], 0)  # the column below the diagonal
+        x0 = S[k + 1, k]
+        sigma2 = jnp.sum(x * x)
+        skip = sigma2 <= tiny  # already tridiagonal in this column: no reflection
+        norm = jnp.sqrt(jnp.where(skip, 1, sigma2))
+        alpha = jnp.where(x0 >= 0, -norm, norm)  # away from x0: no cancellation
+        v = jnp.where(index == k + 1, x0 - alpha, x)
+        beta = jnp.where(skip, 0, 1 / jnp.where(skip, 1, sigma2 - alpha * x0))  # 2 / v'v
+        p = beta * jnp.sum(S * v[None, :], axis=1)
+        w = p - (beta / 2 * jnp.sum(p * v)) * v
+        S = S - v[:, None] * w[None, :] - w[:, None] * v[None, :]
+    return S[index, index], S[index[1:], index[:-1]]
+
+
+def _bisection_steps(dtype):
+    """Halvings that take the Gershgorin interval (at most ~6 |T| wide) below one ulp
+    of ``|T|``."""
+    return jnp.finfo(dtype).nmant + 4
+
+
+def tridiagonal_eigvalsh(a, b):
+    """Eigenvalues (ascending) of the symmetric tridiagonal matrix with diagonal ``a``
+    (n,) and off-diagonal ``b`` (n - 1,), by bisection on Sturm counts, all ``n``
+    at once (LAPACK's ``dstebz`` without its early exits): a fixed number of halvings,
+    each error within ~1 ulp of ``|T|``, element-wise arithmetic only."""
+    n = a.shape[0]
+    dtype = a.dtype
+    eps = jnp.finfo(dtype).eps
+    b2 = b * b
+    zero = jnp.zeros((1,), dtype)
+    radius = jnp.concatenate([zero, jnp.abs(b)]) + jnp.concatenate([jnp.abs(b), zero])
+    lo, hi = jnp.min(a - radius), jnp.max(a + radius)  # Gershgorin
+    scale = jnp.maximum(jnp.abs(lo), jnp.abs(hi))
+    # A pivot this small counts as negative: a perturbation of T below its resolution.
+    pivmin = jnp.maximum(eps * eps * scale, jnp.finfo(dtype).tiny)
+    widen = 2 * eps * scale + pivmin
+    k = jnp.arange(n)  # lane k finds the k-th smallest eigenvalue
+
+    def halve(_, bounds):
+        lo, hi = bounds
+        x = (lo + hi) / 2
+        count = jnp.zeros((n,), jnp.int32)
+        d = None
+        for i in range(n):
+            d = a[i] - x if i == 0 else a[i] - x - b2[i - 1] / d
+            d = jnp.where(jnp.abs(d) < pivmin, -pivmin, d)
+            count = count + (d < 0)
+        below = count > k  # more than k eigenvalues under x: the k-th is under x
+        return jnp.where(below, lo, x), jnp.where(below, x, hi)
+
+    bounds = (jnp.broadcast_to(lo - widen, (n,)), jnp.broadcast_to(hi + widen, (n,)))
+    lo, hi = jax.lax.fori_loop(0, _bisection_steps(dtype), halve, bounds, unroll=BISECTION_UNROLL)
+    return (lo + hi) / 2
+
+
+def _eigvalsh_primal(A):
+    n = A.shape[-1]
+    if n == 1:
+        return A.reshape(1)
+    return _sort_descending(tridiagonal_eigvalsh(*tridiagonal(A))[::-1])
+
+
 @jax.custom_jvp
-def _eigvalsh_unsorted(A):
-    return jacobi_eigh(A)[0]
+def eigvalsh(A):
+    """Eigenvalues of symmetric ``A`` (n, n), descending: Householder tridiagonal
+    form, then bisection (:func:`tridiagonal`, :func:`tridiagonal_eigvalsh`).
+
+    Matches ``numpy.linalg.eigvalsh`` to round-off (relative to ``|A|``). The
+    derivative is ``dλ_i = v_i^T dA v_i``, as ``jnp.linalg.eigvalsh``'s, with the
+    eigenvectors ``v_i`` of :func:`jacobi_eigh` (computed only when differentiated);
+    finite at repeated eigenvalues.
+    """
+    return _eigvalsh_primal(A)
 
 
-@_eigvalsh_unsorted.defjvp
+@eigvalsh.defjvp
 def _eigvalsh_jvp(primals, tangents):
     (A,), (dA,) = primals, tangents
     w, V = jacobi_eigh(A)
     dA = (dA + dA.T) / 2
-    return w, jnp.einsum("ji,jk,ki->i", V, dA, V)  # dλ_i = v_i^T dA v_i
-
-
-def eigvalsh(A):
-    """Eigenvalues of symmetric ``A`` (n, n), descending, by cyclic Jacobi.
-
-    Matches ``numpy.linalg.eigvalsh`` to round-off (relative to ``|A|``). The
-    derivative is ``dλ_i = v_i^T dA v_i``, as ``jnp.linalg.eigvalsh``'s; finite at
-    repeated eigenvalues.
-    """
-    return _sort_descending(_eigvalsh_unsorted(A))
+    dw = jnp.einsum("ji,jk,ki->i", V, dA, V)  # dλ_i = v_i^T dA v_i
+    return _eigvalsh_primal(A), dw[jnp.argsort(-w)]
 
 
 def cholesky(A):

@@ -32,12 +32,33 @@ def gram_matrices(seed, n=6):
 
 @pytest.mark.parametrize("n", [1, 2, 3, 5, 6, 7])
 @pytest.mark.parametrize("seed", range(5))
-def test_jacobi_eigenvalues_match_numpy(n, seed):
+def test_eigenvalues_match_numpy(n, seed):
     for G in gram_matrices(seed, n):
         got = jax.jit(linalg.eigvalsh)(jnp.asarray(G, DTYPE))
         want = np.linalg.eigvalsh(G)[::-1]
         assert np.all(np.diff(np.asarray(got)) <= 0), "not descending"
         np.testing.assert_allclose(got, want, rtol=0, atol=EIG_TOL * np.linalg.norm(G))
+
+
+def test_tridiagonal_form_keeps_the_eigenvalues():
+    """Householder's T is similar to A: its eigenvalues (LAPACK's) are A's, and the
+    bisection finds T's, unrolled or looped alike."""
+    for G in gram_matrices(2):
+        a, b = linalg.tridiagonal(jnp.asarray(G, DTYPE))
+        T = np.diag(np.asarray(a, float)) + np.diag(np.asarray(b, float), 1)
+        T = T + np.diag(np.asarray(b, float), -1)
+        want = np.linalg.eigvalsh(G)
+        np.testing.assert_allclose(np.linalg.eigvalsh(T), want, atol=EIG_TOL * np.linalg.norm(G))
+        got = jax.jit(linalg.tridiagonal_eigvalsh)(a, b)
+        np.testing.assert_allclose(got, want, rtol=0, atol=EIG_TOL * np.linalg.norm(G))
+
+
+def test_eigenvalue_derivative_keeps_the_primal():
+    """Under differentiation the values are the bisection's (the Jacobi eigenvectors
+    give only the tangents), so a loss and its gradient see the same numbers."""
+    G = jnp.asarray(gram_matrices(1)[0], DTYPE)
+    w, _ = jax.jvp(linalg.eigvalsh, (G,), (jnp.eye(6, dtype=DTYPE),))
+    np.testing.assert_array_equal(w, linalg.eigvalsh(G))
 
 
 def test_jacobi_sweeps_reach_round_off():
