@@ -3,43 +3,41 @@
 Both plants (kinematic, MJX), float32, vmapped over parameters and initial states, one
 jitted lax.scan each; beside the ceiling, ``mjx_physics``: ``mjx.step`` alone on the same
 model (arm limits off, a small constant control), at full matmul precision as the
-rollouts; and the baseline a user would otherwise write: a Python loop of MuJoCo C
-``mj_step`` with a NumPy float64 controller (``tests/reference.py``), one environment at
-a time. Prints a table and writes (or merges into) a JSON list of records ``{"plant",
-"batch", "dtype", "device", "steps_per_s"}``; closed-loop MJX records also hold
-``ratio_to_physics``, their rate over ``mjx_physics``'s at the same batch in this run.
+rollouts; and the baseline a user would otherwise write (``--baseline``): a Python loop
+of MuJoCo C ``mj_step`` and the jitted ``jaxcollab.step``, one environment at a time.
 
-    python benchmarks/rollout_throughput.py --json benchmarks/results/rollout_throughput.json
+A run is ``PLANT[:METHOD]`` (``--runs``): PLANT in mjx_physics, kinematic, mjx; METHOD a
+``singular_values`` method (default auto), or ``jacobi-loop``: jacobi with bisection's
+halvings as a loop (``linalg.BISECTION_UNROLL = False``; GPUs unroll them by default).
+Each record: ``{"plant", "method", "batch", "steps", "dtype", "device", "steps_per_s",
+"seconds", "compile_s"}``, closed-loop MJX ones with ``ratio_to_physics`` (over
+``mjx_physics`` at the same batch in this run); the file (``{"device", "machine",
+"records", "complete"}``) is rewritten after every record. ``--hlo DIR`` keeps each
+compiled program's HLO text.
+
+    python benchmarks/rollout_throughput.py --baseline --json benchmarks/results/rollout_throughput.json
 """
 
 # isort: off
 import jaxcollab as jc  # first: it sets the CPU XLA flag before jax is imported
 # isort: on
 
-
 import argparse
-import json
-import os
-import sys
 import time
 from pathlib import Path
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
+import _common
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
 
 from jaxcollab import linalg, models, sim
-from jaxcollab.sim import operators  # noqa: E402
-from jaxcollab.sim._mjx import mjx  # noqa: E402
+from jaxcollab.sim import operators
+from jaxcollab.sim._mjx import mjx
 
-ROOT = Path(__file__).resolve().parent.parent
 MODEL = models.path("mobile_lwr4")
-
-
-def device_name():
-    d = jax.devices()[0]
-    return f"{d.platform}:{d.device_kind}"
+DEFAULT_RUNS = "mjx_physics,mjx,kinematic"
 
 
 def batched_rollout(robot, plant, config, params, steps, batch):
@@ -87,74 +85,56 @@ def physics_only(robot, plant, steps, batch):
     return run, (q0, qb0)
 
 
-def time_call(run, args):
-    t0 = time.perf_counter()
-    jax.block_until_ready(run(*args))
-    compile_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    jax.block_until_ready(run(*args))
-    return time.perf_counter() - t0, compile_s
-
-
 def baseline(steps):
-    """MuJoCo C + the NumPy float64 reference controller, one environment, Python loop."""
-    sys.path.insert(0, str(ROOT / "tests"))
-    from reference import ReferenceController
-
+    """MuJoCo C ``mj_step`` + the jitted ``jaxcollab.step`` from Python, one environment."""
     robot = jc.load_robot(MODEL)
-    p = jc.ControllerParams.paper("operator")
-    flat = {k: np.asarray(v, float) for k, v in p.flat().items()}
-    flat.pop("axis_tol")
-    box = robot.objects[0]
-    ref = ReferenceController(
-        str(MODEL),
-        params=flat,
-        arm_joints=list(robot.joint_names),
-        objects=[
-            {
-                "type": "box",
-                "frame": "base",
-                "center": np.asarray(box.center),
-                "R": np.asarray(box.R),
-                "half_size": np.asarray(box.half_size),
-            }
-        ],
-        q0=np.asarray(robot.q_home),
-    )
+    params = jc.ControllerParams.paper("operator")
+    config = jc.ControllerConfig.paper("operator")
     m = mujoco.MjModel.from_xml_path(str(MODEL))
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, 0)
-    arm = [
-        m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)] for n in robot.joint_names
-    ]
+    arm = [m.jnt_qposadr[m.joint(n).id] for n in robot.joint_names]
     twist = np.asarray(
         operators.twist_profile(
             steps, 1e-3, speed=0.2, t_start=0.0, t_reverse=steps * 1e-3 / 2
         ).xdot_ref_base
     )
+    state = jc.init(robot, params, d.qpos[arm], config)
+    inputs = jc.ControllerInputs.create(d.qpos[arm])
+    jc.step(robot, params, state, inputs, config)  # compile
     t0 = time.perf_counter()
     for k in range(steps):
-        out = ref.step(d.qpos[arm], xdot_ref_base=twist[k], base_pose=d.qpos[:3])
+        inputs = inputs._replace(q=d.qpos[arm], xdot_ref_base=twist[k], q_base=d.qpos[:3])
+        state, out = jc.step(robot, params, state, inputs, config)
+        vx, vy, wz = np.asarray(out.xdot_base)
         c, s = np.cos(d.qpos[2]), np.sin(d.qpos[2])
-        vx, vy, wz = out["xdot_base"]
         d.ctrl[:3] = (c * vx - s * vy, s * vx + c * vy, wz)
-        d.ctrl[3:] = out["qdot"]
+        d.ctrl[3:] = np.asarray(out.qdot)
         mujoco.mj_step(m, d)
     return steps / (time.perf_counter() - t0)
+
+
+def measure(run, inputs, hlo=None):
+    """``(seconds, compile_s)`` of one warm call; the compiled HLO written to ``hlo``."""
+    t0 = time.perf_counter()
+    compiled = run.lower(*inputs).compile()
+    compile_s = time.perf_counter() - t0
+    if hlo is not None:
+        hlo.parent.mkdir(parents=True, exist_ok=True)
+        hlo.write_text(compiled.as_text())
+    jax.block_until_ready(compiled(*inputs))
+    t0 = time.perf_counter()
+    jax.block_until_ready(compiled(*inputs))
+    return time.perf_counter() - t0, compile_s
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batches", default="1,16,256,1024,4096,16384")
-    ap.add_argument(
-        "--plants",
-        default="mjx_physics,kinematic,mjx",
-        help="comma list of mjx_physics, kinematic, mjx; PLANT:METHOD adds a run of that "
-        "plant with that singular_values method only (e.g. mjx:gram)",
-    )
+    ap.add_argument("--runs", default=DEFAULT_RUNS, help="comma list of PLANT[:METHOD]")
     ap.add_argument("--steps", type=int, default=500, help="samples per rollout")
+    ap.add_argument("--baseline", action="store_true", help="also the one-environment loop")
     ap.add_argument("--baseline-steps", type=int, default=2000)
-    ap.add_argument("--no-baseline", action="store_true")
     ap.add_argument(
         "--max-seconds",
         type=float,
@@ -162,93 +142,81 @@ def main():
         help="stop growing the batch once a run took longer",
     )
     ap.add_argument(
-        "--singular-values", default="auto", help="comma list of auto, jacobi, gram, svd"
+        "--budget-s", type=float, help="start no further run once this much time has passed"
     )
+    ap.add_argument("--hlo", type=Path, help="folder for the compiled programs' HLO")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
 
-    device = device_name()
+    device = _common.device_name()
     robot = jc.load_robot(MODEL)
     params = jc.ControllerParams.paper("operator", dtype=jnp.float32)
-    records = []
-    if not args.no_baseline:
+    results = _common.Results(args.json, steps=args.steps)
+    if args.baseline:
         rate = baseline(args.baseline_steps)
-        records.append(
-            dict(
-                plant="mujoco_c_numpy",
-                batch=1,
-                dtype="float64",
-                device=f"cpu:{os.cpu_count()} cores (Python loop)",
-                steps_per_s=rate,
-            )
-        )
-        print(f"baseline MuJoCo C + NumPy controller: {rate:,.0f} steps/s", flush=True)
-    plants = [p.partition(":") for p in args.plants.split(",")]
-    runs = [("mjx_physics", None)] if ("mjx_physics", "", "") in plants else []
-    methods = args.singular_values.split(",")
-    runs += [(p, s) for s in methods for p, _, m in plants if p != "mjx_physics" and not m]
-    runs += [(p, m) for p, _, m in plants if m]
+        results.add(dict(plant="mujoco_c_jc_step", method="auto", batch=1, dtype="float64",
+                         device="cpu (Python loop)", steps_per_s=rate))  # fmt: skip
+        print(f"baseline MuJoCo C + jaxcollab.step: {rate:,.0f} steps/s", flush=True)
     physics = {}  # batch -> mjx_physics steps/s
-    for plant_name, method in runs:
-        config = jc.ControllerConfig.paper("operator", singular_values=method or "auto")
+    start = time.perf_counter()
+    for spec in args.runs.split(","):
+        if args.budget_s and time.perf_counter() - start > args.budget_s:
+            print(f"{spec}: not run (the {args.budget_s:.0f} s budget is spent)", flush=True)
+            results.set(skipped=results.data.get("skipped", []) + [spec])
+            continue
+        plant_name, _, method = spec.partition(":")
+        method = method or "auto"
+        linalg.BISECTION_UNROLL = False if method == "jacobi-loop" else None
+        config = jc.ControllerConfig.paper(
+            "operator", singular_values="jacobi" if method == "jacobi-loop" else method
+        )
         plant = (
             sim.KinematicPlant()
             if plant_name == "kinematic"
             else sim.MjxPlant(
-                mujoco.MjModel.from_xml_path(str(MODEL)),
-                robot,
-                joint_limits=False,
+                mujoco.MjModel.from_xml_path(str(MODEL)), robot, joint_limits=False,
                 dtype=jnp.float32,
             )
-        )
+        )  # fmt: skip
         last = 0.0
         for batch in map(int, args.batches.split(",")):
             if last > args.max_seconds:  # the previous batch was already slow: stop
-                print(f"{plant_name:>9} batch {batch:>6}: skipped (last run {last:.0f} s)")
+                print(f"{spec:>16} batch {batch:>7}: skipped (last run {last:.0f} s)")
                 break
+            hlo = args.hlo and args.hlo / f"{plant_name}_{method}_{batch}.hlo.txt"
             try:
                 if plant_name == "mjx_physics":
                     run, inputs = physics_only(robot, plant, args.steps, batch)
                 else:
                     run, inputs = batched_rollout(robot, plant, config, params, args.steps, batch)
-                seconds, compile_s = time_call(run, inputs)
+                seconds, compile_s = measure(run, inputs, hlo)
             except Exception as e:  # out of memory: the largest batch that fits is the last
-                print(
-                    f"{plant_name:>9} batch {batch:>6}: failed ({type(e).__name__}: {str(e)[:120]})"
-                )
+                print(f"{spec:>16} batch {batch:>7}: failed ({type(e).__name__}: {str(e)[:160]})")
                 break
-            rate = batch * args.steps / seconds
             last = seconds
+            rate = batch * args.steps / seconds
             record = dict(
-                plant=plant_name, batch=batch, dtype="float32", device=device, steps_per_s=rate
-            )
+                plant=plant_name, method=None if plant_name == "mjx_physics" else method,
+                batch=batch, steps=args.steps, dtype="float32", device=device,
+                steps_per_s=rate, seconds=seconds, compile_s=compile_s,
+            )  # fmt: skip
             if plant_name == "mjx_physics":
                 physics[batch] = rate
-            else:
-                record["singular_values"] = method
-            if plant_name == "mjx" and batch in physics:
+            elif plant_name == "mjx" and batch in physics:
                 record["ratio_to_physics"] = rate / physics[batch]
-            records.append(record)
+            results.add(record)
             ratio = (
                 f", {record['ratio_to_physics']:.2f}x physics"
                 if "ratio_to_physics" in record
                 else ""
             )
             print(
-                f"{plant_name:>11} {method or '':>6} batch {batch:>6}: {rate:14,.0f} steps/s "
+                f"{spec:>16} batch {batch:>7}: {rate:14,.0f} steps/s "
                 f"({seconds:.3f} s run, {compile_s:.1f} s compile{ratio})",
                 flush=True,
             )
-    if args.json:
-        old = json.loads(args.json.read_text()) if args.json.exists() else []
-        keep = [
-            r
-            for r in old
-            if r["device"] != device
-            and not (r["plant"] == "mujoco_c_numpy" and not args.no_baseline)
-        ]
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(keep + records, indent=2) + "\n")
+    linalg.BISECTION_UNROLL = None
+    results.done()
 
 
 if __name__ == "__main__":

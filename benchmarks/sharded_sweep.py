@@ -40,6 +40,7 @@ def main():
     import jaxcollab  # noqa: F401  (before jax: the CPU XLA flag)
 
     # isort: on
+    import _common
     import jax
     import numpy as np
 
@@ -51,7 +52,7 @@ def main():
     evaluate = study_file.evaluator(prob)
     devices = jax.local_devices()
     counts = [n for n in (1, 2, 4, 8, 16) if n <= len(devices)]
-    kind = f"{devices[0].platform}:{devices[0].device_kind}"
+    kind = _common.device_name(devices[0])
     if args.cpu_devices:
         kind += f" (forced x{args.cpu_devices} on {os.cpu_count()} cores)"
     rows, reference = [], None
@@ -82,9 +83,7 @@ def main():
         print(f"{kind:>40} {n:7d} {rate:11.1f} {eff:10.1%}", flush=True)
     if args.json:
         old = json.loads(args.json.read_text()) if args.json.exists() else []
-        old = [o for o in old if o.get("device") != kind]
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(old + rows, indent=2) + "\n")
+        _common.write_json(args.json, [o for o in old if o.get("device") != kind] + rows)
         print(f"wrote {args.json}")
     return 0
 

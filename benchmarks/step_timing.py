@@ -2,8 +2,10 @@
 
 Side by side in one run: a jitted ``jaxcollab.step`` called from Python (median, p99
 over many calls) and the same step inside ``lax.scan`` (per step), in float64 and
-float32, for each ``singular_values`` method (``auto`` is ``gram`` on the CPU); our pure-JAX kinematics against MJX's (``mjx.kinematics`` + ``com_pos`` +
-``jac``) for the same TCP Jacobian. Prints a table and writes JSON.
+float32, for each ``singular_values`` method (``auto`` is ``gram`` on the CPU); our
+pure-JAX kinematics against MJX's (``mjx.kinematics`` + ``com_pos`` + ``jac``) for the
+same TCP Jacobian. Prints a table and writes ``{"device", "machine", "records",
+"complete"}``, rewritten after every record.
 
     python benchmarks/step_timing.py --json benchmarks/results/step_timing.json
 """
@@ -14,15 +16,14 @@ import jaxcollab as jc  # first: it sets the CPU XLA flag before jax is imported
 
 
 import argparse
-import json
 import os
-import platform
 import time
 from pathlib import Path
 
-import jax  # noqa: E402
+import jax
 
 jax.config.update("jax_enable_x64", True)
+import _common  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
@@ -69,7 +70,8 @@ def main():
     robot = jc.load_robot(MODEL)
     m = mujoco.MjModel.from_xml_path(str(MODEL))
     site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tcp")
-    rows = []
+    results = _common.Results(args.json, xla_flags=os.environ.get("XLA_FLAGS", ""))
+    rows = results.data["records"]
     for dtype in (jnp.float64, jnp.float32):
         name = jnp.dtype(dtype).name
         params = jc.ControllerParams.paper("operator", dtype=dtype)
@@ -86,7 +88,7 @@ def main():
                 return s, q + out.qdot * config.ts
 
             scan = per_scan_step(body, (state, q0), args.scan)
-            rows.append(
+            results.add(
                 dict(
                     what=f"step ({method})",
                     singular_values=method,
@@ -102,7 +104,7 @@ def main():
         scan = per_scan_step(
             lambda q: q + 1e-6 * jnp.sum(jc.kinematics.forward(robot, q).J, 0), q0, args.scan
         )
-        rows.append(
+        results.add(
             dict(
                 what="kinematics (jaxcollab)",
                 dtype=name,
@@ -140,7 +142,7 @@ def main():
         scan = per_scan_step(
             lambda q: (q + 1e-6 * jnp.sum(mjx_jac(q), 1)).astype(q.dtype), qpos, args.scan // 10
         )
-        rows.append(
+        results.add(
             dict(
                 what="kinematics (mjx)",
                 dtype=name,
@@ -150,18 +152,13 @@ def main():
             )
         )
 
-    machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}"
-    print(f"# {machine}; XLA_FLAGS={os.environ.get('XLA_FLAGS')}")
+    results.done()
+    print(f"# {results.data['machine']}; XLA_FLAGS={os.environ.get('XLA_FLAGS')}")
     print(f"{'what':<24} {'dtype':<8} {'median [µs]':>12} {'p99 [µs]':>10} {'in scan [µs]':>13}")
     for r in rows:
         print(
             f"{r['what']:<24} {r['dtype']:<8} {r['median_us']:12.1f} {r['p99_us']:10.1f} {r['scan_us']:13.2f}"
         )
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        load = dict(zip(("1 min", "5 min", "15 min"), os.getloadavg()))  # shared machines
-        out = {"machine": machine, "load_average": load, "rows": rows}
-        args.json.write_text(json.dumps(out, indent=2) + "\n")
 
 
 if __name__ == "__main__":

@@ -1,93 +1,63 @@
-"""Write BENCHMARKS.md from the JSON files in benchmarks/results/ (run after a benchmark)."""
+"""Write BENCHMARKS.md from the JSON files the benchmarks wrote (never edit it by hand).
+
+CPU results are in ``benchmarks/results/``, those the GPU machine wrote in
+``benchmarks/results/gpu/`` (copied as they came back): each table shows them side by
+side, a GPU run never replaces a CPU one. ``tests/test_benchmarks_md.py`` regenerates
+the file and fails on any difference.
+
+    python benchmarks/tables.py
+"""
 
 import json
 from pathlib import Path
 
-RESULTS = Path(__file__).resolve().parent / "results"
+HERE = Path(__file__).resolve().parent
+RESULTS = HERE / "results"
+GPU = RESULTS / "gpu"
+OUTPUT = HERE.parent / "BENCHMARKS.md"
+
+
+def _load(path):
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def _both(name):
+    """``[(where, data)]`` for the CPU's and the GPU's file of that name, where present."""
+    return [(w, d) for w, d in (("CPU", _load(RESULTS / name)), ("GPU", _load(GPU / name))) if d]
+
+
+def _f(x, fmt):
+    return "-" if x is None else format(x, fmt)
+
+
+def _state(d):
+    return "" if d.get("complete", True) else " **(incomplete: the run was cut short)**"
 
 
 def step_timing():
-    path = RESULTS / "step_timing.json"
-    if not path.exists():
+    r = _load(RESULTS / "step_timing.json")
+    if r is None:
         return []
-    r = json.loads(path.read_text())
     lines = [
         "## One controller step and its kinematics (`benchmarks/step_timing.py`)",
         "",
-        f"Machine: {r['machine']}, `XLA_FLAGS=--xla_cpu_use_fusion_emitters=false`.",
-        "`python benchmarks/step_timing.py --calls 3000 --scan 10000 --json benchmarks/results/step_timing.json`",
+        f"{r['device']}; {r['machine']}{_state(r)}.",
+        "`python benchmarks/step_timing.py --json benchmarks/results/step_timing.json`",
         "",
         "| what | dtype | median from Python [µs] | p99 from Python [µs] | per step inside `lax.scan` [µs] |",
         "|---|---|---|---|---|",
     ]
     lines += [
         f"| {x['what']} | {x['dtype']} | {x['median_us']:.0f} | {x['p99_us']:.0f} | {x['scan_us']:.2f} |"
-        for x in r["rows"]
+        for x in r["records"]
     ]
-    lines += [
-        "",
-        "The step's arithmetic (inside `scan`) is about 15 µs, ten times under the paper's",
-        "0.15 ms C++ step. A call from Python costs 25-30 times more: calling a jitted function",
-        "with about 50 array leaves, under jax 0.10 on this CPU (the real-time path of issue 5",
-        "addresses it).",
-        "",
-    ]
-    return lines
-
-
-def rollout_throughput():
-    path = RESULTS / "rollout_throughput.json"
-    if not path.exists():
-        return []
-    recs = json.loads(path.read_text())
-    base = [r for r in recs if r["plant"] == "mujoco_c_numpy"]
-    lines = [
-        "## Closed-loop rollouts (`benchmarks/rollout_throughput.py`)",
-        "",
-        "Controller (all four constraints, virtual arm) + plant steps per second, float32,",
-        "500-sample rollouts vmapped over parameters and initial states. Baseline: a Python",
-        "loop of MuJoCo C `mj_step` with the NumPy float64 controller of `tests/reference.py`.",
-        "`python benchmarks/rollout_throughput.py --json benchmarks/results/rollout_throughput.json`",
-        "",
-    ]
-    if base:
-        lines += [
-            f"Baseline on {base[0]['device']}: **{base[0]['steps_per_s']:,.0f} steps/s**.",
-            "",
-        ]
-    lines += [
-        "| device | plant | singular values | batch | steps/s | × baseline |",
-        "|---|---|---|---|---|---|",
-    ]
-    b = base[0]["steps_per_s"] if base else None
-    for r in recs:
-        if r["plant"] == "mujoco_c_numpy":
-            continue
-        ratio = f"{r['steps_per_s'] / b:,.0f}" if b else "-"
-        sv = r.get("singular_values", "svd")
-        lines.append(
-            f"| {r['device']} | {r['plant']} | {sv} | {r['batch']} | {r['steps_per_s']:,.0f} | {ratio} |"
-        )
-    return lines + [
-        "",
-        "GPU rows: one NVIDIA H100 80GB (jax 0.11, CUDA), `--no-baseline`, two calls:",
-        "`--batches 1` and `--batches 1024,16384,65536 --singular-values gram,svd` (log in",
-        "`results/rollout_throughput_gpu.log`). Larger batches were not tried (device time).",
-        'On the GPU, `singular_values="gram"` (eigvalsh of J J^T) is 8-12x faster than',
-        "`jnp.linalg.svd`. Batched MJX reaches 13.3M steps/s at batch 65536: 5,400x the",
-        "baseline. The kinematic plant is only 1.6x batched MJX there (21.7M): the",
-        "controller (two eigendecompositions, real and virtual arm) costs more than an MJX",
-        "step of this contact-free, constraint-free model (about 46 ns vs 29 ns per",
-        "environment-step), so a 10x ratio would need a controller 14x cheaper.",
-        "",
-    ]
+    return lines + [""]
 
 
 def step_latency():
-    path = RESULTS / "step_latency.json"
-    if not path.exists():
+    r = _load(RESULTS / "step_latency.json")
+    if r is None:
         return []
-    r = json.loads(path.read_text())
     d = r["jax_defaults"]
     load = lambda x: "/".join(f"{v:.1f}" for v in x)
     us = lambda x: "-" if x is None else f"{x:.0f}"
@@ -135,73 +105,172 @@ def step_latency():
     return lines
 
 
-def _load(name):
-    path = RESULTS / name
-    return json.loads(path.read_text()) if path.exists() else None
+def gpu_check():
+    r = _load(GPU / "gpu_check.json")
+    if r is None:
+        return []
+    lines = [
+        "## The GPU against the CPU (`benchmarks/gpu_check.py`)",
+        "",
+        f"{r['device']} against {r['reference']}, {r['dtype']}, `{r['method']}` on both; "
+        f"{r['machine']}{_state(r)}. Floor: CPU float32 against CPU float64; tolerance: "
+        f"max({r['floor_factor']} × floor, a minimum). **{'ok' if r['ok'] else 'FAILED'}** "
+        f"({r.get('seconds') or 0:.0f} s).",
+        "",
+        "| check | GPU vs CPU | floor | tolerance | ok |",
+        "|---|---|---|---|---|",
+    ]
+    for c in r["checks"]:
+        tol = _f(c["tolerance"], ".3g") if c["checked"] else "not checkable (floor unbounded)"
+        lines.append(
+            f"| {c['name']} | {_f(c['error'], '.3g')} | {_f(c['floor'], '.3g')} | {tol} | {c['ok']} |"
+        )
+    return lines + [""]
+
+
+def rollout_throughput():
+    runs = _both("rollout_throughput.json")
+    if not runs:
+        return []
+    lines = [
+        "## Closed-loop rollouts (`benchmarks/rollout_throughput.py`)",
+        "",
+        "Controller (all four constraints, virtual arm) + plant steps per second, float32,",
+        "vmapped over parameters and initial states; `mjx_physics` is `mjx.step` alone on the",
+        "same model; the ratio is closed-loop MJX over it at the same batch, in the same run.",
+        "Method `jacobi-loop`: jacobi with bisection's halvings as a loop (GPUs unroll them).",
+        "",
+    ]
+    for where, r in runs:
+        lines += [f"{where}: {r['device']}; {r['machine']}{_state(r)}.", ""]
+    lines += [
+        "| device | plant | method | batch | steps/s | × physics | compile [s] |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for _, r in runs:
+        for x in r["records"]:
+            lines.append(
+                f"| {x['device']} | {x['plant']} | {x['method'] or '-'} | {x['batch']:,} | "
+                f"{x['steps_per_s']:,.0f} | {_f(x.get('ratio_to_physics'), '.2f')} | "
+                f"{_f(x.get('compile_s'), '.0f')} |"
+            )
+    return lines + [""]
+
+
+def tuning_step():
+    runs = _both("tuning_step.json")
+    if not runs:
+        return []
+    lines = [
+        "## One tuning step (`benchmarks/tuning_step.py`)",
+        "",
+        "Adam on `m_th`, `d_th` of `tuning/mth_dth.toml`'s loss: value and gradient over",
+        "scenarios × starts rollouts; temporaries as XLA accounts them (`memory_analysis`).",
+        "",
+        "| device | scenarios × starts | horizon [s] | chunk | step [s] | compile [s] | temporaries [MB] | peak [MB] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for _, r in runs:
+        for x in r["records"]:
+            lines.append(
+                f"| {r['device']} | {x['scenarios']:,} × {x['starts']} | {x['horizon_s']:g} | "
+                f"{x['chunk']} | {x['step_s']:.3f} | {x['compile_s']:.0f} | {x['temp_mb']:.0f} | "
+                f"{_f(x['peak_mb'], '.0f')} |"
+            )
+    lines.append("")
+    for where, r in runs:
+        if "ratio" in r:
+            lines.append(
+                f"{where} ({r['machine']}{_state(r)}): largest / smallest step time "
+                f"**{r['ratio']:.2f}x** (target on one GPU: ≤ {r['target_ratio']:g}x)."
+            )
+    return lines + [""]
 
 
 def grid_vs_gradient():
-    lines = []
-    for name, where in (
-        ("grid_vs_gradient.json", "this CPU"),
-        ("gpu/grid_vs_gradient.json", "GPU"),
-    ):
-        r = _load(name)
-        if r is None:
+    runs = _both("grid_vs_gradient.json")
+    if not runs:
+        return []
+    lines = [
+        "## Grid versus gradient (`tuning/grid_vs_gradient.py`)",
+        "",
+        "`m_th` × `d_th` on the loss of `tuning/mth_dth.toml`; seconds include compilation",
+        "(the GPU's grid also timed a second time, compiled). Load average: 1 min, before and",
+        "after the grid.",
+        "",
+        "| device | way | best loss | rollouts | seconds | best m_th | best d_th |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for _, r in runs:
+        if "grad_best_loss" not in r:
             continue
-        lines += [
-            f"## Grid versus gradient on {where} (`tuning/grid_vs_gradient.py`)",
-            "",
-            f"`m_th` × `d_th` on the loss of `tuning/mth_dth.toml`: {r['scenarios']} scenarios of "
-            f"{r['horizon_s']:g} s; {r['machine']}.",
-            "",
-            "| way | best loss | rollouts | seconds (compilation included) | best m_th | best d_th |",
-            "|---|---|---|---|---|---|",
-        ]
         for way, label in (
             ("grid", f"grid {r['grid']}"),
             ("grad", f"gradient, {r['starts']} starts × {r['steps']} steps"),
         ):
             p = r[f"{way}_best_params"]
             lines.append(
-                f"| {label} | {r[f'{way}_best_loss']:.5f} | {r[f'{way}_rollouts']} | "
+                f"| {r['device']} | {label} | {r[f'{way}_best_loss']:.5f} | {r[f'{way}_rollouts']} | "
                 f"{r[f'{way}_seconds']:.1f} | {p['m_th']:.4f} | {p['d_th']:.4f} |"
             )
+    lines.append("")
+    cpu = dict(runs).get("CPU")
+    for where, r in runs:
+        if "grad_best_loss" not in r:
+            continue
         pr = r["paper_rules"]
-        lines += [
-            "",
-            f"Gradient/grid: loss {r['loss_gap']:+.2%}, rollouts {r['rollout_ratio']:.3f}. On the "
-            f"paper's Algorithm 1: the paper's values {pr['preset']:.4f}, grid best "
-            f"{pr['grid_best']:.4f}, gradient best {pr['grad_best']:.4f}.",
-            "",
-        ]
+        load = "/".join(f"{x:.1f}" for x in r.get("grid_load_average", [])) or "not recorded"
+        lines.append(
+            f"{where}: {r.get('device', '')}, {r['scenarios']} scenarios of {r['horizon_s']:g} s; {r['machine']}"
+            f"{_state(r)}; grid load average {load}. Gradient/grid: loss {r['loss_gap']:+.2%}, "
+            f"rollouts {r['rollout_ratio']:.3f} (targets: within {r['targets']['loss_gap']:.0%}, "
+            f"≤ {r['targets']['rollout_ratio']:g}). On the paper's Algorithm 1: preset "
+            f"{pr['preset']:.4f}, grid best {pr['grid_best']:.4f}, gradient best {pr['grad_best']:.4f}."
+        )
+        if where == "GPU":
+            gpu_s = r.get("grid_seconds_compiled") or r["grid_seconds"]
+            own = r.get("cpu_grid", {})
+            if "grid_seconds" in own:
+                lines.append(
+                    f"GPU grid {gpu_s:.1f} s compiled ({r['grid_seconds']:.1f} s with compilation) "
+                    f"against the same machine's CPU in the same run ({own['machine']}): "
+                    f"{own['grid_seconds']:.1f} s, **{own['grid_seconds'] / gpu_s:.0f}x** "
+                    f"({own['grid_seconds'] / r['grid_seconds']:.0f}x with compilation; target "
+                    f"≥ {r['targets']['grid_speedup_vs_cpu']}x)."
+                )
+            if cpu and cpu.get("grid") == r["grid"] and "grid_seconds" in cpu:
+                load = "/".join(f"{x:.1f}" for x in cpu.get("grid_load_average", [])) or "?"
+                lines.append(
+                    f"Against this project's CPU above ({cpu['grid_seconds']:.0f} s at load "
+                    f"{load}, contended): {cpu['grid_seconds'] / gpu_s:.0f}x."
+                )
+        lines.append("")
     return lines
 
 
-def tuning_step():
-    recs = (_load("tuning_step.json") or []) + (_load("gpu/tuning_step.json") or [])
-    if not recs:
+def tuning_generalize():
+    r = _load(GPU / "tuning_generalize.json")
+    if r is None:
         return []
     lines = [
-        "## One tuning step (`benchmarks/tuning_step.py`)",
+        "## Tuning at GPU scale (`jaxcollab tune tuning/mth_dth.toml`)",
         "",
-        "`value_and_grad` of the loss of `tuning/mth_dth.toml` in `m_th`, `d_th` over one scenario at",
-        "Ts = 1 ms. Temporaries as XLA accounts them (`memory_analysis`); the rollout column is the",
-        "gradient of the rollout alone, without the per-sample trajectory the metrics read.",
+        f"{r['scenarios']['training']:,} training scenarios, {r['scenarios']['held_out']} "
+        f"held-out, the Sec. IV-C experiment; {r['rollouts']:,} rollouts in {r['seconds']:.0f} s.",
+        f"Paper parameters {r['paper_params']}, tuned {r['best_params']}.",
         "",
-        "| device | horizon [s] | checkpoint segment | temporaries [MB] | rollout only [MB] | step [s] |",
-        "|---|---|---|---|---|---|",
+        "| scenarios | paper loss | tuned loss |",
+        "|---|---|---|",
     ]
-    lines += [
-        f"| {r['device']} | {r['horizon_s']:g} | {r['checkpoint'] or '-'} | {r['temp_mb']:.1f} | "
-        f"{r.get('rollout_only_temp_mb', float('nan')):.2f} | {r['step_s']:.2f} |"
-        for r in recs
-    ]
+    for name, e in r["evaluation"].items():
+        s = e.get("study", e)
+        if "paper" in s and "tuned" in s:
+            lines.append(f"| {name} | {s['paper']['loss']:.4f} | {s['tuned']['loss']:.4f} |")
     return lines + [""]
 
 
 def sharded_sweep():
-    recs = (_load("sharded_sweep.json") or []) + (_load("gpu/sharded_sweep.json") or [])
+    recs = _load(RESULTS / "sharded_sweep.json") or []
     if not recs:
         return []
     lines = [
@@ -221,30 +290,33 @@ def sharded_sweep():
     return lines + [""]
 
 
-def main():
+def render():
+    """BENCHMARKS.md's text, from the results files alone."""
     lines = [
         "# Benchmarks",
         "",
-        "Machines are shared and noisy: compare figures of one run only.",
-        "Regenerate this file with `python benchmarks/tables.py`.",
-        "",
-        "**GPU figures below predate the full-precision fix (docs/gpu.md):** they were",
-        "measured at JAX's default float32 matmul precision (TF32), where the controller",
-        "chatters; `benchmarks/gpu_all.sh` remeasures them (not yet run: no GPU machine",
-        "could be started in this session). The CPU figures stand.",
+        "Generated by `python benchmarks/tables.py` from `benchmarks/results/` (CPU: this",
+        "project's shared 2-core machine, the load average given with each run) and",
+        "`benchmarks/results/gpu/` (what the GPU machine wrote, `benchmarks/gpu.sh`). Machines",
+        "are shared and noisy: compare figures of one run only.",
         "",
     ]
-    (Path(__file__).resolve().parent.parent / "BENCHMARKS.md").write_text(
-        "\n".join(
-            lines
-            + step_timing()
-            + step_latency()
-            + rollout_throughput()
-            + grid_vs_gradient()
-            + tuning_step()
-            + sharded_sweep()
-        )
-    )
+    for section in (
+        gpu_check,
+        rollout_throughput,
+        tuning_step,
+        grid_vs_gradient,
+        tuning_generalize,
+        step_timing,
+        step_latency,
+        sharded_sweep,
+    ):
+        lines += section()
+    return "\n".join(lines)
+
+
+def main():
+    OUTPUT.write_text(render())
 
 
 if __name__ == "__main__":

@@ -7,8 +7,8 @@ The step is :func:`jaxcollab.studies.tuning.make_tuning_step` (Adam on ``m_th`` 
 (:func:`jaxcollab.studies.tuning.auto_chunk`: all scenarios in one pass if they fit).
 Time is the median of a few warm calls; memory is XLA's account of the compiled step
 (``memory_analysis``) and, where the device reports it, the peak in use. Prints a
-table and writes ``benchmarks/results/tuning_step.json`` (with a ``device`` field; a
-GPU run keeps the CPU run's records as ``cpu_reference``).
+table and writes ``{"device", "machine", "records", "ratio", "target_ratio",
+"complete"}``, rewritten after every record.
 
     python benchmarks/tuning_step.py --json benchmarks/results/tuning_step.json
     python benchmarks/tuning_step.py --small   # a quick check (CPU)
@@ -19,11 +19,10 @@ import jaxcollab  # noqa: F401  (first: it sets the CPU XLA flag before jax is i
 # isort: on
 
 import argparse
-import json
-import platform
 import time
 from pathlib import Path
 
+import _common
 import jax
 import numpy as np
 import optax
@@ -57,13 +56,9 @@ def measure(cfg, scenarios, starts, horizon, calls):
     compiled = compiled or step.lower(u, opt_state).compile()
     compile_s = time.perf_counter() - t0
     mem = compiled.memory_analysis()
-    run = lambda: jax.block_until_ready(compiled(u, opt_state, sized.data))
-    run()
-    times = []
-    for _ in range(calls):
-        t0 = time.perf_counter()
-        out = run()
-        times.append(time.perf_counter() - t0)
+    run = lambda: compiled(u, opt_state, sized.data)
+    out = jax.block_until_ready(run())
+    step_s = _common.median_time(run, calls)
     stats = jax.local_devices()[0].memory_stats() or {}
     peak = stats.get("peak_bytes_in_use")
     return {
@@ -72,7 +67,7 @@ def measure(cfg, scenarios, starts, horizon, calls):
         "rollouts": scenarios * starts,
         "horizon_s": horizon,
         "chunk": sized.chunk or scenarios // sized.n_shards,
-        "step_s": float(np.median(times)),
+        "step_s": step_s,
         "compile_s": compile_s,
         "temp_mb": mem.temp_size_in_bytes / 1e6,
         "argument_mb": mem.argument_size_in_bytes / 1e6,
@@ -92,41 +87,22 @@ def main():
     args = ap.parse_args()
     cfg = study_file.load(args.config)
     sizes, horizon = (SMALL, 0.3) if args.small else (SIZES, args.horizon)
-    d = jax.devices()[0]
-    device = f"{d.platform}:{d.device_kind}"
+    results = _common.Results(args.json, small=args.small, target_ratio=3.0)
     print(
         f"{'scenarios':>9} {'starts':>6} {'chunk':>6} {'step s':>8} {'compile s':>9} {'temp MB':>9} {'peak MB':>9}"
     )
-    rows = []
     for scenarios, starts in sizes:
-        r = measure(cfg, scenarios, starts, horizon, args.calls)
-        rows.append(r)
+        r = results.add(measure(cfg, scenarios, starts, horizon, args.calls))
         peak = "-" if r["peak_mb"] is None else f"{r['peak_mb']:.0f}"
         print(
             f"{scenarios:9d} {starts:6d} {r['chunk']:6d} {r['step_s']:8.3f} {r['compile_s']:9.1f} "
             f"{r['temp_mb']:9.0f} {peak:>9}",
             flush=True,
         )
+    rows = results.data["records"]
     ratio = rows[-1]["step_s"] / rows[0]["step_s"]
+    results.done(ratio=ratio)
     print(f"step time {sizes[-1]} / {sizes[0]}: {ratio:.2f}x (target on one GPU: <= 3x)")
-    out = {
-        "device": device,
-        "machine": f"{platform.machine()}, {jax.device_count()} device(s), "
-        f"{jax.process_count()} process(es), jax {jax.__version__}",
-        "small": args.small,
-        "records": rows,
-        "ratio": ratio,
-        "target_ratio": 3.0,
-    }
-    if args.json:
-        old = json.loads(args.json.read_text()) if args.json.exists() else {}
-        old = old if isinstance(old, dict) else {}
-        cpu = old if str(old.get("device", "")).startswith("cpu") else old.get("cpu_reference")
-        if cpu and not device.startswith("cpu"):
-            out["cpu_reference"] = {k: cpu[k] for k in ("device", "records", "ratio") if k in cpu}
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(out, indent=2) + "\n")
-        print(f"wrote {args.json}")
 
 
 if __name__ == "__main__":

@@ -29,10 +29,11 @@ MATMUL_PRECISION = "highest"
 # 5 sweeps; one more for margin (tests/test_linalg.py).
 JACOBI_SWEEPS = 6
 
-# Bisection's halvings (:func:`tridiagonal_eigvalsh`) as a loop (False: compiled once,
-# the step compiles about as fast as with Jacobi) or unrolled (True: no loop in the
-# step, one fusion on GPU, several times the compilation). docs/gpu.md has both timed.
-BISECTION_UNROLL = False
+# Bisection's halvings (:func:`tridiagonal_eigvalsh`) unrolled (True: no loop inside
+# the step, nothing to launch per halving on a GPU, but several times the compilation)
+# or as a loop (False: compiled once, the step compiles about as fast as with Jacobi).
+# None: unrolled on GPUs, a loop on the CPU. docs/gpu.md has both timed.
+BISECTION_UNROLL = None
 
 
 def full_precision(fn):
@@ -171,7 +172,13 @@ def tridiagonal_eigvalsh(a, b):
         return jnp.where(below, lo, x), jnp.where(below, x, hi)
 
     bounds = (jnp.broadcast_to(lo - widen, (n,)), jnp.broadcast_to(hi + widen, (n,)))
-    lo, hi = jax.lax.fori_loop(0, _bisection_steps(dtype), halve, bounds, unroll=BISECTION_UNROLL)
+    halvings = lambda unroll: (
+        lambda *b: jax.lax.fori_loop(0, _bisection_steps(dtype), halve, b, unroll=unroll)
+    )
+    if BISECTION_UNROLL is None:
+        lo, hi = jax.lax.platform_dependent(*bounds, cpu=halvings(False), default=halvings(True))
+    else:
+        lo, hi = halvings(BISECTION_UNROLL)(*bounds)
     return (lo + hi) / 2
 
 

@@ -157,6 +157,13 @@ def test_step_makes_no_library_calls(method, platform):
     assert found == [], f"{method} on {platform}: {found}"
 
 
+def test_bisection_is_unrolled_on_gpu_and_a_loop_on_cpu():
+    """No loop inside the GPU step (a loop's every halving would be launched on its
+    own); on the CPU, the loop (the step compiles several times faster)."""
+    assert "stablehlo.while" not in step_module("jacobi", "cuda")
+    assert "stablehlo.while" in step_module("jacobi", "cpu")
+
+
 def test_library_call_check_sees_lapack_and_cusolver():
     assert LIBRARY_OPS.search(step_module("gram", "cpu"))
     assert LIBRARY_OPS.search(step_module("gram", "cuda"))
