@@ -9,7 +9,7 @@
 #   throughput  benchmarks/rollout_throughput.py at B = 262,144, 500 samples
 #   step        benchmarks/tuning_step.py: one tuning step, 4 x 4 and 1,024 x 8 (6 s)
 #   grid        tuning/grid_vs_gradient.py: the 32 x 32 grid and the gradient tuner
-#   generalize  jaxcollab tune tuning/mth_dth.toml on 1,024 training scenarios
+#   generalize  benchmarks/tune_generalize.py: jaxcollab tune's study, 1,024 training scenarios
 #
 # First a preflight of a few seconds (imports, versions, JAX's first device a GPU:
 # a CPU fallback stops here instead of passing for a GPU result). The part's JSON files
@@ -89,11 +89,8 @@ grid)
     run python3 tuning/grid_vs_gradient.py "${GRID[@]}" --json "$OUT/grid_vs_gradient.json" \
         --grid-out "$EXTRA/grid_vs_gradient_grid" ;;
 generalize)
-    run python3 -m jaxcollab.cli tune tuning/mth_dth.toml "${GEN[@]}" --out "$EXTRA/tuning_generalize"
-    rc=$?
-    [ -f "$EXTRA/tuning_generalize/summary.json" ] &&
-        cp "$EXTRA/tuning_generalize/summary.json" "$OUT/tuning_generalize.json"
-    (exit $rc) ;;
+    run python3 benchmarks/tune_generalize.py "${GEN[@]}" --out "$EXTRA/tuning_generalize" \
+        --json "$OUT/tuning_generalize.json" ;;
 *)
     echo "unknown part $PART" | tee -a "$LOG"
     false ;;

@@ -249,23 +249,32 @@ def grid_vs_gradient():
 
 
 def tuning_generalize():
-    r = _load(GPU / "tuning_generalize.json")
-    if r is None:
+    g = _load(GPU / "tuning_generalize.json")
+    if g is None:
         return []
     lines = [
-        "## Tuning at GPU scale (`jaxcollab tune tuning/mth_dth.toml`)",
+        "## Tuning at GPU scale (`benchmarks/tune_generalize.py`: `jaxcollab tune tuning/mth_dth.toml`)",
         "",
-        f"{r['scenarios']['training']:,} training scenarios, {r['scenarios']['held_out']} "
-        f"held-out, the Sec. IV-C experiment; {r['rollouts']:,} rollouts in {r['seconds']:.0f} s.",
+        f"{g['device']}; {g['machine']}{_state(g)}; settings {', '.join(g['settings'])}.",
+        "",
+    ]
+    r = g.get("summary")
+    if r is None:
+        return lines + [f"Cut short after {len(g['records'])} optimizer steps.", ""]
+    lines += [
+        f"{r['scenarios']['training']:,} training scenarios, {r['scenarios'].get('held_out', 0)} "
+        f"held-out, Sec. IV-C: {'operator' in r['scenarios']}; {r['rollouts']:,} rollouts, "
+        f"{r['seconds']:.0f} s of tuning, {g['seconds']:.0f} s in all.",
         f"Paper parameters {r['paper_params']}, tuned {r['best_params']}.",
         "",
-        "| scenarios | paper loss | tuned loss |",
-        "|---|---|---|",
+        "| scenarios | rules | paper loss | tuned loss |",
+        "|---|---|---|---|",
     ]
-    for name, e in r["evaluation"].items():
-        s = e.get("study", e)
-        if "paper" in s and "tuned" in s:
-            lines.append(f"| {name} | {s['paper']['loss']:.4f} | {s['tuned']['loss']:.4f} |")
+    for name, by_rules in r["evaluation"].items():
+        for rules, e in by_rules.items():
+            lines.append(
+                f"| {name} | {rules} | {e['paper']['loss']:.4f} | {e['tuned']['loss']:.4f} |"
+            )
     return lines + [""]
 
 
