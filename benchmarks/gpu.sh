@@ -80,7 +80,8 @@ numerics)
     run python3 benchmarks/gpu_check.py "${CHECK[@]}" --work "$EXTRA/work" --json "$OUT/gpu_check.json" ;;
 throughput)
     run python3 benchmarks/rollout_throughput.py "${THROUGHPUT[@]}" \
-        --runs mjx_physics,mjx,kinematic,mjx:gram,mjx:jacobi-loop --budget-s $((LIMIT / 2)) \
+        --runs mjx_physics,mjx,kinematic,mjx:gram,mjx:jacobi-loop \
+        --budget-s "${GPU_THROUGHPUT_BUDGET:-$((LIMIT / 2))}" \
         --hlo "$EXTRA/hlo" \
         --json "$OUT/rollout_throughput.json" ;;
 step)
