@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The GPU measurements, one part per device call, from the repository root of the GPU
 # machine (one H100 or H200; the project not installed: PYTHONPATH holds the checkout
-# and the MuJoCo/MJX wheels of /work/shared/tools/device-wheels.sh, see docs/gpu.md):
+# and the MuJoCo/MJX wheels, see docs/gpu.md):
 #
 #   OUT=DIR bash benchmarks/gpu.sh PART      PART: numerics, throughput, step, grid, generalize
 #
