@@ -55,7 +55,8 @@ if [ "$SMOKE" = 1 ]; then
     CHECK=(--smoke)
     THROUGHPUT=(--batches 8,32 --steps 20)
     STEP=(--small --calls 1)
-    GRID=(--grid 3 --steps 2 --set problem.duration=0.2 --set problem.scenarios=2)
+    GRID=(--grid 3 --steps 2 --set problem.duration=0.2 --set problem.scenarios=2 --cpu-grid yes)
+    export CPU_GRID_WAIT=600
     GEN=(--set problem.scenarios=4 --set problem.duration=0.3 --set tune.steps=2
          --set tune.held_out=4 --set tune.operator=false)
 else

@@ -61,8 +61,8 @@ def main():
         "--cpu-grid",
         choices=["auto", "yes", "no"],
         default="auto",
-        help="on a GPU, also time the grid on this machine's CPU, in a child process "
-        "running meanwhile (auto: on a GPU)",
+        help="also time the grid on this machine's CPU, in a child process running "
+        "meanwhile (auto: on a GPU; yes: also on the CPU, as the smoke does)",
     )
     ap.add_argument("--grid-only", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -85,7 +85,7 @@ def main():
     )
     child = None
     on_gpu = jax.default_backend() != "cpu"
-    if not args.grid_only and on_gpu and args.cpu_grid != "no":
+    if not args.grid_only and (args.cpu_grid == "yes" or (on_gpu and args.cpu_grid == "auto")):
         cpu_json = args.json.with_name(args.json.stem + "_cpu_grid.json")
         command = [sys.executable, __file__, "--grid-only", "--json", str(cpu_json)]
         command += [f"--config={args.config}", f"--grid={args.grid}"]
