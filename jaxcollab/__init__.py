@@ -24,14 +24,23 @@ def _cpu_fusion_emitters_flag():
 
 _cpu_fusion_emitters_flag()
 
-from jaxcollab import constraints, geometry, kinematics, models, spatial
-from jaxcollab.config import CONSTRAINTS, ControllerConfig, InvalidConfig
+from jaxcollab import constraints, errors, geometry, kinematics, models, options, spatial
+from jaxcollab.config import CONSTRAINTS, ControllerConfig
 from jaxcollab.controller import init, step
-from jaxcollab.errors import InvalidInputs, InvalidStudy, RulesMismatch, UnknownExperiment
+from jaxcollab.errors import (
+    InvalidConfig,
+    InvalidInputs,
+    InvalidModel,
+    InvalidParams,
+    InvalidStudy,
+    RulesMismatch,
+    UnknownExperiment,
+    UsageError,
+)
 from jaxcollab.interpolation import quintic
 from jaxcollab.kinematics import base_pose, tcp_jacobian, tcp_pose
-from jaxcollab.params import ControllerParams, InvalidParams, validate
-from jaxcollab.robot import InvalidModel, Robot, load_robot
+from jaxcollab.params import ControllerParams, validate
+from jaxcollab.robot import Robot, load_robot
 from jaxcollab.types import ControllerInputs, ControllerOutputs, ControllerState, Diagnostics
 
 __all__ = [
@@ -50,13 +59,16 @@ __all__ = [
     "Robot",
     "RulesMismatch",
     "UnknownExperiment",
+    "UsageError",
     "base_pose",
     "constraints",
+    "errors",
     "geometry",
     "init",
     "kinematics",
     "load_robot",
     "models",
+    "options",
     "quintic",
     "spatial",
     "step",

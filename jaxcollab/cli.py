@@ -6,6 +6,7 @@ import time
 from pathlib import Path
 
 from jaxcollab import models
+from jaxcollab.errors import UsageError
 
 _MODEL_HELP = f"a bundled model ({', '.join(models.ROBOTS)}) or an MJCF file"
 
@@ -14,43 +15,40 @@ def _model(text):
     return models.resolve(text)
 
 
+def _params(args, experiment, config, dtype=None):
+    """``--params FILE`` over the preset, or None; says which values the file set."""
+    if getattr(args, "params", None) is None:
+        return None
+    from jaxcollab.params import ControllerParams, read
+
+    params = ControllerParams.load(args.params, experiment=experiment, dtype=dtype, config=config)
+    values, _ = read(args.params)
+    print(f"params: {args.params} sets {', '.join(values)} over the {experiment!r} preset")
+    return params
+
+
 def _demo(args):
     import jax
-    import jax.numpy as jnp
     import numpy as np
 
     import jaxcollab as jc
+    from jaxcollab.sim import operators
 
     robot = jc.load_robot(args.model)
     config = jc.ControllerConfig.paper("operator")
-    params = jc.ControllerParams.paper("operator")
-    if args.params is not None:
-        params = jc.ControllerParams.load(args.params, experiment="operator", config=config)
+    params = _params(args, "operator", config) or jc.ControllerParams.paper("operator")
     n = int(args.duration / config.ts)
     t = np.arange(n) * config.ts
     # Sec. IV-A's profile: extend along +x of the base (into the arm's singularity and
     # low manipulability), then retract; deactivation hands the motion back to the arm.
-    v = np.where(t < args.duration / 2, 1.0, -1.0) * np.clip(
-        np.minimum(t, np.abs(t - args.duration / 2)) / 0.5, 0, 1
+    scenario = operators.twist_profile(
+        n, config.ts, speed=args.speed, t_start=0.0, t_reverse=args.duration / 2
     )
-    twists = np.zeros((n, 6))
-    twists[:, 0] = args.speed * v
-    q0 = jnp.asarray(robot.q_home)
-    state = jc.init(robot, params, q0, config)
-
-    @jax.jit
-    def run(state, q0, twists):
-        def tick(carry, twist):
-            state, q = carry
-            inputs = jc.ControllerInputs.create(q, xdot_ref_base=twist)
-            state, out = jc.step(robot, params, state, inputs, config)
-            return (state, q + out.qdot * config.ts), out  # kinematic plant
-
-        return jax.lax.scan(tick, (state, q0), twists)[1]
-
+    rollout = jc.sim.make_rollout(robot, config)  # the kinematic plant
     start = time.perf_counter()
-    out = jax.block_until_ready(run(state, q0, jnp.asarray(twists)))
+    traj = jax.block_until_ready(rollout(params, scenario, robot.q_home, np.zeros(3)))
     wall = time.perf_counter() - start
+    out = traj.out
     d = out.diag
     print(
         f"jaxcollab demo: {n} samples of {config.ts * 1e3:g} ms on {robot.nj}-joint arm "
@@ -101,19 +99,16 @@ def _demo(args):
 
 
 def _experiment(args):
-    import time
-
     from jaxcollab import presets
     from jaxcollab.studies import experiments
 
     names = presets.NAMES if args.name == "all" else (args.name,)
     for name in names:
         start = time.perf_counter()
-        params = getattr(args, "params", None)  # --params FILE, where the parser has it
-        if params is not None and not isinstance(params, experiments.ControllerParams):
-            rule = args.deactivation_start or presets.get(name).deactivation_start
-            config = experiments.ControllerConfig.paper(name, deactivation_start=rule)
-            params = experiments.ControllerParams.load(params, experiment=name, config=config)
+        rule = args.deactivation_start or presets.get(name).deactivation_start
+        params = _params(
+            args, name, experiments.ControllerConfig.paper(name, deactivation_start=rule)
+        )
         kw = dict(plant=args.plant, params=params)
         result = experiments.run(name, deactivation_start=args.deactivation_start, **kw)
         other = experiments.extension_for(result, **kw)
@@ -173,14 +168,12 @@ def _tune(args):
 
 
 def _viewer(args):
-    from jaxcollab import ControllerConfig, ControllerParams
+    from jaxcollab import ControllerConfig
     from jaxcollab.tools import viewer
 
     try:
         config = ControllerConfig.paper("operator")
-        params = None
-        if args.params is not None:
-            params = ControllerParams.load(args.params, experiment="operator", config=config)
+        params = _params(args, "operator", config)
         viewer.run(args.model, duration=args.duration, params=params, config=config)
     except viewer.NoDisplay as e:
         print(f"jaxcollab viewer: {e}", file=sys.stderr)
@@ -279,16 +272,31 @@ def main(argv=None):
             help="controller parameters (JSON, e.g. jaxcollab tune's params.json) over the "
             "preset; warns if they were chosen under other rules",
         )
+    demo.set_defaults(func=_demo)
+    exp.set_defaults(func=_experiment)
+    sub.choices["sweep"].set_defaults(func=_sweep)
+    sub.choices["tune"].set_defaults(func=_tune)
+    sim.set_defaults(func=lambda args: _realtime("loopback", args))
+    run.set_defaults(func=lambda args: _realtime("loop", args))
+    view.set_defaults(func=_viewer)
+    for p in sub.choices.values():
+        p.add_argument(
+            "--debug", action="store_true", help="on a usage error, show the traceback too"
+        )
     args = parser.parse_args(argv)
-    if args.command == "viewer":
-        return _viewer(args)
-    if args.command in ("robot-sim", "run"):
-        from jaxcollab.realtime import loop, loopback
+    try:
+        return args.func(args)
+    except UsageError as e:
+        if args.debug:
+            raise
+        # One line: FILE: KEY: what is wrong; what is allowed (docs/usage.md).
+        parser.exit(2, f"jaxcollab: error: {'; '.join(str(e).splitlines())}\n")
 
-        return {"robot-sim": loopback.main, "run": loop.main}[args.command](args)
-    return {"demo": _demo, "experiment": _experiment, "sweep": _sweep, "tune": _tune}[args.command](
-        args
-    )
+
+def _realtime(module, args):
+    from jaxcollab.realtime import loop, loopback
+
+    return {"loopback": loopback, "loop": loop}[module].main(args)
 
 
 if __name__ == "__main__":

@@ -1,12 +1,20 @@
 """Static structure of the controller: changing any field recompiles."""
 
 import dataclasses
+import enum
 
-from jaxcollab import presets
+from jaxcollab import options, presets
 from jaxcollab.constraints import REGISTRY
 from jaxcollab.errors import InvalidConfig
+from jaxcollab.options import AxisDistance, DeactivationStart, Merge, SingularValues
 
 CONSTRAINTS = tuple(REGISTRY)  # every constraint the controller knows, in the paper's order
+
+
+def _rule(default):
+    """A field that changes what parameter values mean: recorded with saved parameters
+    and compared when they are loaded (:data:`jaxcollab.params.RULES`)."""
+    return dataclasses.field(default=default, metadata={"rule": True})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,18 +47,18 @@ class ControllerConfig:
         object_decel: the braking deceleration of that bound [m/s^2], > 0.
     """
 
-    constraints: tuple[str, ...] = CONSTRAINTS
-    merge: str = "product"
-    axis_distance: str = "paper"
+    constraints: tuple[str, ...] = _rule(CONSTRAINTS)
+    merge: Merge = _rule(Merge.PRODUCT)
+    axis_distance: AxisDistance = _rule(AxisDistance.PAPER)
     ts: float = 1e-3
-    deactivation: bool = True
-    deactivation_start: str = "real"
+    deactivation: bool = _rule(True)
+    deactivation_start: DeactivationStart = _rule(DeactivationStart.REAL)
     compensate_base_rotation: bool = False
     limit_velocities: bool = True
-    singular_values: str = "auto"
+    singular_values: SingularValues = SingularValues.AUTO
     joint_limits: bool = True
     joint_limit_decel: float = 5.0
-    object_limits: bool = False
+    object_limits: bool = _rule(False)
     object_decel: float = 2.0
 
     def __post_init__(self):
@@ -60,21 +68,10 @@ class ControllerConfig:
             raise InvalidConfig(
                 f"constraints must be distinct names from {tuple(REGISTRY)}, got {self.constraints}"
             )
-        if self.merge not in ("product", "min"):
-            raise InvalidConfig(f"merge must be 'product' or 'min', got {self.merge!r}")
-        if self.axis_distance not in ("paper", "ray"):
-            raise InvalidConfig(
-                f"axis_distance must be 'paper' or 'ray', got {self.axis_distance!r}"
-            )
-        if self.deactivation_start not in ("real", "last"):
-            raise InvalidConfig(
-                f"deactivation_start must be 'real' or 'last', got {self.deactivation_start!r}"
-            )
-        if self.singular_values not in ("auto", "jacobi", "gram", "svd"):
-            raise InvalidConfig(
-                "singular_values must be 'auto', 'jacobi', 'gram' or 'svd', "
-                f"got {self.singular_values!r}"
-            )
+        for f in dataclasses.fields(self):  # the options, as their enums (checked once)
+            if isinstance(f.type, type) and issubclass(f.type, enum.StrEnum):
+                value = options.parse(f.type, getattr(self, f.name), f.name)
+                object.__setattr__(self, f.name, value)
         if not self.object_decel > 0:
             raise InvalidConfig(f"object_decel must be > 0 [m/s^2], got {self.object_decel}")
         if not self.joint_limit_decel > 0:
@@ -84,10 +81,23 @@ class ControllerConfig:
         if not self.ts > 0:
             raise InvalidConfig(f"ts must be > 0 [s], got {self.ts}")
 
+    def rules(self) -> dict:
+        """The :data:`RULES` of this configuration, as JSON-ready values."""
+
+        def plain(v):
+            return list(v) if isinstance(v, tuple) else v.value if isinstance(v, enum.Enum) else v
+
+        return {k: plain(getattr(self, k)) for k in RULES}
+
     @classmethod
-    def paper(cls, experiment="operator", **options):
+    def paper(cls, experiment="operator", **fields):
         """The constraint set and deactivation rule of one of the paper's experiments
         (``jaxcollab.presets``, docs/method.md §10)."""
         preset = presets.get(experiment)  # UnknownExperiment if not one of presets.NAMES
-        options.setdefault("deactivation_start", preset.deactivation_start)
-        return cls(constraints=preset.constraints, **options)
+        fields.setdefault("deactivation_start", preset.deactivation_start)
+        return cls(constraints=preset.constraints, **fields)
+
+
+#: The fields that change what parameter values mean (marked ``rule`` in their
+#: metadata): recorded with saved parameters and compared when they are loaded.
+RULES = tuple(f.name for f in dataclasses.fields(ControllerConfig) if f.metadata.get("rule"))

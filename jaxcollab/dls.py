@@ -6,7 +6,8 @@ import jax
 import jax.numpy as jnp
 from jax.scipy.linalg import cho_solve
 
-from jaxcollab import linalg
+from jaxcollab import linalg, options
+from jaxcollab.options import SingularValues
 from jaxcollab.params import DlsParams
 
 # How each sample's small linear algebra (the singular values of J and the Cholesky
@@ -15,12 +16,11 @@ from jaxcollab.params import DlsParams
 # Jacobi for their derivative, unrolled Cholesky), fuses on GPU.
 # "gram" / "svd": LAPACK or cuSOLVER custom calls (syevd or gesdd, potrf, trsm).
 # "auto": "gram" on the CPU, "jacobi" elsewhere (the fastest of each: docs/gpu.md).
-METHODS = ("auto", "jacobi", "gram", "svd")
+METHODS = tuple(m.value for m in SingularValues)
 
 
 def _check(method):
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    return options.parse(SingularValues, method, "method")
 
 
 def _per_platform(cpu, other, *args):
@@ -39,7 +39,7 @@ def singular_values(J, method="auto"):
     exist everywhere (also at repeated values: only the values are differentiated);
     the smallest is non-smooth where the two smallest cross.
     """
-    _check(method)
+    method = _check(method)
     if method == "auto":
         part = functools.partial
         return _per_platform(
@@ -81,7 +81,7 @@ def operator(J, lambda2, method="auto"):
     (equal for ``λ > 0``, the pseudo-inverse at ``λ = 0``). ``λ²`` must make the
     system positive definite, which Eq. (9) guarantees for ``ε, λ̄ > 0``.
     """
-    _check(method)
+    method = _check(method)
     nj = J.shape[1]
     if nj >= 6:
         solve = _spd_solver(J @ J.T + lambda2 * jnp.eye(6, dtype=J.dtype), method)

@@ -1,27 +1,45 @@
-"""Every exception jaxcollab raises for misuse: one type per kind, raised on the host.
+"""Every exception jaxcollab raises, in one place: one type per kind of misuse.
 
-Each is a ``ValueError``, so ``except ValueError`` keeps working. The same misuse raises
-the same type from every entry point (Python API, CLI, study files).
+A misuse (a bad value, file, name or shape given at a boundary) raises a subclass of
+:class:`UsageError`, itself a ``ValueError`` so ``except ValueError`` keeps working. The
+same misuse raises the same type from every entry point (Python API, CLI, study files,
+the robot's bridge). Messages name where the value came from and what is allowed:
+``FILE: KEY: what is wrong; what is allowed``. The command line prints them as one line
+(``jaxcollab: error: ...``, exit status 2).
+
+An environment that lacks something (a display, an OpenGL context) raises a subclass of
+:class:`Unavailable`, a ``RuntimeError``.
 """
 
 
-class InvalidParams(ValueError):
-    """Parameters outside the ranges or orderings the paper assumes (see ``BOUNDS``)."""
+class UsageError(ValueError):
+    """Any misuse of jaxcollab: the message says what is wrong and what is allowed."""
 
 
-class InvalidConfig(ValueError):
-    """A controller configuration that names an unknown option."""
+class InvalidParams(UsageError):
+    """Parameters outside the ranges or orderings the paper assumes (see ``BOUNDS``),
+    of the wrong type or shape, or a parameter file that cannot be read."""
 
 
-class InvalidModel(ValueError):
+class InvalidSafetyParams(InvalidParams):
+    """Safety limits (``jaxcollab.safety``) out of range, of the wrong shape, or unknown."""
+
+
+class InvalidConfig(UsageError):
+    """A controller configuration (or an option of a function) that names an unknown
+    option or holds a value out of range."""
+
+
+class InvalidModel(UsageError):
     """An MJCF model, or a constraint object, the controller cannot use."""
 
 
-class InvalidInputs(ValueError):
-    """Controller inputs, an initial state or a reference of the wrong shape or value."""
+class InvalidInputs(UsageError):
+    """Controller inputs, an initial state, a scenario or a reference of the wrong shape
+    or value."""
 
 
-class InvalidStudy(ValueError):
+class InvalidStudy(UsageError):
     """A study file (TOML) with an unknown section or key, or a bad value."""
 
 
@@ -31,6 +49,18 @@ class UnknownExperiment(InvalidParams, InvalidConfig):
     Both an :class:`InvalidParams` and an :class:`InvalidConfig`, since
     ``ControllerParams.paper`` and ``ControllerConfig.paper`` both take the name.
     """
+
+
+class Unavailable(RuntimeError):
+    """Something this environment lacks (the message says what to install or use)."""
+
+
+class NoDisplay(Unavailable):
+    """The viewer needs a screen (the message says what to use instead)."""
+
+
+class RendererUnavailable(Unavailable):
+    """No OpenGL context for offscreen rendering (the message says why)."""
 
 
 class RulesMismatch(UserWarning):

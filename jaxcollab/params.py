@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcollab import presets
-from jaxcollab.errors import InvalidParams, RulesMismatch
+from jaxcollab.errors import InvalidConfig, InvalidParams, RulesMismatch
 
 
 def _pytree(cls):
@@ -142,11 +142,11 @@ class ControllerParams:
 
     def save(self, path, config=None):
         """Write ``{"params": {name: value}, "rules": {...}}`` as JSON (what :meth:`load`
-        reads). ``rules`` records the :data:`RULES` of ``config`` (a
-        ``ControllerConfig``), the controller the values were chosen under."""
+        reads). ``rules`` records ``config.rules()`` (a ``ControllerConfig``'s
+        :data:`~jaxcollab.config.RULES`), the controller the values were chosen under."""
         doc = {"params": {k: np.asarray(v).tolist() for k, v in self.flat().items()}}
         if config is not None:
-            doc["rules"] = rules_of(config)
+            doc["rules"] = config.rules()
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(doc, indent=2) + "\n")
@@ -155,26 +155,16 @@ class ControllerParams:
     @classmethod
     def load(cls, path, *, experiment="operator", dtype=None, config=None):
         """Parameters from a JSON file (e.g. ``jaxcollab tune``'s ``params.json``) over
-        the preset ``experiment``; validated like :meth:`paper`.
+        the preset ``experiment``; checked by :func:`read` and validated like :meth:`paper`.
 
-        The file holds ``{"params": {name: value}, "rules": {...}}`` or a plain
-        ``{name: value}``. Where it records rules and ``config`` is given, any rule
-        that differs is named in a :class:`~jaxcollab.errors.RulesMismatch` warning:
-        values tuned under one rule may not carry over to another.
+        Where the file records rules and ``config`` is given, any rule that differs is
+        named in a :class:`~jaxcollab.errors.RulesMismatch` warning: values tuned under
+        one rule may not carry over to another.
         """
-        try:
-            doc = json.loads(Path(path).read_text())
-        except (OSError, json.JSONDecodeError) as e:
-            raise InvalidParams(f"cannot read parameters from {path}: {e}") from None
-        if not isinstance(doc, dict) or not isinstance(doc.get("params", {}), dict):
-            raise InvalidParams(f"{path} must hold a JSON object {{name: value}}")
-        values = doc["params"] if "params" in doc else doc
-        rules = doc.get("rules") if "params" in doc else None
+        values, rules = read(path)
         if rules is not None and config is not None:
-            now = rules_of(config)
-            differ = [
-                f"{k}: {rules.get(k)!r} -> {now[k]!r}" for k in RULES if rules.get(k) != now[k]
-            ]
+            now = config.rules()
+            differ = [f"{k}: {v!r} -> {now[k]!r}" for k, v in rules.items() if v != now[k]]
             if differ:
                 warnings.warn(
                     f"{path} was chosen under other controller rules than it now runs "
@@ -182,7 +172,10 @@ class ControllerParams:
                     RulesMismatch,
                     stacklevel=2,
                 )
-        return cls.paper(experiment, dtype=dtype, **values)
+        try:
+            return cls.paper(experiment, dtype=dtype, **values)
+        except InvalidParams as e:
+            raise InvalidParams(f"{path}: {e}") from None
 
     def flat(self):
         """The leaves as a ``{name: array}`` dict (names as in :meth:`replace`)."""
@@ -193,17 +186,92 @@ class ControllerParams:
         }
 
 
-#: The ``ControllerConfig`` fields that change what parameter values mean: recorded
-#: with saved parameters and compared when they are loaded.
-RULES = ("deactivation_start", "axis_distance", "constraints")
+def read(path) -> tuple[dict, dict | None]:
+    """The ``{name: value}`` and the rules of a parameter file, checked on the host.
+
+    The file holds ``{"params": {name: value}, "rules": {rule: value}}`` (what
+    :meth:`ControllerParams.save` writes) or a plain ``{name: value}``. Each value must
+    be a number (``B``: a list of 6); each rule one of :data:`jaxcollab.config.RULES` with a value
+    ``ControllerConfig`` accepts; rules the file does not record read as their
+    defaults. Anything else raises :class:`InvalidParams` as ``FILE: KEY: what is
+    wrong; what is allowed``. Returns ``(values, rules)``, ``rules`` None where the
+    file records none.
+    """
+    try:
+        doc = json.loads(Path(path).read_text())
+    except OSError as e:
+        raise InvalidParams(f"{path}: cannot read parameters: {e.strerror or e}") from None
+    except json.JSONDecodeError as e:
+        raise InvalidParams(f"{path}: cannot read parameters: not JSON ({e})") from None
+    if not isinstance(doc, dict):
+        raise InvalidParams(f"{path}: must hold a JSON object, got {_kind(doc)}")
+    if "params" in doc:
+        extra = sorted(set(doc) - {"params", "rules"})
+        if extra:
+            raise InvalidParams(f"{path}: {extra[0]}: unknown key; allowed: params, rules")
+        values, prefix = doc["params"], "params."
+        if not isinstance(values, dict):
+            raise InvalidParams(f"{path}: params: must be an object {{name: value}}")
+    else:
+        values, prefix = doc, ""
+    if not values:
+        raise InvalidParams(f"{path}: {prefix or 'the file'} sets no parameter; allowed: {_LEAVES}")
+    checked = {}
+    for name, v in values.items():
+        where = f"{path}: {prefix}{name}"
+        if name not in _GROUP_OF:
+            raise InvalidParams(f"{where}: unknown parameter; allowed: {_LEAVES}")
+        n = 6 if name == "B" else None
+        good = (
+            _is_number(v)
+            if n is None
+            else (isinstance(v, list) and len(v) == n and all(map(_is_number, v)))
+        )
+        if not good:
+            want = "a number" if n is None else f"a list of {n} numbers"
+            raise InvalidParams(f"{where}: must be {want}, got {_kind(v)}")
+        checked[name] = v
+    rules = doc.get("rules") if "params" in doc else None
+    if rules is not None:
+        rules = _read_rules(path, rules)
+    return checked, rules
 
 
-def rules_of(config) -> dict:
-    """The :data:`RULES` of a ``ControllerConfig``, as JSON-ready values."""
-    return {
-        k: list(v) if isinstance(v, tuple) else v
-        for k, v in ((k, getattr(config, k)) for k in RULES)
-    }
+_LEAVES = ", ".join(_GROUP_OF)
+
+
+def _is_number(v):
+    return isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v)
+
+
+def _kind(v):
+    """How a message names a JSON value: its type, and the value where it is short."""
+    kind = {
+        type(None): "null",
+        bool: "a boolean",
+        str: "a string",
+        list: "a list",
+        dict: "an object",
+    }.get(type(v), "a number")
+    if isinstance(v, list):
+        return f"a list of {len(v)}"
+    return kind if v is None or isinstance(v, dict) else f"{kind} {json.dumps(v)}"
+
+
+def _read_rules(path, rules):
+    """A file's rules checked against ``ControllerConfig``; the missing ones, defaults."""
+    from jaxcollab.config import RULES, ControllerConfig  # config imports the constraints
+
+    if not isinstance(rules, dict):
+        raise InvalidParams(f"{path}: rules: must be an object {{rule: value}}, got {_kind(rules)}")
+    for k, v in rules.items():
+        if k not in RULES:
+            raise InvalidParams(f"{path}: rules.{k}: unknown rule; allowed: {', '.join(RULES)}")
+        try:
+            ControllerConfig(**{k: tuple(v) if isinstance(v, list) else v})
+        except (InvalidConfig, TypeError) as e:
+            raise InvalidParams(f"{path}: rules.{k}: {e}") from None
+    return {k: rules.get(k, v) for k, v in ControllerConfig().rules().items()}
 
 
 class Bound(NamedTuple):

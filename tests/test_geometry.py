@@ -8,6 +8,7 @@ import pytest
 from jax.flatten_util import ravel_pytree
 
 from jaxcollab import geometry as geo
+from jaxcollab.errors import InvalidModel
 
 X64 = jax.config.jax_enable_x64
 DT = jnp.float64 if X64 else jnp.float32
@@ -187,7 +188,7 @@ def test_pytree_and_errors():
     obj = geo.Box(jnp.zeros(3), jnp.eye(3), jnp.ones(3), "world")
     leaves, treedef = jax.tree_util.tree_flatten(obj)
     assert len(leaves) == 3 and jax.tree_util.tree_unflatten(treedef, leaves) == obj
-    with pytest.raises(TypeError, match="unsupported obstacle type tuple"):
+    with pytest.raises(InvalidModel, match="unsupported obstacle type tuple"):
         geo.closest_points((jnp.zeros(3), 1.0), jnp.zeros(3), 0.1)
 
 

@@ -1,5 +1,6 @@
 """Parameter presets, replacement and host-side validation (messages verbatim)."""
 
+import dataclasses
 import json
 import re
 import warnings
@@ -85,9 +86,12 @@ def test_unknown_names():
     with pytest.raises(jc.InvalidConfig, match=re.escape("constraints must be distinct names")):
         jc.ControllerConfig(constraints=("singularity", "joint_limits"))
     with pytest.raises(
-        jc.InvalidConfig, match=re.escape("merge must be 'product' or 'min', got 'max'")
+        jc.InvalidConfig, match=re.escape("merge must be one of 'product', 'min', got 'max'")
     ):
         jc.ControllerConfig(merge="max")
+    config = jc.ControllerConfig(merge="min", singular_values="svd")
+    assert config.merge is jc.options.Merge.MIN and config.merge == "min"  # checked once
+    assert config.singular_values is jc.options.SingularValues.SVD
 
 
 def test_batched_validation_and_shapes():
@@ -138,10 +142,16 @@ def test_saved_params_record_their_rules_and_warn_under_others(tmp_path):
     path = p.save(tmp_path / "p.json", tuned_under)
     doc = json.loads(path.read_text())
     assert doc["rules"] == {
-        "deactivation_start": "real",
-        "axis_distance": "ray",
         "constraints": list(jc.CONSTRAINTS),
+        "merge": "product",
+        "axis_distance": "ray",
+        "deactivation": True,
+        "deactivation_start": "real",
+        "object_limits": False,
     }
+    # RULES comes from the config's field metadata: every field marked, in field order.
+    fields = dataclasses.fields(jc.ControllerConfig)
+    assert jc.config.RULES == tuple(f.name for f in fields if f.metadata.get("rule"))
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the same rules: silent
         same = jc.ControllerParams.load(path, config=tuned_under)
@@ -155,3 +165,12 @@ def test_saved_params_record_their_rules_and_warn_under_others(tmp_path):
         warnings.simplefilter("error")
         flat = jc.ControllerParams.load(tmp_path / "flat.json", config=other)
     assert float(flat.manipulability.m_th) == pytest.approx(0.05)
+    # The object bound is a rule: values tuned without it warn when run with it
+    # (``jaxcollab run`` turns it on), also from a file that predates the rule.
+    robot_config = jc.ControllerConfig(axis_distance="ray", object_limits=True)
+    with pytest.warns(jc.RulesMismatch, match=r"object_limits: False -> True"):
+        jc.ControllerParams.load(path, config=robot_config)
+    old = dict(doc, rules={k: doc["rules"][k] for k in ("constraints", "axis_distance")})
+    (tmp_path / "old.json").write_text(json.dumps(old))
+    with pytest.warns(jc.RulesMismatch, match=r"object_limits: False -> True"):
+        jc.ControllerParams.load(tmp_path / "old.json", config=robot_config)

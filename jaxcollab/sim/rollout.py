@@ -11,6 +11,7 @@ import jax.numpy as jnp
 
 from jaxcollab import controller, kinematics, linalg, spatial
 from jaxcollab.config import ControllerConfig
+from jaxcollab.errors import InvalidConfig
 from jaxcollab.robot import Robot
 from jaxcollab.sim.plants import KinematicPlant, Plant
 from jaxcollab.types import ControllerInputs, ControllerOutputs
@@ -83,7 +84,7 @@ def make_rollout(
     """
     hold = max(1, int(round(base_period / config.ts)))
     if checkpoint is not None and not (isinstance(checkpoint, int) and checkpoint > 0):
-        raise ValueError(f"checkpoint must be a positive number of samples, got {checkpoint!r}")
+        raise InvalidConfig(f"checkpoint must be a positive number of samples, got {checkpoint!r}")
     keep = (lambda sample: sample) if record is None else record
 
     def rollout(params, scenario: Scenario, q0, q_base0):

@@ -53,8 +53,10 @@ def load(path):
     """Read and check a study config; relative ``out`` paths stay as written."""
     try:
         cfg = tomllib.loads(Path(path).read_text())
-    except (OSError, tomllib.TOMLDecodeError) as e:
-        raise InvalidStudy(f"cannot read study config {path}: {e}") from None
+    except OSError as e:
+        raise InvalidStudy(f"{path}: cannot read the study: {e.strerror or e}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise InvalidStudy(f"{path}: cannot read the study: not TOML ({e})") from None
     return check(cfg, path)
 
 

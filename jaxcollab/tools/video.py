@@ -7,14 +7,11 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from jaxcollab.errors import InvalidConfig, RendererUnavailable
 from jaxcollab.robot import load_robot
 
 A_AXES = {"a_vx": 0, "a_vy": 1, "a_wz": 5}  # the directions Eq. (6) splits
 _BACKENDS = {"egl": "mujoco.egl", "osmesa": "mujoco.osmesa"}
-
-
-class RendererUnavailable(RuntimeError):
-    """No OpenGL context for offscreen rendering (the message says why)."""
 
 
 def _try(width=8, height=8):
@@ -187,7 +184,7 @@ def write(images, path, *, fps=25):
         )
         return path
     if path.suffix != ".mp4":
-        raise ValueError(f"video path must end in .mp4 or .gif, got {path}")
+        raise InvalidConfig(f"video path must end in .mp4 or .gif, got {path}")
     try:
         import av
     except ImportError as e:

@@ -13,6 +13,7 @@ import numpy as np
 
 from jaxcollab import controller, kinematics, presets, sim
 from jaxcollab.config import ControllerConfig
+from jaxcollab.errors import NoDisplay
 from jaxcollab.mjcf import joint_actuators
 from jaxcollab.params import ControllerParams
 from jaxcollab.robot import load_robot
@@ -24,10 +25,6 @@ HAND_STIFFNESS = presets.HAND_GAINS["stiffness"]  # [N/m]
 HAND_ROT_STIFFNESS = presets.HAND_GAINS["rot_stiffness"]  # [N m/rad]
 FRAME_RATE = 60.0  # [Hz] redraws; the control steps that fall due between two run together
 MAX_STEPS_PER_FRAME = 2000  # beyond this the simulation falls behind real time (reported)
-
-
-class NoDisplay(RuntimeError):
-    """The viewer needs a screen (the message says what to use instead)."""
 
 
 class Readout(NamedTuple):
