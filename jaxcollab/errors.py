@@ -34,6 +34,10 @@ class InvalidModel(UsageError):
     """An MJCF model, or a constraint object, the controller cannot use."""
 
 
+class InvalidMount(InvalidModel):
+    """An arm, tool or mounting pose ``jaxcollab.tools.mounting.mount`` cannot use."""
+
+
 class InvalidInputs(UsageError):
     """Controller inputs, an initial state, a scenario or a reference of the wrong shape
     or value."""

@@ -217,7 +217,9 @@ def closest_points(obj: Obstacle, center: Vec3, radius: Scalar) -> Contact:
     try:
         closest_point = _CLOSEST_POINT[type(obj)]
     except KeyError:
-        raise InvalidModel(f"closest_points: unsupported obstacle type {type(obj).__name__}") from None
+        raise InvalidModel(
+            f"closest_points: unsupported obstacle type {type(obj).__name__}"
+        ) from None
     assert center.shape == (3,), center.shape
     return _contact(center, radius, *closest_point(obj, center))
 

@@ -3,6 +3,7 @@
 The helpers :func:`jaxcollab.load_robot` builds a :class:`jaxcollab.Robot` from.
 """
 
+import dataclasses
 import os
 from collections.abc import Sequence
 
@@ -148,3 +149,66 @@ def welded_root(m, b):
     while b != 0 and m.body_jntnum[b] == 0:
         b = m.body_parentid[b]
     return b
+
+
+def home_key(m) -> int:
+    """The index of keyframe ``home``, or -1 where the model has none."""
+    return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home")
+
+
+def home_qpos(m) -> np.ndarray:
+    """The full ``qpos`` of keyframe ``home``, else the model's ``qpos0``."""
+    key = home_key(m)
+    return (m.key_qpos[key] if key >= 0 else m.qpos0).copy()
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Bindings:
+    """Where a robot's quantities sit in its ``MjModel`` (host ints), built once by
+    :func:`bind` and read by the MJX plant, the viewer, the video writer and the
+    loopback robot."""
+
+    arm_qpos: np.ndarray  # (nj,) qpos address of each arm joint
+    arm_qvel: np.ndarray  # (nj,) its dof address
+    arm_act: np.ndarray  # (nj,) the actuator driving it
+    base_qpos: np.ndarray  # (nb,) the same for the base joints (x, y, yaw)
+    base_qvel: np.ndarray
+    base_act: np.ndarray
+    tcp_site: int  # the TCP site
+    tcp_body: int  # the body that carries it
+    home_key: int  # keyframe "home", -1 where none
+
+    def reset(self, m, d):
+        """``d`` at keyframe ``home`` (else ``qpos0``), forwarded."""
+        if self.home_key >= 0:
+            mujoco.mj_resetDataKeyframe(m, d, self.home_key)
+        else:
+            mujoco.mj_resetData(m, d)
+        mujoco.mj_forward(m, d)
+        return d
+
+
+def bind(m, robot, user: str, *, actuators=True) -> Bindings:
+    """The :class:`Bindings` of ``robot`` (a :class:`jaxcollab.Robot` loaded from ``m``).
+
+    Args:
+        user: who needs them, named in the error for a joint without an actuator.
+        actuators: require an actuator (joint transmission) on every arm and base
+            joint; without, the ``*_act`` arrays are empty.
+    """
+    jid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)
+    arm = np.array([jid(n) for n in robot.joint_names], dtype=int)
+    base = np.array([jid(n) for n in robot.base_joint_names], dtype=int)
+    act = lambda names: joint_actuators(m, names, user) if actuators else np.zeros(0, dtype=int)
+    site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.tcp_site)
+    return Bindings(
+        arm_qpos=m.jnt_qposadr[arm].astype(int),
+        arm_qvel=m.jnt_dofadr[arm].astype(int),
+        arm_act=act(robot.joint_names),
+        base_qpos=m.jnt_qposadr[base].astype(int),
+        base_qvel=m.jnt_dofadr[base].astype(int),
+        base_act=act(robot.base_joint_names),
+        tcp_site=int(site),
+        tcp_body=int(m.site_bodyid[site]),
+        home_key=home_key(m),
+    )

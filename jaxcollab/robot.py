@@ -249,8 +249,7 @@ def load_robot(
             f"base velocity limits {base_vel_max} (|ctrlrange| of the base actuators) must be > 0"
         )
 
-    home = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home")
-    qpos = m.key_qpos[home] if home >= 0 else m.qpos0
+    qpos = mjcf_io.home_qpos(m)
     q_home = np.array([qpos[m.jnt_qposadr[j]] for j in arm_ids])
 
     # Constraint objects, from the model at qpos0 (they are rigidly attached).

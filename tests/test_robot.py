@@ -2,10 +2,12 @@
 
 import re
 
+import mujoco
 import numpy as np
 import pytest
 
 import jaxcollab as jc
+from jaxcollab import mjcf, models
 
 from helpers import MODELS, PLANAR_2R
 from test_kinematics import TRICKY
@@ -120,3 +122,27 @@ def test_object_on_moving_link_is_refused():
         jc.InvalidModel, match=re.escape("geom 'hand' moves with joint(s) of body 'l3'")
     ):
         jc.load_robot(xml, object_geoms=["hand"])
+
+
+@pytest.mark.parametrize("name", models.ROBOTS)
+def test_bindings_agree_with_mujocos_named_access(name):
+    """mjcf.bind's addresses, read back through MuJoCo's own named accessors."""
+    m = mujoco.MjModel.from_xml_path(str(models.path(name)))
+    robot = jc.load_robot(m)
+    at = mjcf.bind(m, robot, "the test")
+    for names, qpos, qvel, act in (
+        (robot.joint_names, at.arm_qpos, at.arm_qvel, at.arm_act),
+        (robot.base_joint_names, at.base_qpos, at.base_qvel, at.base_act),
+    ):
+        assert list(qpos) == [m.joint(n).qposadr[0] for n in names]
+        assert list(qvel) == [m.joint(n).dofadr[0] for n in names]
+        assert [m.joint(m.actuator(a).trnid[0]).name for a in act] == list(names)
+    assert at.tcp_body == m.site(robot.tcp_site).bodyid[0]
+    d = at.reset(m, mujoco.MjData(m))
+    np.testing.assert_array_equal(d.qpos, m.keyframe("home").qpos)
+    np.testing.assert_allclose(d.qpos[at.arm_qpos], robot.q_home, rtol=1e-6)  # float32 too
+    np.testing.assert_allclose(d.site(robot.tcp_site).xpos, d.site_xpos[at.tcp_site])
+    one = re.sub(r'<velocity joint="q2"[^>]*>', "", PLANAR_2R)  # q2 without an actuator
+    bare = mujoco.MjModel.from_xml_string(one)
+    with pytest.raises(jc.InvalidModel, match="have no actuator; the test drives"):
+        mjcf.bind(bare, jc.load_robot(bare, base_joints=()), "the test")

@@ -8,13 +8,9 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from jaxcollab.robot import InvalidModel
+from jaxcollab.errors import InvalidMount
 
 BASE_JOINTS = ("base_x", "base_y", "base_yaw")
-
-
-class InvalidMount(InvalidModel):
-    """An arm, tool or mounting pose :func:`mount` cannot use."""
 
 
 class Mounted(NamedTuple):

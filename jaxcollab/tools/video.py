@@ -7,6 +7,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from jaxcollab import mjcf
 from jaxcollab.errors import InvalidConfig, RendererUnavailable
 from jaxcollab.robot import load_robot
 
@@ -117,12 +118,9 @@ def frames(result, model, *, fps=25, speed=1.0, size=(480, 360), targets=None):
     """
     m = model if isinstance(model, mujoco.MjModel) else mujoco.MjModel.from_xml_path(str(model))
     robot = load_robot(m)
-    d = mujoco.MjData(m)
-    key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home")
-    if key >= 0:
-        mujoco.mj_resetDataKeyframe(m, d, key)
-    jnt = lambda n: m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)]
-    arm, base = [jnt(n) for n in robot.joint_names], [jnt(n) for n in robot.base_joint_names]
+    at = mjcf.bind(m, robot, "the video", actuators=False)
+    d = at.reset(m, mujoco.MjData(m))
+    arm, base = at.arm_qpos, at.base_qpos
     m = _fast_visuals(m)
     tr, names = result.traj, result.config.constraints
     step = max(1, int(round(speed / fps / result.config.ts)))

@@ -11,10 +11,9 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from jaxcollab import controller, kinematics, presets, sim
+from jaxcollab import controller, kinematics, mjcf, presets, sim
 from jaxcollab.config import ControllerConfig
 from jaxcollab.errors import NoDisplay
-from jaxcollab.mjcf import joint_actuators
 from jaxcollab.params import ControllerParams
 from jaxcollab.robot import load_robot
 from jaxcollab.tools.video import A_AXES
@@ -61,23 +60,15 @@ class ControlPath:
         self.params = params = params or ControllerParams.paper("operator")
         self.config = config = config or ControllerConfig.paper("operator")
         m = model
-        jid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)
-        arm, base = [jid(n) for n in robot.joint_names], [jid(n) for n in robot.base_joint_names]
-        self.arm_qpos, self.base_qpos = m.jnt_qposadr[arm], m.jnt_qposadr[base]
-        self.arm_act = joint_actuators(m, robot.joint_names, "the viewer")
-        self.base_act = joint_actuators(m, robot.base_joint_names, "the viewer")
-        tcp_body = m.site_bodyid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.tcp_site)]
-        below = lambda b: b == tcp_body or (b > 0 and below(m.body_parentid[b]))
+        self.at = at = mjcf.bind(m, robot, "the viewer")
+        below = lambda b: b == at.tcp_body or (b > 0 and below(m.body_parentid[b]))
         self.tool_bodies = np.array([b for b in range(m.nbody) if below(b)])
         if data is None:
-            data = mujoco.MjData(m)
-            key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home")
-            if key >= 0:
-                mujoco.mj_resetDataKeyframe(m, data, key)
+            data = at.reset(m, mujoco.MjData(m))
         dtype = jnp.result_type(float)
         self._dtype = np.dtype(dtype)
         self.state = controller.init(
-            robot, params, jnp.asarray(data.qpos[self.arm_qpos], dtype), config
+            robot, params, jnp.asarray(data.qpos[at.arm_qpos], dtype), config
         )
         nj, k = robot.nj, len(config.constraints)
         self._slices = np.cumsum([nj, 3, 6, k, k, 6, 3])[:-1]
@@ -111,12 +102,12 @@ class ControlPath:
         f = d.xfrc_applied[self.tool_bodies]
         tau0 = f[:, 3:] + np.cross(d.xipos[self.tool_bodies], f[:, :3])
         x = np.concatenate(
-            [d.qpos[self.arm_qpos], d.qpos[self.base_qpos], f[:, :3].sum(0), tau0.sum(0)]
+            [d.qpos[self.at.arm_qpos], d.qpos[self.at.base_qpos], f[:, :3].sum(0), tau0.sum(0)]
         )
         self.state, y = self._tick(self.state, x.astype(self._dtype))
         qdot, ctrl_base, a, a_min, ramp, h, xb = np.split(np.asarray(y, float), self._slices)
-        d.ctrl[self.arm_act] = qdot
-        d.ctrl[self.base_act] = ctrl_base
+        d.ctrl[self.at.arm_act] = qdot
+        d.ctrl[self.at.base_act] = ctrl_base
         names = self.config.constraints
         return Readout(
             a=a,
@@ -205,9 +196,8 @@ def run(model, *, duration=None, params=None, config=None):
 
     check_display()
     m = model if isinstance(model, mujoco.MjModel) else mujoco.MjModel.from_xml_path(str(model))
-    d = mujoco.MjData(m)
-    mujoco.mj_resetDataKeyframe(m, d, max(0, mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home")))
-    path = ControlPath(m, params, config, d)
+    path = ControlPath(m, params, config)
+    d = path.at.reset(m, mujoco.MjData(m))
     path(d)  # compile before the clock starts
     mujoco.mj_forward(m, d)
     try:
