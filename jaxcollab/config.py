@@ -89,6 +89,25 @@ class ControllerConfig:
 
         return {k: plain(getattr(self, k)) for k in RULES}
 
+    def rules_differ(self, recorded: dict) -> list[str]:
+        """``"rule: recorded -> this"`` for each rule of a saved file that differs from
+        this configuration's; a rule the file does not record counts as its default.
+
+        Raises:
+            InvalidConfig: ``rules.KEY: ...`` for an unknown rule or a value a
+                configuration would refuse.
+        """
+        for k, v in recorded.items():
+            if k not in RULES:
+                raise InvalidConfig(f"rules.{k}: unknown rule; allowed: {', '.join(RULES)}")
+            try:
+                ControllerConfig(**{k: tuple(v) if isinstance(v, list) else v})
+            except (InvalidConfig, TypeError) as e:
+                raise InvalidConfig(f"rules.{k}: {e}") from None
+        now, default = self.rules(), ControllerConfig().rules()
+        recorded = default | recorded
+        return [f"{k}: {recorded[k]!r} -> {now[k]!r}" for k in RULES if recorded[k] != now[k]]
+
     @classmethod
     def paper(cls, experiment="operator", **fields):
         """The constraint set and deactivation rule of one of the paper's experiments

@@ -157,14 +157,16 @@ class ControllerParams:
         """Parameters from a JSON file (e.g. ``jaxcollab tune``'s ``params.json``) over
         the preset ``experiment``; checked by :func:`read` and validated like :meth:`paper`.
 
-        Where the file records rules and ``config`` is given, any rule that differs is
-        named in a :class:`~jaxcollab.errors.RulesMismatch` warning: values tuned under
-        one rule may not carry over to another.
+        Where the file records rules and ``config`` is given, the rules are checked and
+        any that differs is named in a :class:`~jaxcollab.errors.RulesMismatch` warning:
+        values tuned under one rule may not carry over to another.
         """
         values, rules = read(path)
         if rules is not None and config is not None:
-            now = config.rules()
-            differ = [f"{k}: {v!r} -> {now[k]!r}" for k, v in rules.items() if v != now[k]]
+            try:
+                differ = config.rules_differ(rules)
+            except InvalidConfig as e:
+                raise InvalidParams(f"{path}: {e}") from None
             if differ:
                 warnings.warn(
                     f"{path} was chosen under other controller rules than it now runs "
@@ -191,11 +193,10 @@ def read(path) -> tuple[dict, dict | None]:
 
     The file holds ``{"params": {name: value}, "rules": {rule: value}}`` (what
     :meth:`ControllerParams.save` writes) or a plain ``{name: value}``. Each value must
-    be a number (``B``: a list of 6); each rule one of :data:`jaxcollab.config.RULES` with a value
-    ``ControllerConfig`` accepts; rules the file does not record read as their
-    defaults. Anything else raises :class:`InvalidParams` as ``FILE: KEY: what is
-    wrong; what is allowed``. Returns ``(values, rules)``, ``rules`` None where the
-    file records none.
+    be a number (``B``: a list of 6). Anything else raises :class:`InvalidParams` as
+    ``FILE: KEY: what is wrong; what is allowed``. Returns ``(values, rules)``,
+    ``rules`` None where the file records none (``ControllerConfig.rules_differ``
+    checks them).
     """
     try:
         doc = json.loads(Path(path).read_text())
@@ -232,8 +233,8 @@ def read(path) -> tuple[dict, dict | None]:
             raise InvalidParams(f"{where}: must be {want}, got {_kind(v)}")
         checked[name] = v
     rules = doc.get("rules") if "params" in doc else None
-    if rules is not None:
-        rules = _read_rules(path, rules)
+    if rules is not None and not isinstance(rules, dict):
+        raise InvalidParams(f"{path}: rules: must be an object {{rule: value}}, got {_kind(rules)}")
     return checked, rules
 
 
@@ -256,22 +257,6 @@ def _kind(v):
     if isinstance(v, list):
         return f"a list of {len(v)}"
     return kind if v is None or isinstance(v, dict) else f"{kind} {json.dumps(v)}"
-
-
-def _read_rules(path, rules):
-    """A file's rules checked against ``ControllerConfig``; the missing ones, defaults."""
-    from jaxcollab.config import RULES, ControllerConfig  # config imports the constraints
-
-    if not isinstance(rules, dict):
-        raise InvalidParams(f"{path}: rules: must be an object {{rule: value}}, got {_kind(rules)}")
-    for k, v in rules.items():
-        if k not in RULES:
-            raise InvalidParams(f"{path}: rules.{k}: unknown rule; allowed: {', '.join(RULES)}")
-        try:
-            ControllerConfig(**{k: tuple(v) if isinstance(v, list) else v})
-        except (InvalidConfig, TypeError) as e:
-            raise InvalidParams(f"{path}: rules.{k}: {e}") from None
-    return {k: rules.get(k, v) for k, v in ControllerConfig().rules().items()}
 
 
 class Bound(NamedTuple):
