@@ -195,7 +195,7 @@ def test_methods_agree_on_a_rollout():
 
 
 def test_unknown_method_is_refused():
-    with pytest.raises(ValueError, match="method must be one of"):
+    with pytest.raises(jc.InvalidConfig, match="method must be one of"):
         dls.singular_values(jnp.eye(6, 7), "qr")
     with pytest.raises(jc.InvalidConfig, match="singular_values must be"):
         jc.ControllerConfig(singular_values="qr")
