@@ -23,6 +23,11 @@ class ControllerConfig:
         deactivation_start: where a ramp of Eq. (21) starts: ``"real"`` (a_r, docs/method.md §7)
             or ``"last"`` (the previous output; keeps ``a`` continuous when a ramp
             ends inside the band and re-triggers, an extension).
+        deactivation_confirm: how long [s] Eq. (21)'s comparison must hold, sample after
+            sample, before it starts a ramp (the virtual arm leads) or cancels one (it
+            lags): an extension that keeps round-off and the hand's jitter from starting
+            and cancelling ramps (docs/method.md §7). 0: the paper's rule, which acts
+            on the first sample.
         compensate_base_rotation: subtract w_z ẑ × r from the base's linear command
             so the base pivots about the TCP (extension, docs/method.md §3).
         limit_velocities: scale joint and base commands uniformly to their limits.
@@ -45,6 +50,7 @@ class ControllerConfig:
     ts: float = 1e-3
     deactivation: bool = True
     deactivation_start: str = "real"
+    deactivation_confirm: float = 0.05
     compensate_base_rotation: bool = False
     limit_velocities: bool = True
     singular_values: str = "auto"
@@ -69,6 +75,10 @@ class ControllerConfig:
         if self.deactivation_start not in ("real", "last"):
             raise InvalidConfig(
                 f"deactivation_start must be 'real' or 'last', got {self.deactivation_start!r}"
+            )
+        if not self.deactivation_confirm >= 0:
+            raise InvalidConfig(
+                f"deactivation_confirm must be >= 0 [s], got {self.deactivation_confirm}"
             )
         if self.singular_values not in ("auto", "jacobi", "gram", "svd"):
             raise InvalidConfig(

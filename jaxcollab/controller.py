@@ -157,6 +157,7 @@ def step(
             config.ts,
             start=config.deactivation_start,
             order=(rank_real, rank_virt),
+            confirm=deactivation.confirm_samples(config.deactivation_confirm, config.ts),
         )
     else:
         q_v, a_virt, a_each, deact = q, a_real, a_real, state.deactivation

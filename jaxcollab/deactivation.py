@@ -20,12 +20,19 @@ class DeactivationState(NamedTuple):
     duration: jax.Array  # t_end - t_start of the running ramp [s]; 0: idle or cancelled
     a_start: jax.Array  # value the ramp starts from
     a_last: jax.Array  # the value output at the previous sample
+    streak: jax.Array  # int32: samples the virtual arm has led (> 0) or lagged (< 0) in a row
 
 
 def init(k, dtype=None) -> DeactivationState:
     """Idle ramps for ``k`` constraints."""
-    z = jnp.zeros((k, 6), dtype)
-    return DeactivationState(jnp.zeros((k, 6), jnp.int32), z, jnp.ones_like(z), jnp.ones_like(z))
+    z, n = jnp.zeros((k, 6), dtype), jnp.zeros((k, 6), jnp.int32)
+    return DeactivationState(n, z, jnp.ones_like(z), jnp.ones_like(z), n)
+
+
+def confirm_samples(confirm, ts):
+    """Eq. (21)'s confirmation time ``confirm`` [s] as a whole number of samples, at
+    least 1 (1: the paper's rule, which acts on the first sample)."""
+    return max(1, int(round(confirm / ts)))
 
 
 def virtual_joints(q, qdot_full, ts):
@@ -34,7 +41,15 @@ def virtual_joints(q, qdot_full, ts):
 
 
 def update(
-    p: DeactivationParams, state: DeactivationState, a_real, a_virt, n, ts, start="real", order=None
+    p: DeactivationParams,
+    state: DeactivationState,
+    a_real,
+    a_virt,
+    n,
+    ts,
+    start="real",
+    order=None,
+    confirm=1,
 ):
     r"""One sample ``n`` (time ``t = n Ts``) of Eq. (21) for every (constraint, direction).
 
@@ -45,6 +60,10 @@ def update(
     inside the band and re-triggers at once). Running (``t <= t_end``, as in the
     paper): ``a = f(t, t_start, t_end, a_start, 1)`` unless ``a_v < a_r``, which cancels
     it (``a = a_r``). Otherwise ``a = a_r``.
+
+    ``confirm`` (an extension, docs/method.md §7): the comparison must have held for
+    ``confirm`` samples in a row before it triggers (``a_v > a_r``) or cancels
+    (``a_v < a_r``) a ramp; a tie breaks both runs. ``confirm = 1`` is the paper's rule.
 
     The comparisons use the working dtype on the interpolator's outputs, which keep
     relative precision near 0 (see ``interpolation.quintic``), and treat differences
@@ -67,8 +86,13 @@ def update(
     # compare) are no change: float32 jitter near a = 1 must not trigger or cancel.
     o_r, o_v = (a_real, a_virt) if order is None else order
     margin = 64 * jnp.finfo(dtype).eps * jnp.maximum(jnp.abs(o_v), jnp.abs(o_r))
-    cancel = running & (o_v < o_r - margin)
-    trigger = ~running & (o_v > o_r + margin)
+    lead, lag = o_v > o_r + margin, o_v < o_r - margin
+    # Signed run length, clipped at +-confirm (all that is asked of it: no overflow).
+    s = state.streak
+    streak = jnp.where(lead, jnp.maximum(s, 0) + 1, jnp.where(lag, jnp.minimum(s, 0) - 1, 0))
+    streak = jnp.clip(streak, -confirm, confirm)
+    cancel = running & (streak <= -confirm)
+    trigger = ~running & (streak >= confirm)
     ramping = (running & ~cancel) | trigger
     n_start = jnp.where(trigger, n, state.n_start)
     duration = jnp.where(trigger, p.T_deact, jnp.where(cancel, 0, state.duration))
@@ -77,4 +101,4 @@ def update(
     # A valid interval even where idle, so no NaN reaches values or gradients.
     ramp = quintic(elapsed, 0, jnp.where(ramping, duration, 1), a_start, 1)
     a = jnp.where(ramping, ramp, a_real)
-    return DeactivationState(n_start, duration, a_start, a), a, ramping
+    return DeactivationState(n_start, duration, a_start, a, streak.astype(jnp.int32)), a, ramping

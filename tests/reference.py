@@ -83,30 +83,41 @@ def rotation_vector(R):
     return v * (2.0 * np.arctan2(n, w) / n)
 
 
-def deactivation_update(state, a_r, a_v, t, T_deact, ts=1e-3, a_last=None, order=None):
-    """Eq. (21) for one (constraint, direction). state = (t_start, t_end, a_start).
+def deactivation_update(state, a_r, a_v, t, T_deact, ts=1e-3, a_last=None, order=None, confirm=1):
+    """Eq. (21) for one (constraint, direction).
+    state = (t_start, t_end, a_start, n_lead, n_lag).
 
     Running while t <= t_end (the paper returns a_r once t > t_end; "<=" to half a
     sample, as t sits on the sample grid). A cancelled or idle ramp has t_end = t_start.
     a_last given: a new ramp starts from it instead of a_r (the "last" extension).
     order = (o_r, o_v) given: compare these instead of (a_r, a_v) (they equal the values
     except where a constraint is saturated at 0, where they measure how deep).
+    confirm (the confirmation extension): a ramp starts once the virtual arm has led
+    (o_v > o_r) on `confirm` samples in a row, and is cancelled once it has lagged
+    (o_v < o_r) on `confirm` samples in a row; an equal pair ends both counts.
+    confirm = 1 is the paper's rule. n_lead, n_lag count those samples.
     """
-    t_start, t_end, a_start = state
+    t_start, t_end, a_start, n_lead, n_lag = state
     o_r, o_v = (a_r, a_v) if order is None else order
+    if o_v > o_r:
+        n_lead, n_lag = n_lead + 1, 0
+    elif o_v < o_r:
+        n_lead, n_lag = 0, n_lag + 1
+    else:
+        n_lead, n_lag = 0, 0
     if t_end > t_start and t <= t_end + 0.5 * ts:  # ramp running
-        if o_v < o_r:  # cancelled: the virtual arm goes back toward the constraint
+        if n_lag >= confirm:  # cancelled: the virtual arm goes back toward the constraint
             t_end = t_start
             a = a_r
         else:
             a = interpolate(t, t_start, t_end, a_start, 1.0)
-    elif o_v > o_r:  # trigger: the full twist moves away from the constraint
+    elif n_lead >= confirm:  # trigger: the full twist moves away from the constraint
         t_start, t_end = t, t + T_deact
         a_start = a_r if a_last is None else a_last
         a = a_start
     else:
         a = a_r
-    return a, (t_start, t_end, a_start)
+    return a, (t_start, t_end, a_start, n_lead, n_lag)
 
 
 def velocity_scale(v, v_max):
@@ -216,6 +227,7 @@ class ReferenceController:
         limit_velocities=True,
         deactivation=True,
         deactivation_start="real",
+        deactivation_confirm=0.05,  # jc.ControllerConfig's default [s]; 0: the paper's rule
         joint_limit_decel=5.0,  # jc.ControllerConfig's default; None: no joint-limit clip
         objects=(),
         q0,
@@ -244,6 +256,8 @@ class ReferenceController:
         self.limit_velocities, self.deactivation = limit_velocities, deactivation
         assert deactivation_start in ("real", "last"), deactivation_start
         self.deactivation_start = deactivation_start
+        # samples the comparison must hold for, at least one (one: the paper's rule)
+        self.confirm = max(1, int(round(deactivation_confirm / ts)))
         self.joint_limit_decel = joint_limit_decel
         self.objects = [dict(o) for o in objects]
         m = self.model
@@ -266,6 +280,7 @@ class ReferenceController:
         k = len(self.constraints)
         self.n = 0  # samples so far: t = n * ts, as an integer count (no drift)
         self.t_start, self.t_end, self.a_start = np.zeros((k, 6)), np.zeros((k, 6)), np.ones((k, 6))
+        self.n_lead, self.n_lag = np.zeros((k, 6), int), np.zeros((k, 6), int)
         self.a_last = np.ones((k, 6))  # previous output, for deactivation_start="last"
 
     def _velocity_limit(self, joint):
@@ -425,7 +440,13 @@ class ReferenceController:
                 if not self.deactivation:
                     a_each[c, i] = a_real[c, i]
                     continue
-                st = (self.t_start[c, i], self.t_end[c, i], self.a_start[c, i])
+                st = (
+                    self.t_start[c, i],
+                    self.t_end[c, i],
+                    self.a_start[c, i],
+                    self.n_lead[c, i],
+                    self.n_lag[c, i],
+                )
                 a_last = self.a_last[c, i] if self.deactivation_start == "last" else None
                 a_each[c, i], st = deactivation_update(
                     st,
@@ -436,8 +457,10 @@ class ReferenceController:
                     self.ts,
                     a_last,
                     (order_real[c, i], order_virt[c, i]),
+                    self.confirm,
                 )
-                self.t_start[c, i], self.t_end[c, i], self.a_start[c, i] = st
+                self.t_start[c, i], self.t_end[c, i], self.a_start[c, i] = st[:3]
+                self.n_lead[c, i], self.n_lag[c, i] = st[3:]
                 self.a_last[c, i] = a_each[c, i]
 
         merged = np.ones(6)  # Eq. (22)

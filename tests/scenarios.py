@@ -43,6 +43,7 @@ def reference_for(mjcf, robot, params, config, q0):
         limit_velocities=config.limit_velocities,
         deactivation=config.deactivation,
         deactivation_start=config.deactivation_start,
+        deactivation_confirm=config.deactivation_confirm,
         joint_limit_decel=config.joint_limit_decel if config.joint_limits else None,
         objects=object_dicts(robot),
         q0=q0,

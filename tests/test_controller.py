@@ -46,8 +46,10 @@ def params_for(kind="operator", **kw):
     return jc.ControllerParams.paper(kind, dtype=DTYPE, **kw)
 
 
-CASES = {  # every deactivation rule offered: "real" (the spec's) and "last" (extension)
+CASES = {  # every deactivation rule offered: "real" (the spec's) and "last" (extension),
+    # confirmed over 50 ms (the default) or on one sample (the paper's rule)
     "paper": (jc.ControllerConfig(ts=5e-3), 0),
+    "paper_unconfirmed": (jc.ControllerConfig(ts=5e-3, deactivation_confirm=0), 0),
     "paper_last": (jc.ControllerConfig(ts=5e-3, deactivation_start="last"), 0),
     "min_ray_compensated": (
         jc.ControllerConfig(
@@ -114,7 +116,7 @@ def test_rollout_matches_reference(lwr_objects, case):
             seen.add("ramp")
     expected = set(config.constraints) | ({"ramp"} if config.deactivation else set())
     assert seen == expected, f"scenario must exercise every constraint: saw {seen}"
-    if config.deactivation_start == "last":  # the rule must matter in this scenario
+    if case in ("paper_last", "paper_unconfirmed"):  # the rule must matter in this scenario
         real = rollout(lwr, params, CASES["paper"][0], q0, twists, q_base=q_base)[1]
         assert np.abs(np.asarray(real.a) - np.asarray(outs.a)).max() > 1e-3
 

@@ -13,24 +13,39 @@ from helpers import DTYPE
 TS = 1e-3
 
 
+@pytest.mark.parametrize("confirm", [1, 4])
 @pytest.mark.parametrize("start", ["real", "last"])
-def test_state_machine_matches_reference(start):
+def test_state_machine_matches_reference(start, confirm):
+    """Random leads and lags, in runs of random length; confirm = 1 is the paper's rule,
+    4 the confirmation extension (runs shorter than 4 start or cancel nothing)."""
     rng = np.random.default_rng(0)
-    k, n, T = 2, 400, 0.05
+    k, n, T = 2, 600, 0.05
     p = DeactivationParams(T_deact=jnp.asarray(T, DTYPE))
     state = deactivation.init(k, DTYPE)
-    ref = [[(0.0, 0.0, 1.0) for _ in range(6)] for _ in range(k)]
+    ref = [[(0.0, 0.0, 1.0, 0, 0) for _ in range(6)] for _ in range(k)]
     last = np.ones((k, 6))
     a_r = rng.uniform(0, 1, (k, 6))
-    ramped = 0
+    sign = np.ones((k, 6))
+    ramped = cancelled = 0
     for i in range(n):
-        # Real values drift; the virtual one leads or lags at random.
+        # Real values drift; the virtual one leads or lags (or ties) in runs of 1-8.
         a_r = np.clip(a_r + rng.normal(0, 0.01, (k, 6)), 0, 1)
-        a_v = np.clip(a_r + np.sign(rng.normal(0.2, 1, (k, 6))) * 0.01, 0, 1)
+        flip = rng.uniform(size=(k, 6)) < 0.3
+        sign = np.where(flip, rng.choice([-1.0, 0.0, 1.0, 1.0], size=(k, 6)), sign)
+        a_v = np.clip(a_r + sign * 0.01, 0, 1)
+        was = np.asarray(state.duration) > 0
         state, a, ramping = deactivation.update(
-            p, state, jnp.asarray(a_r, DTYPE), jnp.asarray(a_v, DTYPE), i, TS, start=start
+            p,
+            state,
+            jnp.asarray(a_r, DTYPE),
+            jnp.asarray(a_v, DTYPE),
+            i,
+            TS,
+            start=start,
+            confirm=confirm,
         )
         ramped += int(np.sum(ramping))
+        cancelled += int(np.sum(was & (np.asarray(state.duration) == 0)))
         for c in range(k):
             for j in range(6):
                 want, ref[c][j] = reference.deactivation_update(
@@ -41,6 +56,7 @@ def test_state_machine_matches_reference(start):
                     T,
                     TS,
                     last[c, j] if start == "last" else None,
+                    confirm=confirm,
                 )
                 last[c, j] = want
                 np.testing.assert_allclose(
@@ -48,7 +64,31 @@ def test_state_machine_matches_reference(start):
                 )
                 t_end = float(state.n_start[c, j]) * TS + float(state.duration[c, j])
                 np.testing.assert_allclose(t_end, ref[c][j][1], atol=1e-6)
-    assert ramped > n  # the ramps ran, so the comparison above covered them
+    # The ramps ran and were cancelled, so the comparison above covered both.
+    assert ramped > n and cancelled > 10
+
+
+def test_confirmation_ignores_short_runs():
+    """With confirm = 5, leads of 4 samples start nothing; the 5th in a row does, and a
+    running ramp survives lags of 4 samples in a row."""
+    p = DeactivationParams(T_deact=jnp.asarray(1.0, DTYPE))
+    state = deactivation.init(1, DTYPE)
+    lo, hi = jnp.full((1, 6), 0.1, DTYPE), jnp.full((1, 6), 0.2, DTYPE)
+    seq = [hi] * 4 + [lo] + [hi] * 4 + [lo, lo] + [hi] * 4  # never 5 leads in a row
+    for i, a_v in enumerate(seq):
+        state, a, ramping = deactivation.update(p, state, lo, a_v, i, TS, confirm=5)
+        assert not np.any(ramping), i
+    n = len(seq)  # the run of 4 leads that ends seq, and one more
+    state, a, ramping = deactivation.update(p, state, lo, hi, n, TS, confirm=5)
+    assert np.all(ramping) and np.all(np.asarray(state.n_start) == n)
+    for i in range(n + 1, n + 41):  # lags of 4 in a row, then a lead
+        a_v = lo - 0.05 if (i - n) % 5 else hi
+        state, a, ramping = deactivation.update(p, state, lo, a_v, i, TS, confirm=5)
+        assert np.all(ramping), i
+    for i in range(n + 41, n + 46):  # five lags in a row: cancelled on the fifth
+        state, a, ramping = deactivation.update(p, state, lo, lo - 0.05, i, TS, confirm=5)
+        assert np.all(ramping) == (i < n + 45), i
+    assert np.allclose(a, 0.1) and np.all(state.duration == 0)
 
 
 def test_ramp_reaches_one_and_cancels():

@@ -309,23 +309,40 @@ def test_world_objects_follow_the_base_pose():
 
 # --- Eq. (21) ------------------------------------------------------------------------------
 def test_deactivation_state_machine():
-    T, st = 0.01, (0.0, 0.0, 1.0)
+    T, st = 0.01, (0.0, 0.0, 1.0, 0, 0)
     a, st = ref.deactivation_update(st, 0.5, 0.5, 0.000, T)  # equal: nothing happens
-    assert a == 0.5 and st == (0.0, 0.0, 1.0)
+    assert a == 0.5 and st[:3] == (0.0, 0.0, 1.0)
     a, st = ref.deactivation_update(st, 0.5, 0.6, 0.001, T)  # trigger
-    assert a == 0.5 and st == (0.001, 0.001 + T, 0.5)
+    assert a == 0.5 and st[:3] == (0.001, 0.001 + T, 0.5)
     a, st = ref.deactivation_update(st, 0.3, 0.3, 0.006, T)  # running: ramp, whatever a_r
-    assert a == pytest.approx(0.75) and st == (0.001, 0.011, 0.5)
+    assert a == pytest.approx(0.75) and st[:3] == (0.001, 0.011, 0.5)
     a, st = ref.deactivation_update(st, 0.9, 0.95, 0.008, T)
     assert a == pytest.approx(ref.interpolate(0.008, 0.001, 0.011, 0.5, 1.0))
     a, st = ref.deactivation_update(st, 0.4, 0.39, 0.009, T)  # cancelled
-    assert a == 0.4 and st == (0.001, 0.001, 0.5)
+    assert a == 0.4 and st[:3] == (0.001, 0.001, 0.5)
     a, st = ref.deactivation_update(st, 0.4, 0.41, 0.010, T)  # re-trigger
-    assert a == 0.4 and st == (0.010, 0.010 + T, 0.4)
+    assert a == 0.4 and st[:3] == (0.010, 0.010 + T, 0.4)
     a, st = ref.deactivation_update(st, 0.7, 0.7, 0.010 + T, T)  # t == t_end: ramp at 1
     assert a == 1.0 and st[1] == 0.010 + T
     a, st = ref.deactivation_update(st, 0.7, 0.7, 0.011 + T, T)  # t > t_end: a_r
     assert a == 0.7
+
+
+def test_deactivation_confirmation():
+    """confirm = 3: a ramp starts on the third leading sample in a row, and is cancelled
+    on the third lagging one; a tie or a sample the other way starts the count again."""
+    T, st = 0.1, (0.0, 0.0, 1.0, 0, 0)
+    go = lambda st, a_r, a_v, t: ref.deactivation_update(st, a_r, a_v, t, T, confirm=3)
+    for t, a_v in ((0.001, 0.6), (0.002, 0.6), (0.003, 0.5), (0.004, 0.6), (0.005, 0.6)):
+        a, st = go(st, 0.5, a_v, t)
+        assert a == 0.5 and st[1] == 0.0, f"not yet at {t}"
+    a, st = go(st, 0.5, 0.6, 0.006)  # third in a row
+    assert a == 0.5 and st[:3] == (0.006, 0.006 + T, 0.5)
+    for t, a_v in ((0.007, 0.4), (0.008, 0.4), (0.009, 0.6), (0.010, 0.4), (0.011, 0.4)):
+        a, st = go(st, 0.5, a_v, t)
+        assert a == pytest.approx(ref.interpolate(t, 0.006, 0.006 + T, 0.5, 1.0)), t
+    a, st = go(st, 0.5, 0.4, 0.012)  # third lagging sample in a row: cancelled
+    assert a == 0.5 and st[1] == st[0]
 
 
 def test_step_uses_deactivation_and_virtual_arm():
@@ -336,7 +353,7 @@ def test_step_uses_deactivation_and_virtual_arm():
     wall = dict(
         type="halfspace", frame="base", normal=[-1.0, 0.0, 0.0], offset=-(tip_x + 0.02 + 0.05)
     )
-    ctrl = controller(constraints=("distance",), objects=[wall])
+    ctrl = controller(constraints=("distance",), objects=[wall], deactivation_confirm=0)
     out = ctrl.step(q, xdot_ref_base=[0.5, 0, 0, 0, 0, 0])  # toward the wall
     assert out["a_virt"][0, 0] < out["a_real"][0, 0] and out["t_end"][0, 0] == 0.0
     out = ctrl.step(q, xdot_ref_base=[-0.5, 0, 0, 0, 0, 0])  # away from it

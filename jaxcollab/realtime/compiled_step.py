@@ -98,6 +98,7 @@ def _fields(s):
     return [c.R_ref, d.duration, d.a_start, d.a_last, f.h_filt, f.h_bias, f.cmd], [
         c.step,
         d.n_start,
+        d.streak,
         f.n_tare,
         f.clear,
     ]
@@ -134,15 +135,16 @@ def _pack_state(s, layout):
 
 
 def _unpack_state(chunks, layout):
-    fields = [None] * 11
+    fields = [None] * 12
     for c, (_, chunk) in zip(chunks, layout):
         start = 0
         for i, size, shape in chunk:
             fields[i] = c[start : start + size].reshape(shape)
             start += size
-    R, duration, a_start, a_last, h_filt, h_bias, cmd, step, n_start, n_tare, clear = fields
+    R, duration, a_start, a_last, h_filt, h_bias, cmd, step, n_start, streak, n_tare, clear = fields
+    deactivation = DeactivationState(n_start, duration, a_start, a_last, streak)
     return (
-        ControllerState(step, R, DeactivationState(n_start, duration, a_start, a_last)),
+        ControllerState(step, R, deactivation),
         _safety.SafetyState(h_filt, h_bias, n_tare, clear, cmd),
     )
 
