@@ -76,7 +76,7 @@ def physics_only(robot, plant, steps, batch):
     @linalg.full_precision
     def run(q0, qb0):
         def one(q0, qb0):
-            d = plant.init(robot, q0, qb0)
+            d = plant.init(robot, q0, qb0).data  # the MJX data, without the setpoints
             d = d.replace(ctrl=jnp.full_like(d.ctrl, 0.01))
             with jax.numpy_rank_promotion("allow"):
                 d = jax.lax.fori_loop(0, steps, lambda _, d: mjx.step(plant.mx, d), d)

@@ -1,9 +1,11 @@
 """The paper's experiments (Sec. IV) show what the paper's figures show, on both plants.
 
-Every experiment runs under its preset's deactivation rule (the spec's "real"). The
-Sec. IV-C operator runs for 52 s: on the MJX plant its instants are checked against the
-committed results (benchmarks/results/experiments_mjx.json, written by
-benchmarks/experiments.py), not rerun here; its behaviour is rerun on both plants.
+Every experiment runs under its preset's deactivation rule (the spec's "real") with the
+default Eq. (21) confirmation, once per plant in this session: ``test_experiment``
+checks everything one run must show (its figure's properties, the paper's instants
+within 0.2 s and, for the Sec. IV-C operator, the paper's events and no others), so
+that no xdist worker runs an experiment twice. Nothing here reads benchmarks/results
+but the check that the README's table is generated from it.
 """
 
 import functools
@@ -14,7 +16,7 @@ import numpy as np
 import pytest
 
 from jaxcollab import errors, presets
-from jaxcollab.studies import experiments
+from jaxcollab.studies import experiments, metrics
 
 from helpers import DTYPE
 
@@ -22,6 +24,10 @@ PLANTS = ["kinematic", "mjx"]
 SWEEPS = ["singularity", "manipulability", "distance", "angular"]
 RESULTS = Path(__file__).resolve().parent.parent / "benchmarks" / "results"
 BOUND = 0.2  # [s] our instants against the paper's
+JUMP = 0.01  # the largest change of the operator's a in one 1 ms sample
+# Still up to round-off [m/s, rad/s]: float32's flicker of a near 1 (~6e-8) moves the
+# base by ~1e-8 and is no activation.
+STILL = 1e-9 if np.dtype(DTYPE) == np.float64 else 1e-6
 
 
 @functools.cache
@@ -62,17 +68,27 @@ def test_cli_rejects_an_unknown_experiment(capsys):
 
 @pytest.mark.parametrize("plant", PLANTS)
 @pytest.mark.parametrize("name", SWEEPS + ["operator"])
-def test_common_properties(name, plant):
+def test_experiment(name, plant):
+    """One run of each experiment per plant, and everything it must show."""
     r = result(name, plant)
+    _common_properties(r, name)
+    _instants_within_bound(r, name)
+    if name == "operator":
+        _operator_moves_base_only_at_constraints(r)
+        _operator_shows_the_papers_events_only(r)
+        _metrics_events_are_the_experiments_events(r)
+    else:
+        _reversal_deactivates_and_base_comes_to_rest(r, name)
+
+
+def _common_properties(r, name):
     tr, ev = r.traj, r.events
     i = presets.get(name).direction
     a = tr.out.a[:, i]
     base = np.abs(tr.base_cmd).max(axis=1)
     assert r.config.deactivation_start == "real", "the spec's rule"
     assert ev["t_activation"] is not None, "the constraint activates"
-    # Still up to round-off: float32's flicker of a near 1 (~6e-8) is no activation.
-    still = 1e-9 if np.dtype(DTYPE) == np.float64 else 1e-6
-    assert base[before(r, ev["t_activation"])].max() < still, "base still until then"
+    assert base[before(r, ev["t_activation"])].max() < STILL, "base still until then"
     assert base.max() > 0.005, "then the base takes over"
     assert np.all((tr.out.a >= 0) & (tr.out.a <= 1))
     end = ev["t_deactivation_start"] or r.t[-1]
@@ -82,12 +98,17 @@ def test_common_properties(name, plant):
         "the arm never leaves its joint limits"
     )
     d_min = float(r.params.distance.d_min)
-    # On MJX the operator's push toward the base body (IV-C) also deflects the arm
-    # through its velocity servos' compliance: measured 7 mm past d_min; allow 1 cm.
-    slack = 0.01 if (plant, name) == ("mjx", "operator") else 0.0
     box = tr.out.diag.distance[:, 0]  # the base body is object 0
-    assert box.min() > -d_min - slack, "the TCP sphere never enters the base box beyond d_min"
+    assert box.min() > -d_min, "the TCP sphere never enters the base box beyond d_min"
     assert all(np.isfinite(x).all() for x in (tr.q, tr.q_base, tr.out.qdot, tr.out.xdot_base))
+
+
+def _instants_within_bound(r, name):
+    paper = dict(presets.get(name).paper_instants)
+    assert set(r.instants) == set(paper)
+    for k, v in paper.items():
+        got = r.instants[k]
+        assert got is not None and abs(got - v) <= BOUND, (r.plant, name, k, got, v)
 
 
 def _reversal(r, name):
@@ -106,10 +127,7 @@ def _reversal(r, name):
 JUMPS_UNDER_REAL = {"manipulability", "angular"}
 
 
-@pytest.mark.parametrize("plant", PLANTS)
-@pytest.mark.parametrize("name", SWEEPS)
-def test_reversal_deactivates_and_base_comes_to_rest(name, plant):
-    r = result(name, plant)
+def _reversal_deactivates_and_base_comes_to_rest(r, name):
     a, start, T = _reversal(r, name)
     if name in JUMPS_UNDER_REAL:
         assert experiments.a_max_jump(r) > 0.05, "the spec's rule: a jumps where a ramp ends"
@@ -133,65 +151,52 @@ def test_the_extension_deactivates_within_T_deact(name):
     assert (other is not None) == (name in JUMPS_UNDER_REAL), "shown beside where better"
 
 
-@pytest.mark.parametrize("name", SWEEPS + ["operator"])
-def test_instants_within_bound_of_the_paper(name):
-    """Kinematic plant here; the MJX instants are checked in the committed results."""
-    r = result(name, "kinematic")
-    paper = dict(presets.get(name).paper_instants)
-    assert set(r.instants) == set(paper)
-    for k, v in paper.items():
-        assert r.instants[k] is not None and abs(r.instants[k] - v) <= BOUND, (k, r.instants[k])
+def _operator_moves_base_only_at_constraints(r):
+    """Sec. IV-C: local work with the base still, a far target reached through the
+    base, deactivation, a push toward the base body, deactivation again."""
+    tr, t, inst = r.traj, r.t, r.instants
+    base = np.abs(tr.base_cmd).max(axis=1)
+    assert base[t < inst["t_local_work_end"]].max() < STILL, "local work: the base stays still"
+    travel = np.linalg.norm(tr.q_base[-1, :2] - tr.q_base[0, :2])
+    assert travel > 0.6 and abs(tr.q_base[-1, 2]) > 0.3, "the base translated and rotated"
+    d = r.config.constraints.index("distance")
+    push = (t > inst["t_workspace_constraint"] + 1) & (t < inst["t_workspace_release"])
+    assert tr.out.diag.a_each[push, d, 0].min() < 0.1, "the push activates the distance constraint"
+    assert tr.base_cmd[push, 0].min() < -0.02, "and the base moves backward"
+    assert tr.out.a[push, 1].min() > 0.99, "the arm still moves in unconstrained directions"
+    rest = t > inst["t_workspace_release"] + 2.5
+    assert base[rest].max() < 1e-9, "deactivated again: the base at rest"
+    assert r.t[-1] > 47.0, "the run goes past the paper's 47 s"
 
 
-# Known misses (docs/experiments.md, "Where we do not match"): on the MJX plant the arm
-# drifts along its null space under the hand's wrench while the constraints hold it, so
-# the base ends phase b farther behind and phase c/d come late.
-KNOWN_MISSES = {
-    ("mjx", "operator", "t_deactivation"),
-    ("mjx", "operator", "t_workspace_constraint"),
-}
-COMMITTED = [
-    pytest.param(
-        plant,
-        name,
-        key,
-        marks=[
-            pytest.mark.xfail(
-                strict=True,
-                reason="known miss of the paper's instant by more than 0.2 s on MJX: the "
-                "servos let the arm drift in its null space during transport "
-                "(docs/experiments.md); strict, so a fix shows",
-            )
-        ]
-        if (plant, name, key) in KNOWN_MISSES
-        else [],
-        id=f"{plant}-{name}-{key}",
-    )
-    for plant in PLANTS
-    for name in presets.NAMES
-    for key in presets.get(name).paper_instants
-]
+def _operator_shows_the_papers_events_only(r):
+    """Two activations (12 s, 38 s) and two deactivations (30 s, 47 s), as in Fig. 7; no
+    other Eq. (21) ramp starts on vx, vy, wz, and a never jumps."""
+    ev, inst = r.events, r.instants
+    assert ev["activations"] == [inst["t_local_work_end"], inst["t_workspace_constraint"]]
+    assert ev["deactivations"] == [inst["t_deactivation"], inst["t_workspace_release"]]
+    ramping = r.traj.out.diag.ramping[:, :, experiments.SPLIT].any(axis=(1, 2))
+    starts = np.flatnonzero(np.diff(np.r_[0, ramping.astype(int)]) == 1)
+    assert len(starts) <= 2, f"Eq. (21) ramps start at {r.t[starts][:10]} s"
+    assert experiments.a_max_jump(r) < JUMP, "a moves smoothly (per 1 ms sample)"
 
 
-def _committed(plant):
-    return json.loads((RESULTS / f"experiments_{plant}.json").read_text())
-
-
-@pytest.mark.parametrize("plant", PLANTS)
-def test_committed_results_are_of_the_presets(plant):
-    data = _committed(plant)
-    assert sorted(data["experiments"]) == sorted(presets.NAMES)
-    for name, s in data["experiments"].items():
-        assert s["paper_instants"] == dict(presets.get(name).paper_instants)
-        assert s["deactivation_start"] == "real"
-        assert s["instants"].keys() == s["paper_instants"].keys()
-
-
-@pytest.mark.parametrize("plant, name, key", COMMITTED)
-def test_committed_instants_within_bound(plant, name, key):
-    s = _committed(plant)["experiments"][name]
-    got, paper = s["instants"][key], s["paper_instants"][key]
-    assert got is not None and abs(got - paper) <= BOUND, (plant, name, key, got, paper)
+def _metrics_events_are_the_experiments_events(r):
+    """``Metrics`` reads the same events off the same trajectory, each at its onset: the
+    base's first command for an activation, a ramp's first sample for a deactivation."""
+    robot = experiments.load_robot(experiments.MODEL)
+    m = metrics.evaluate(robot, r.traj, r.config.ts)
+    ev, ts = r.events, r.config.ts
+    assert round(float(m.t_activation) / ts) == round(ev["t_activation"] / ts)
+    assert float(m.n_activations) == len(ev["activations"]) == 2
+    assert float(m.n_deactivations) == len(ev["deactivations"]) == 2
+    k = round(ev["t_activation"] / ts)
+    cmd = np.abs(r.traj.out.xdot_base).max(axis=1)
+    assert cmd[:k].max() < STILL and cmd[k] > 0, "the base's first command"
+    ramping = r.traj.out.diag.ramping[:, :, experiments.SPLIT].any(axis=(1, 2))
+    for t in ev["deactivations"]:
+        k = round(t / ts)
+        assert ramping[k] and not ramping[k - 1], f"a ramp starts at {t} s"
 
 
 def test_readme_table_is_generated_from_the_results():
@@ -203,33 +208,6 @@ def test_readme_table_is_generated_from_the_results():
     spec.loader.exec_module(table)
     text = table.README.read_text()
     assert table.rewrite(text) == text, "run: python benchmarks/instants_table.py"
-
-
-def test_hysteresis_lists_no_round_off_flicker():
-    t = np.arange(10) * 1e-3
-    a = np.array([1, 1 - 1e-7, 1, 1 - 2e-7, 0.9999, 0.99, 0.5, 0.5, 1, 1])
-    assert experiments.activations(a, t) == [t[3]], "one activation, dated where a left 1"
-    assert experiments.activations(np.ones(10) - 1e-7, t) == []
-
-
-@pytest.mark.parametrize("plant", PLANTS)
-def test_operator_moves_base_only_at_constraints(plant):
-    """Sec. IV-C: local work with the base still, a far target reached through the
-    base, deactivation, a push toward the base body, deactivation again."""
-    r = result("operator", plant)
-    tr, t, inst = r.traj, r.t, r.instants
-    base = np.abs(tr.base_cmd).max(axis=1)
-    assert base[t < inst["t_local_work_end"]].max() < 1e-9, "local work: the base stays still"
-    travel = np.linalg.norm(tr.q_base[-1, :2] - tr.q_base[0, :2])
-    assert travel > 0.6 and abs(tr.q_base[-1, 2]) > 0.3, "the base translated and rotated"
-    d = r.config.constraints.index("distance")
-    push = (t > inst["t_workspace_constraint"] + 1) & (t < inst["t_workspace_release"])
-    assert tr.out.diag.a_each[push, d, 0].min() < 0.1, "the push activates the distance constraint"
-    assert tr.base_cmd[push, 0].min() < -0.02, "and the base moves backward"
-    assert tr.out.a[push, 1].min() > 0.99, "the arm still moves in unconstrained directions"
-    rest = t > inst["t_workspace_release"] + 2.5
-    assert base[rest].max() < 1e-9, "deactivated again: the base at rest"
-    assert r.t[-1] > 47.0, "the run goes past the paper's 47 s"
 
 
 def test_saved_files(tmp_path):

@@ -83,8 +83,9 @@ def test_events():
     a[600:700, 5] = 0.9  # and 0.6-0.7 s
     ramping = np.zeros((n, 2, 6), bool)
     ramping[250:300, 1, 0] = True
+    # studies.events' definition: back to 1 at 0.3 s and 0.7 s, two deactivations.
     t_act, n_act, n_deact = metrics.events(synthetic(n, a=a, ramping=ramping), TS)
-    np.testing.assert_allclose([t_act, n_act, n_deact], [0.2, 2, 1], atol=1e-6)
+    np.testing.assert_allclose([t_act, n_act, n_deact], [0.2, 2, 2], atol=1e-6)
     t_act, n_act, _ = metrics.events(synthetic(n), TS)
     np.testing.assert_allclose([t_act, n_act], [n * TS, 0], atol=1e-6)
 

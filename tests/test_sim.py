@@ -63,7 +63,9 @@ def test_base_command_is_held(setup):
 
 
 def test_mjx_plant_matches_mujoco_c(setup):
-    """The same closed loop with mj_step and the same controller: same trajectory."""
+    """The same closed loop with mj_step and the same controller: same trajectory. The
+    arm's servos get what the LWR's joint interface would give them: the command plus
+    ``position_gain`` times the gap to the integrated commands."""
     robot, config, params = setup
     model = mujoco.MjModel.from_xml_path(str(LWR))
     plant = sim.MjxPlant(model, robot, joint_limits=False)
@@ -78,6 +80,8 @@ def test_mjx_plant_matches_mujoco_c(setup):
     state = jc.init(robot, params, robot.q_home, config)
     step = jax.jit(jc.step, static_argnames="config")
     q_c = np.zeros((n, robot.nj))
+    q_ref = np.asarray(robot.q_home, float).copy()
+    assert plant.position_gain > 0, "the joint position loop is on"
     for k in range(n):
         q, qb = d.qpos[plant.arm_qpos].copy(), d.qpos[plant.base_qpos].copy()
         q_c[k] = q
@@ -85,7 +89,9 @@ def test_mjx_plant_matches_mujoco_c(setup):
             jnp.asarray(q, DTYPE), xdot_ref_base=scenario.xdot_ref_base[k], q_base=qb
         )
         state, out = step(robot, params, state, inputs, config)
-        d.ctrl[plant.arm_act] = np.asarray(out.qdot)
+        qdot = np.asarray(out.qdot, float)
+        d.ctrl[plant.arm_act] = qdot + plant.position_gain * (q_ref - q)
+        q_ref = np.clip(q_ref + qdot * config.ts, robot.q_lo, robot.q_hi)
         d.ctrl[plant.base_act] = np.asarray(sim.base_twist_world(jnp.asarray(qb), out.xdot_base))
         mujoco.mj_step(m, d)
     assert float(np.min(np.asarray(traj.out.a[:, 0]))) < 0.99, "the constraint is exercised"

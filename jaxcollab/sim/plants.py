@@ -2,13 +2,14 @@
 
 - :class:`KinematicPlant` integrates the commanded joint and base velocities (the
   paper's Sec. IV-A simulations); cheap and differentiable.
-- :class:`MjxPlant` steps the MJCF model with ``mjx.step``: velocity actuators on every
-  joint, gravity, and the operator's wrench applied at the TCP (``xfrc_applied``).
+- :class:`MjxPlant` steps the MJCF model with ``mjx.step``: the arm's joints tracking
+  the integrated velocity command (the LWR's joint interface), the base's velocity
+  servos, gravity, and the operator's wrench applied at the TCP (``xfrc_applied``).
 """
 
 import copy
 import dataclasses
-from typing import Protocol, runtime_checkable
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import jax
 import jax.numpy as jnp
@@ -16,6 +17,7 @@ import mujoco
 import numpy as np
 
 from jaxcollab import spatial
+from jaxcollab.errors import InvalidConfig
 from jaxcollab.mjcf import joint_actuators
 from jaxcollab.robot import Robot
 from jaxcollab.sim._mjx import mjx
@@ -66,8 +68,26 @@ class KinematicPlant:
         return (q + qdot * ts, q_base + base_twist_world(q_base, xdot_base) * ts)
 
 
+# [1/s] bandwidth of the arm's joint position loop around its velocity servos: an error
+# of 1 mrad asks for 50 mrad/s more (docs/decisions.md, "The MJX plant's joints").
+POSITION_GAIN = 50.0
+
+
+class MjxState(NamedTuple):
+    """What :class:`MjxPlant` carries from sample to sample."""
+
+    data: mjx.Data  # the simulation
+    q_ref: jax.Array  # (nj,) the arm's joint setpoints: the velocity commands integrated
+
+
 class MjxPlant:
     """The MJCF model stepped by MJX, driven through its velocity actuators.
+
+    The arm takes joint velocities as the LWR's joint interface does: it integrates them
+    into joint setpoints ``q_ref`` and its joints track those, each velocity servo
+    commanded ``qdot + position_gain (q_ref - q)``, so the arm keeps its posture under the
+    hand's wrench instead of drifting at ``torque / kv``. The base's servos take the
+    base twist as they are.
 
     Args:
         model: the ``mujoco.MjModel`` the robot was loaded from.
@@ -76,9 +96,18 @@ class MjxPlant:
             no constraint rows at all: faster, and reverse-mode gradients work (MJX's
             solver loop does not differentiate once it iterates).
         dtype: float dtype of the MJX model and data (default: JAX's default).
+        position_gain: that loop's gain [1/s]; 0: velocity servos alone.
     """
 
-    def __init__(self, model: mujoco.MjModel, robot: Robot, *, joint_limits=True, dtype=None):
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        robot: Robot,
+        *,
+        joint_limits=True,
+        dtype=None,
+        position_gain=POSITION_GAIN,
+    ):
         m = copy.copy(model)  # edited below; the caller's model stays as it is
         jid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)
         arm = [jid(n) for n in robot.joint_names]
@@ -92,6 +121,12 @@ class MjxPlant:
         site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.tcp_site)
         self.tcp_site, self.tcp_body = site, int(m.site_bodyid[site])
         self.model = m
+        if not position_gain >= 0:
+            raise InvalidConfig(f"position_gain must be >= 0 [1/s], got {position_gain}")
+        self.position_gain = float(position_gain)
+        # Setpoints stay within the joint limits, as the robot's own do.
+        self.q_lo = np.where(robot.limited, robot.q_lo, -np.inf)
+        self.q_hi = np.where(robot.limited, robot.q_hi, np.inf)
         mx = mjx.put_model(m)
         if dtype is not None:
             mx = spatial.cast_floats(mx, dtype)
@@ -107,19 +142,27 @@ class MjxPlant:
         if self.dtype is not None:
             d = spatial.cast_floats(d, self.dtype)
         qpos = d.qpos.at[self.arm_qpos].set(q0).at[self.base_qpos].set(q_base0)
-        return mjx.forward(self.mx, d.replace(qpos=qpos))
+        return MjxState(mjx.forward(self.mx, d.replace(qpos=qpos)), jnp.asarray(q0, d.qpos.dtype))
 
-    def observe(self, d):
+    def observe(self, state):
+        d = state.data
         return d.qpos[self.arm_qpos], d.qpos[self.base_qpos]
 
-    def apply(self, d, qdot, xdot_base, wrench_world, ts):
+    def arm_ctrl(self, q_ref, q, qdot):
+        """The arm servos' velocity commands: ``qdot`` plus the position loop's share."""
+        return qdot + self.position_gain * (q_ref - q)
+
+    def apply(self, state, qdot, xdot_base, wrench_world, ts):
+        d, q_ref = state
         q_base = d.qpos[self.base_qpos]
-        ctrl = d.ctrl.at[self.arm_act].set(qdot)
+        ctrl = d.ctrl.at[self.arm_act].set(self.arm_ctrl(q_ref, d.qpos[self.arm_qpos], qdot))
         if self.base_act.size:
             ctrl = ctrl.at[self.base_act].set(base_twist_world(q_base, xdot_base))
         # xfrc_applied acts at the body's centre of mass: move the TCP wrench there.
         f, tau = wrench_world[:3], wrench_world[3:]
         tau = tau + jnp.cross(d.site_xpos[self.tcp_site] - d.xipos[self.tcp_body], f)
         xfrc = jnp.zeros_like(d.xfrc_applied).at[self.tcp_body].set(jnp.concatenate([f, tau]))
+        lo, hi = (jnp.asarray(x, q_ref.dtype) for x in (self.q_lo, self.q_hi))
+        q_ref = jnp.clip(q_ref + qdot * ts, lo, hi)
         with jax.numpy_rank_promotion("allow"):  # MJX relies on implicit rank promotion
-            return mjx.step(self.mx, d.replace(ctrl=ctrl, xfrc_applied=xfrc))
+            return MjxState(mjx.step(self.mx, d.replace(ctrl=ctrl, xfrc_applied=xfrc)), q_ref)

@@ -15,16 +15,14 @@ from jaxcollab import kinematics, models, presets, sim
 from jaxcollab.config import ControllerConfig
 from jaxcollab.errors import InvalidParams
 from jaxcollab.params import ControllerParams, validate
+from jaxcollab.redundancy import SHARED
 from jaxcollab.robot import load_robot
 from jaxcollab.sim import operators
+from jaxcollab.studies import events
 
 MODEL = models.path()
 NAMES = presets.NAMES
-SPLIT = (0, 1, 5)  # the directions Eq. (6) splits between arm and base (vx, vy, wz)
-# Event detection (hysteresis): a constraint is active once a < 1 - A_ON, free again
-# once a >= 1 - A_OFF; the event is dated where a first left 1 - A_OFF. Round-off
-# flicker (float32: ~1e-7) never crosses A_ON, so it never makes an event.
-A_ON, A_OFF = 1e-3, 1e-5
+SPLIT = SHARED  # the directions Eq. (6) splits between arm and base (vx, vy, wz)
 JUMP = 0.02  # a larger change of a in one 1 ms sample is a jump, not a smooth transfer
 A_STOP = 0.05  # IV-A2's arm "at rest": the base takes over 95% of the reference
 
@@ -58,6 +56,7 @@ def setup(
     model=MODEL,
     deactivation_start=None,
     params=None,
+    deactivation_confirm=None,
 ):
     """Robot, parameters, config, rollout function, scenario and start pose of one
     experiment (``presets.get(name)``).
@@ -65,6 +64,8 @@ def setup(
     Args:
         deactivation_start: Eq. (21)'s rule, ``"real"`` or ``"last"`` (None: the
             preset's, the default ``"real"``).
+        deactivation_confirm: Eq. (21)'s confirmation time [s] (None: the default;
+            0: the paper's rule).
         params: a :class:`ControllerParams` (None: the preset's; validated, and cast to
             ``dtype`` when given).
         model: a path or an ``MjModel``. The preset's start pose is for the bundled
@@ -81,7 +82,8 @@ def setup(
         if dtype is not None:
             params = jax.tree.map(lambda x: jnp.asarray(x, dtype), params)
     rule = preset.deactivation_start if deactivation_start is None else deactivation_start
-    config = ControllerConfig.paper(name, deactivation_start=rule)
+    extra = {} if deactivation_confirm is None else {"deactivation_confirm": deactivation_confirm}
+    config = ControllerConfig.paper(name, deactivation_start=rule, **extra)
     duration = preset.duration if duration is None else duration
     n = int(round(duration / config.ts))
     p_start, _ = kinematics.tcp_pose_world(
@@ -112,6 +114,7 @@ def run(
     deactivation_start=None,
     model=MODEL,
     params=None,
+    deactivation_confirm=None,
 ):
     """Run one experiment; returns its trajectory, events and instants (arguments as
     :func:`setup`)."""
@@ -123,6 +126,7 @@ def run(
         deactivation_start=deactivation_start,
         model=model,
         params=params,
+        deactivation_confirm=deactivation_confirm,
     )
     dtype = jnp.asarray(params.dls.eps).dtype
     q0 = start_pose(name, robot, model)
@@ -132,10 +136,8 @@ def run(
     traj = jax.tree.map(np.asarray, traj)
     t = np.arange(traj.q.shape[0]) * config.ts
     T = float(np.max(params.deactivation.T_deact))
-    preset = presets.get(name)
-    events = find_events(traj, t, T, preset.direction, config.ts)
     found = instants(name, traj, t, T, config)
-    return Result(name, params, config, traj, t, events, found, plant)
+    return Result(name, params, config, traj, t, find_events(traj, config.ts, T), found, plant)
 
 
 def extension_for(result: Result, **kwargs):
@@ -150,52 +152,22 @@ def extension_for(result: Result, **kwargs):
     return other if better else None
 
 
-def activations(a, t):
-    """Times [s] at which ``a`` (n,) leaves 1, with hysteresis: it must fall below
-    ``1 - A_ON`` after having been at ``1 - A_OFF`` or above. Each is dated at the
-    first sample below 1 of the run that crossed (where the base starts to move)."""
-    out, free, one, since = [], bool(a[0] >= 1 - A_OFF), -1, 0
-    if not free:
-        out.append(float(t[0]))
-    for i in np.flatnonzero((a >= 1 - A_OFF) | (a < 1 - A_ON)):
-        if a[i] >= 1 - A_OFF:
-            if not free:
-                free, since = True, i
-            if a[i] >= 1:
-                one = i
-        elif free:
-            out.append(float(t[max(one, since - 1) + 1]))
-            free = False
-    return out
-
-
-def full_ramps(ramping, t, T_deact, ts):
-    """Start times [s] of the Eq. (21) ramps in ``ramping`` (n,) that ran their whole
-    ``T_deact`` (cancelled ones do not count)."""
-    edges = np.flatnonzero(np.diff(np.r_[0, ramping.astype(int), 0]))
-    runs = edges.reshape(-1, 2)  # [start, stop) of each run of ramping samples
-    return [float(t[s]) for s, e in runs if (e - s) * ts >= T_deact - 1.5 * ts]
-
-
-def find_events(traj, t, T_deact, direction, ts):
-    """Events on the figure's direction: ``activations`` (``a`` leaves 1, with
-    hysteresis), ``deactivations`` (complete Eq. (21) ramps); ``t_activation`` is the
-    first activation, ``t_deactivation_start``/``_end`` the first complete ramp after it.
-    """
-    acts = activations(traj.out.a[:, direction], t)
-    full = full_ramps(traj.out.diag.ramping[:, :, direction].any(axis=1), t, T_deact, ts)
-    ev = {
-        "t_activation": acts[0] if acts else None,
-        "t_deactivation_start": None,
-        "t_deactivation_end": None,
+def find_events(traj, ts, T_deact, constraint=None):
+    """The events of ``events.detect`` on ``traj`` (the merged ``a``, or one constraint's
+    ``a_each`` with ``constraint``): ``activations`` and ``deactivations`` [s] at their
+    onsets; ``t_activation`` is the first activation, ``t_deactivation_start``/``_end``
+    the first deactivation after it and ``T_deact`` later."""
+    a = traj.out.a if constraint is None else traj.out.diag.a_each
+    act, deact = events.detect(*events.merged(a, traj.out.diag.ramping, constraint), ts)
+    acts, deacts = events.times(act, ts), events.times(deact, ts)
+    start = _first(deacts, acts[0] if acts else None)
+    return {
+        "t_activation": _first(acts),
+        "t_deactivation_start": start,
+        "t_deactivation_end": None if start is None else start + T_deact,
         "activations": acts,
-        "deactivations": full,
+        "deactivations": deacts,
     }
-    after = [x for x in full if acts and x >= acts[0]]
-    if after:
-        ev["t_deactivation_start"] = after[0]
-        ev["t_deactivation_end"] = after[0] + T_deact
-    return ev
 
 
 def _first(xs, after=None):
@@ -205,31 +177,24 @@ def _first(xs, after=None):
 
 def instants(name, traj, t, T_deact, config):
     """The instants the paper reports for ``name`` (keys of its ``paper_instants``),
-    measured on ``traj`` [s]; None where the event does not happen."""
-    d, ts = traj.out.diag, config.ts
+    measured on ``traj`` [s] from its events; None where the event does not happen."""
+    ts = config.ts
+    ev = find_events(traj, ts, T_deact)
     if name == "singularity":
-        ev = find_events(traj, t, T_deact, 0, ts)
         return {k: ev[k] for k in ("t_activation", "t_deactivation_start")}
     if name == "manipulability":  # the arm stops (a < A_STOP); Eq. (21) frees it again
-        a = traj.out.a[:, 0]
-        stopped = np.flatnonzero(a < A_STOP)
-        ramps = full_ramps(d.ramping[:, :, 0].any(axis=1), t, T_deact, ts)
+        stopped = np.flatnonzero(traj.out.a[:, 0] < A_STOP)
         at = float(t[stopped[0]]) if stopped.size else None
-        return {"t_arm_moves_again": None if at is None else _first(ramps, at)}
+        return {"t_arm_moves_again": None if at is None else _first(ev["deactivations"], at)}
     if name == "operator":
-        a = traj.out.a[:, SPLIT].min(axis=1)
-        k = config.constraints.index("distance")
-        start = _first(activations(a, t))
-        ramps = full_ramps(d.ramping[:, :, SPLIT].any(axis=(1, 2)), t, T_deact, ts)
-        n = int(round(T_deact / ts))  # the ramp that gives the arm back (a nears 1)
-        ramps = [x for x in ramps if a[int(round(x / ts)) :][:n].max() >= 0.9]
-        push = _first(activations(d.a_each[:, k, SPLIT].min(axis=1), t), start)
-        free = full_ramps(d.ramping[:, k, SPLIT].any(axis=1), t, T_deact, ts)
+        start = ev["t_activation"]
+        own = find_events(traj, ts, T_deact, config.constraints.index("distance"))
+        push = _first(own["activations"], start)
         return {
             "t_local_work_end": start,
-            "t_deactivation": _first(ramps, start),
+            "t_deactivation": ev["t_deactivation_start"],
             "t_workspace_constraint": push,
-            "t_workspace_release": _first(free, push),
+            "t_workspace_release": _first(own["deactivations"], push),
         }
     return {}
 

@@ -21,9 +21,9 @@ import jax.numpy as jnp
 from jaxcollab import kinematics, spatial
 from jaxcollab.robot import Robot
 from jaxcollab.sim.rollout import Trajectory
+from jaxcollab.studies import events as event_defs
 from jaxcollab.types import Diagnostics
 
-ACTIVE_TOL = 1e-6  # a < 1 - ACTIVE_TOL counts as "constraint active"
 V_MOVING = 1e-3  # [m/s or rad/s] speed scale of the smooth "base moving" indicator
 
 
@@ -44,9 +44,9 @@ class Metrics(NamedTuple):
     base_acc_rms: jax.Array  # RMS base acceleration [m/s^2 and rad/s^2 together]
     base_jerk_rms: jax.Array  # RMS base jerk [m/s^3 and rad/s^3 together]
     arm_jerk_rms: jax.Array  # RMS joint jerk [rad/s^3]
-    t_activation: jax.Array  # first time a leaves 1 (horizon if never) [s]; no gradient
-    n_activations: jax.Array  # times a leaves 1 [-]; no gradient
-    n_deactivations: jax.Array  # Eq. (21) ramps started [-]; no gradient
+    t_activation: jax.Array  # first activation (studies.events; horizon if none) [s]; no gradient
+    n_activations: jax.Array  # activations (studies.events) [-]; no gradient
+    n_deactivations: jax.Array  # deactivations (studies.events) [-]; no gradient
     ok: jax.Array  # every sample had valid inputs and parameters (else commands were 0)
 
 
@@ -114,15 +114,13 @@ def smoothness(traj: Trajectory, ts):
 
 
 def events(traj: Trajectory, ts):
-    """First activation time [s] (the horizon if none), activations (a leaves 1 in any
-    direction) and Eq. (21) ramps started; piecewise constant, so no gradient."""
-    a = jax.lax.stop_gradient(traj.out.a)
-    active = jnp.any(a < 1 - ACTIVE_TOL, axis=-1)
-    n = active.shape[0]
-    t_first = jnp.where(jnp.any(active), jnp.argmax(active), n) * ts
-    rises = lambda x: jnp.sum(x[1:] & ~x[:-1]) + x[0]
-    ramping = jnp.any(traj.out.diag.ramping, axis=(-2, -1))
-    return t_first.astype(a.dtype), rises(active).astype(a.dtype), rises(ramping).astype(a.dtype)
+    """First activation time [s] (the horizon if none), activations and deactivations,
+    as ``jaxcollab.studies.events`` defines them (the experiments' events: onsets,
+    confirmed by hysteresis, of the merged a on vx, vy, wz); no gradient."""
+    act, deact = event_defs.detect(*event_defs.merged(traj.out.a, traj.out.diag.ramping), ts)
+    n, dtype = act.shape[0], traj.out.a.dtype
+    t_first = jnp.where(jnp.any(act), jnp.argmax(act), n) * ts
+    return t_first.astype(dtype), jnp.sum(act).astype(dtype), jnp.sum(deact).astype(dtype)
 
 
 def evaluate(robot: Robot, traj: Trajectory, ts, local=None, target=None) -> Metrics:
