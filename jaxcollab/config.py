@@ -23,11 +23,11 @@ class ControllerConfig:
         deactivation_start: where a ramp of Eq. (21) starts: ``"real"`` (a_r, docs/method.md §7)
             or ``"last"`` (the previous output; keeps ``a`` continuous when a ramp
             ends inside the band and re-triggers, an extension).
-        deactivation_confirm: how long [s] Eq. (21)'s comparison must hold, sample after
-            sample, before it starts a ramp (the virtual arm leads) or cancels one (it
-            lags): an extension that keeps round-off and the hand's jitter from starting
-            and cancelling ramps (docs/method.md §7). 0: the paper's rule, which acts
-            on the first sample.
+        deactivation_confirm: by how much [s of samples] Eq. (21)'s comparison must
+            win (samples where the virtual arm leads less those where it lags) before
+            it starts a ramp, or lose before it cancels one: an extension that keeps
+            round-off and the hand's jitter from starting and cancelling ramps
+            (docs/method.md §7). 0: the paper's rule, which acts on the first sample.
         compensate_base_rotation: subtract w_z ẑ × r from the base's linear command
             so the base pivots about the TCP (extension, docs/method.md §3).
         limit_velocities: scale joint and base commands uniformly to their limits.

@@ -20,7 +20,7 @@ class DeactivationState(NamedTuple):
     duration: jax.Array  # t_end - t_start of the running ramp [s]; 0: idle or cancelled
     a_start: jax.Array  # value the ramp starts from
     a_last: jax.Array  # the value output at the previous sample
-    streak: jax.Array  # int32: samples the virtual arm has led (> 0) or lagged (< 0) in a row
+    count: jax.Array  # int32: Eq. (21)'s confirmation count, idle >= 0, running <= 0
 
 
 def init(k, dtype=None) -> DeactivationState:
@@ -61,9 +61,11 @@ def update(
     paper): ``a = f(t, t_start, t_end, a_start, 1)`` unless ``a_v < a_r``, which cancels
     it (``a = a_r``). Otherwise ``a = a_r``.
 
-    ``confirm`` (an extension, docs/method.md §7): the comparison must have held for
-    ``confirm`` samples in a row before it triggers (``a_v > a_r``) or cancels
-    (``a_v < a_r``) a ramp; a tie breaks both runs. ``confirm = 1`` is the paper's rule.
+    ``confirm`` (an extension, docs/method.md §7): idle, a count goes up by one on each
+    sample where ``a_v > a_r`` and down by one (not below 0) where ``a_v < a_r``; the
+    ramp starts when it reaches ``confirm``. Running, the same with the roles swapped
+    cancels it. The count restarts from 0 when the state changes; a tie leaves it.
+    ``confirm = 1`` is the paper's rule.
 
     The comparisons use the working dtype on the interpolator's outputs, which keep
     relative precision near 0 (see ``interpolation.quintic``), and treat differences
@@ -86,13 +88,17 @@ def update(
     # compare) are no change: float32 jitter near a = 1 must not trigger or cancel.
     o_r, o_v = (a_real, a_virt) if order is None else order
     margin = 64 * jnp.finfo(dtype).eps * jnp.maximum(jnp.abs(o_v), jnp.abs(o_r))
-    lead, lag = o_v > o_r + margin, o_v < o_r - margin
-    # Signed run length, clipped at +-confirm (all that is asked of it: no overflow).
-    s = state.streak
-    streak = jnp.where(lead, jnp.maximum(s, 0) + 1, jnp.where(lag, jnp.minimum(s, 0) - 1, 0))
-    streak = jnp.clip(streak, -confirm, confirm)
-    cancel = running & (streak <= -confirm)
-    trigger = ~running & (streak >= confirm)
+    lead = (o_v > o_r + margin).astype(jnp.int32) - (o_v < o_r - margin).astype(jnp.int32)
+    # Idle, leads count up to confirm; running, lags count down to -confirm (the other
+    # sign is a count left from before the state changed: it restarts from 0).
+    c = state.count
+    count = jnp.where(
+        running,
+        jnp.clip(jnp.minimum(c, 0) + lead, -confirm, 0),
+        jnp.clip(jnp.maximum(c, 0) + lead, 0, confirm),
+    )
+    cancel = running & (count == -confirm)
+    trigger = ~running & (count == confirm)
     ramping = (running & ~cancel) | trigger
     n_start = jnp.where(trigger, n, state.n_start)
     duration = jnp.where(trigger, p.T_deact, jnp.where(cancel, 0, state.duration))
@@ -101,4 +107,4 @@ def update(
     # A valid interval even where idle, so no NaN reaches values or gradients.
     ramp = quintic(elapsed, 0, jnp.where(ramping, duration, 1), a_start, 1)
     a = jnp.where(ramping, ramp, a_real)
-    return DeactivationState(n_start, duration, a_start, a, streak.astype(jnp.int32)), a, ramping
+    return DeactivationState(n_start, duration, a_start, a, count), a, ramping

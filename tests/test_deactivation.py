@@ -68,27 +68,29 @@ def test_state_machine_matches_reference(start, confirm):
     assert ramped > n and cancelled > 10
 
 
-def test_confirmation_ignores_short_runs():
-    """With confirm = 5, leads of 4 samples start nothing; the 5th in a row does, and a
-    running ramp survives lags of 4 samples in a row."""
+def test_confirmation_counts_leads_less_lags():
+    """confirm = 5: idle, leads count up and lags down (not below 0), ties not at all;
+    the ramp starts when the count reaches 5. Running, lags count up and cancel it."""
     p = DeactivationParams(T_deact=jnp.asarray(1.0, DTYPE))
     state = deactivation.init(1, DTYPE)
-    lo, hi = jnp.full((1, 6), 0.1, DTYPE), jnp.full((1, 6), 0.2, DTYPE)
-    seq = [hi] * 4 + [lo] + [hi] * 4 + [lo, lo] + [hi] * 4  # never 5 leads in a row
-    for i, a_v in enumerate(seq):
-        state, a, ramping = deactivation.update(p, state, lo, a_v, i, TS, confirm=5)
+    a_r = jnp.full((1, 6), 0.1, DTYPE)
+    lead, tie, lag = a_r + 0.1, a_r, a_r - 0.05
+    idle = [lead] * 4 + [lag, tie] + [lag] * 4 + [lead] * 4  # counts 4, 3, 3, 0 ... 4
+    for i, a_v in enumerate(idle):
+        state, a, ramping = deactivation.update(p, state, a_r, a_v, i, TS, confirm=5)
         assert not np.any(ramping), i
-    n = len(seq)  # the run of 4 leads that ends seq, and one more
-    state, a, ramping = deactivation.update(p, state, lo, hi, n, TS, confirm=5)
-    assert np.all(ramping) and np.all(np.asarray(state.n_start) == n)
-    for i in range(n + 1, n + 41):  # lags of 4 in a row, then a lead
-        a_v = lo - 0.05 if (i - n) % 5 else hi
-        state, a, ramping = deactivation.update(p, state, lo, a_v, i, TS, confirm=5)
+    n = len(idle)
+    state, a, ramping = deactivation.update(p, state, a_r, lead, n, TS, confirm=5)
+    assert np.all(ramping) and np.all(np.asarray(state.n_start) == n), "the count is 5"
+    running = [lag] * 4 + [lead, tie] + [lag]  # counts 4, 3, 3, 4
+    for i, a_v in enumerate(running, n + 1):
+        state, a, ramping = deactivation.update(p, state, a_r, a_v, i, TS, confirm=5)
         assert np.all(ramping), i
-    for i in range(n + 41, n + 46):  # five lags in a row: cancelled on the fifth
-        state, a, ramping = deactivation.update(p, state, lo, lo - 0.05, i, TS, confirm=5)
-        assert np.all(ramping) == (i < n + 45), i
-    assert np.allclose(a, 0.1) and np.all(state.duration == 0)
+    i = n + 1 + len(running)
+    state, a, ramping = deactivation.update(p, state, a_r, lag, i, TS, confirm=5)
+    assert not np.any(ramping) and np.allclose(a, 0.1) and np.all(state.duration == 0)
+    state, a, ramping = deactivation.update(p, state, a_r, lead, i + 1, TS, confirm=5)
+    assert not np.any(ramping), "the count restarts from 0 once cancelled"
 
 
 def test_ramp_reaches_one_and_cancels():

@@ -329,19 +329,19 @@ def test_deactivation_state_machine():
 
 
 def test_deactivation_confirmation():
-    """confirm = 3: a ramp starts on the third leading sample in a row, and is cancelled
-    on the third lagging one; a tie or a sample the other way starts the count again."""
+    """confirm = 3: idle, leads less lags (never below 0) must reach 3 to start a ramp;
+    running, lags less leads must reach 3 to cancel it; ties count for neither."""
     T, st = 0.1, (0.0, 0.0, 1.0, 0, 0)
     go = lambda st, a_r, a_v, t: ref.deactivation_update(st, a_r, a_v, t, T, confirm=3)
-    for t, a_v in ((0.001, 0.6), (0.002, 0.6), (0.003, 0.5), (0.004, 0.6), (0.005, 0.6)):
-        a, st = go(st, 0.5, a_v, t)
+    for t, a_v in ((0.001, 0.6), (0.002, 0.6), (0.003, 0.4), (0.004, 0.5), (0.005, 0.6)):
+        a, st = go(st, 0.5, a_v, t)  # counts 1, 2, 1, 1, 2
         assert a == 0.5 and st[1] == 0.0, f"not yet at {t}"
-    a, st = go(st, 0.5, 0.6, 0.006)  # third in a row
+    a, st = go(st, 0.5, 0.6, 0.006)  # 3
     assert a == 0.5 and st[:3] == (0.006, 0.006 + T, 0.5)
-    for t, a_v in ((0.007, 0.4), (0.008, 0.4), (0.009, 0.6), (0.010, 0.4), (0.011, 0.4)):
-        a, st = go(st, 0.5, a_v, t)
+    for t, a_v in ((0.007, 0.4), (0.008, 0.4), (0.009, 0.6), (0.010, 0.5), (0.011, 0.4)):
+        a, st = go(st, 0.5, a_v, t)  # lag counts 1, 2, 1, 1, 2
         assert a == pytest.approx(ref.interpolate(t, 0.006, 0.006 + T, 0.5, 1.0)), t
-    a, st = go(st, 0.5, 0.4, 0.012)  # third lagging sample in a row: cancelled
+    a, st = go(st, 0.5, 0.4, 0.012)  # 3: cancelled
     assert a == 0.5 and st[1] == st[0]
 
 

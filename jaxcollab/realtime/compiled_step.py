@@ -98,7 +98,7 @@ def _fields(s):
     return [c.R_ref, d.duration, d.a_start, d.a_last, f.h_filt, f.h_bias, f.cmd], [
         c.step,
         d.n_start,
-        d.streak,
+        d.count,
         f.n_tare,
         f.clear,
     ]
@@ -141,8 +141,8 @@ def _unpack_state(chunks, layout):
         for i, size, shape in chunk:
             fields[i] = c[start : start + size].reshape(shape)
             start += size
-    R, duration, a_start, a_last, h_filt, h_bias, cmd, step, n_start, streak, n_tare, clear = fields
-    deactivation = DeactivationState(n_start, duration, a_start, a_last, streak)
+    R, duration, a_start, a_last, h_filt, h_bias, cmd, step, n_start, count, n_tare, clear = fields
+    deactivation = DeactivationState(n_start, duration, a_start, a_last, count)
     return (
         ControllerState(step, R, deactivation),
         _safety.SafetyState(h_filt, h_bias, n_tare, clear, cmd),
