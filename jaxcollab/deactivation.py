@@ -20,13 +20,14 @@ class DeactivationState(NamedTuple):
     duration: jax.Array  # t_end - t_start of the running ramp [s]; 0: idle or cancelled
     a_start: jax.Array  # value the ramp starts from
     a_last: jax.Array  # the value output at the previous sample
-    count: jax.Array  # int32: Eq. (21)'s confirmation count, idle >= 0, running <= 0
+    leads: jax.Array  # int32: samples the virtual arm led less those it lagged, in [0, N]
+    lags: jax.Array  # int32: while a ramp runs, samples it lagged less those it led
 
 
 def init(k, dtype=None) -> DeactivationState:
     """Idle ramps for ``k`` constraints."""
     z, n = jnp.zeros((k, 6), dtype), jnp.zeros((k, 6), jnp.int32)
-    return DeactivationState(n, z, jnp.ones_like(z), jnp.ones_like(z), n)
+    return DeactivationState(n, z, jnp.ones_like(z), jnp.ones_like(z), n, n)
 
 
 def confirm_samples(confirm, ts):
@@ -61,11 +62,13 @@ def update(
     paper): ``a = f(t, t_start, t_end, a_start, 1)`` unless ``a_v < a_r``, which cancels
     it (``a = a_r``). Otherwise ``a = a_r``.
 
-    ``confirm`` (an extension, docs/method.md §7): idle, a count goes up by one on each
-    sample where ``a_v > a_r`` and down by one (not below 0) where ``a_v < a_r``; the
-    ramp starts when it reaches ``confirm``. Running, the same with the roles swapped
-    cancels it. The count restarts from 0 when the state changes; a tie leaves it.
-    ``confirm = 1`` is the paper's rule.
+    ``confirm = N`` (an extension, docs/method.md §7): ``leads`` goes up by one on each
+    sample where ``a_v > a_r`` and down by one (not below 0) where ``a_v < a_r``; idle,
+    the ramp starts when it reaches ``N`` (and it restarts from 0). Running, ``lags``
+    counts the other way and cancels the ramp at ``N`` (both restart from 0), while
+    ``leads`` stops at ``N - 1``: a ramp that ends while the virtual arm still leads is
+    followed at once by the next, as under the paper's rule. Ties change neither count.
+    ``N = 1`` is the paper's rule.
 
     The comparisons use the working dtype on the interpolator's outputs, which keep
     relative precision near 0 (see ``interpolation.quintic``), and treat differences
@@ -88,17 +91,12 @@ def update(
     # compare) are no change: float32 jitter near a = 1 must not trigger or cancel.
     o_r, o_v = (a_real, a_virt) if order is None else order
     margin = 64 * jnp.finfo(dtype).eps * jnp.maximum(jnp.abs(o_v), jnp.abs(o_r))
-    lead = (o_v > o_r + margin).astype(jnp.int32) - (o_v < o_r - margin).astype(jnp.int32)
-    # Idle, leads count up to confirm; running, lags count down to -confirm (the other
-    # sign is a count left from before the state changed: it restarts from 0).
-    c = state.count
-    count = jnp.where(
-        running,
-        jnp.clip(jnp.minimum(c, 0) + lead, -confirm, 0),
-        jnp.clip(jnp.maximum(c, 0) + lead, 0, confirm),
-    )
-    cancel = running & (count == -confirm)
-    trigger = ~running & (count == confirm)
+    step = (o_v > o_r + margin).astype(jnp.int32) - (o_v < o_r - margin).astype(jnp.int32)
+    leads = jnp.clip(state.leads + step, 0, jnp.where(running, confirm - 1, confirm))
+    lags = jnp.where(running, jnp.clip(state.lags - step, 0, confirm), 0)
+    cancel = running & (lags == confirm)
+    trigger = ~running & (leads == confirm)
+    leads, lags = jnp.where(trigger | cancel, 0, leads), jnp.where(cancel, 0, lags)
     ramping = (running & ~cancel) | trigger
     n_start = jnp.where(trigger, n, state.n_start)
     duration = jnp.where(trigger, p.T_deact, jnp.where(cancel, 0, state.duration))
@@ -107,4 +105,4 @@ def update(
     # A valid interval even where idle, so no NaN reaches values or gradients.
     ramp = quintic(elapsed, 0, jnp.where(ramping, duration, 1), a_start, 1)
     a = jnp.where(ramping, ramp, a_real)
-    return DeactivationState(n_start, duration, a_start, a, count), a, ramping
+    return DeactivationState(n_start, duration, a_start, a, leads, lags), a, ramping

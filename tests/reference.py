@@ -92,24 +92,26 @@ def deactivation_update(state, a_r, a_v, t, T_deact, ts=1e-3, a_last=None, order
     a_last given: a new ramp starts from it instead of a_r (the "last" extension).
     order = (o_r, o_v) given: compare these instead of (a_r, a_v) (they equal the values
     except where a constraint is saturated at 0, where they measure how deep).
-    confirm (the confirmation extension): idle, n_lead counts the samples where the
-    virtual arm leads (o_v > o_r) less those where it lags, never below 0, and the ramp
-    starts when it reaches `confirm`; running, n_lag counts lags less leads and cancels
-    the ramp at `confirm`. Each count is 0 while the other state holds. confirm = 1 is
-    the paper's rule.
+    confirm (the confirmation extension): n_lead counts the samples where the virtual
+    arm leads (o_v > o_r) less those where it lags, never below 0; idle, the ramp starts
+    when it reaches `confirm`. Running, n_lag counts lags less leads and cancels the
+    ramp at `confirm`, and n_lead stops one short of it, so that a ramp that ends while
+    the virtual arm leads is followed at once by the next. Each restarts from 0 when it
+    acts; n_lag is 0 while idle. confirm = 1 is the paper's rule.
     """
     t_start, t_end, a_start, n_lead, n_lag = state
     o_r, o_v = (a_r, a_v) if order is None else order
     step = 1 if o_v > o_r else (-1 if o_v < o_r else 0)  # +1: leads away from the constraint
+    n_lead = max(n_lead + step, 0)
     if t_end > t_start and t <= t_end + 0.5 * ts:  # ramp running
-        n_lead, n_lag = 0, max(n_lag - step, 0)
+        n_lead, n_lag = min(n_lead, confirm - 1), max(n_lag - step, 0)
         if n_lag >= confirm:  # cancelled: the virtual arm goes back toward the constraint
-            t_end, n_lag = t_start, 0
+            t_end, n_lead, n_lag = t_start, 0, 0
             a = a_r
         else:
             a = interpolate(t, t_start, t_end, a_start, 1.0)
     else:
-        n_lead, n_lag = max(n_lead + step, 0), 0
+        n_lag = 0
         if n_lead >= confirm:  # trigger: the full twist moves away from the constraint
             t_start, t_end, n_lead = t, t + T_deact, 0
             a_start = a_r if a_last is None else a_last

@@ -93,6 +93,25 @@ def test_confirmation_counts_leads_less_lags():
     assert not np.any(ramping), "the count restarts from 0 once cancelled"
 
 
+@pytest.mark.parametrize("first", ["lead", "tie"])
+def test_a_ramp_that_ends_while_leading_is_followed_at_once(first):
+    """As under the paper's rule: the first idle sample re-triggers if the virtual arm
+    leads there (its leads during the ramp count, up to confirm - 1), and a tie does not."""
+    p = DeactivationParams(T_deact=jnp.asarray(0.01, DTYPE))  # 10 samples
+    state = deactivation.init(1, DTYPE)
+    a_r = jnp.full((1, 6), 0.1, DTYPE)
+    lead = a_r + 0.1
+    for i in range(5):
+        state, a, ramping = deactivation.update(p, state, a_r, lead, i, TS, confirm=5)
+    assert np.all(ramping) and np.all(np.asarray(state.n_start) == 4)
+    for i in range(5, 15):  # the ramp runs to t_end = 14 ms, the virtual arm leading
+        state, a, ramping = deactivation.update(p, state, a_r, lead, i, TS, confirm=5)
+        assert np.all(ramping), i
+    a_v = lead if first == "lead" else a_r
+    state, a, ramping = deactivation.update(p, state, a_r, a_v, 15, TS, confirm=5)
+    assert np.all(ramping) == (first == "lead")
+
+
 def test_ramp_reaches_one_and_cancels():
     p = DeactivationParams(T_deact=jnp.asarray(2.0, DTYPE))
     state = deactivation.init(1, DTYPE)

@@ -98,7 +98,8 @@ def _fields(s):
     return [c.R_ref, d.duration, d.a_start, d.a_last, f.h_filt, f.h_bias, f.cmd], [
         c.step,
         d.n_start,
-        d.count,
+        d.leads,
+        d.lags,
         f.n_tare,
         f.clear,
     ]
@@ -135,14 +136,15 @@ def _pack_state(s, layout):
 
 
 def _unpack_state(chunks, layout):
-    fields = [None] * 12
+    fields = [None] * 13
     for c, (_, chunk) in zip(chunks, layout):
         start = 0
         for i, size, shape in chunk:
             fields[i] = c[start : start + size].reshape(shape)
             start += size
-    R, duration, a_start, a_last, h_filt, h_bias, cmd, step, n_start, count, n_tare, clear = fields
-    deactivation = DeactivationState(n_start, duration, a_start, a_last, count)
+    R, duration, a_start, a_last, h_filt, h_bias, cmd = fields[:7]
+    step, n_start, leads, lags, n_tare, clear = fields[7:]
+    deactivation = DeactivationState(n_start, duration, a_start, a_last, leads, lags)
     return (
         ControllerState(step, R, deactivation),
         _safety.SafetyState(h_filt, h_bias, n_tare, clear, cmd),

@@ -226,6 +226,7 @@ def summary(result: Result):
             "instants": r.instants,
             "plant": r.plant,
             "deactivation_start": r.config.deactivation_start,
+            "deactivation_confirm_s": r.config.deactivation_confirm,
             "a_max_jump": a_max_jump(r),
             "constraints": list(r.config.constraints),
             "parameters": flat,
