@@ -1,5 +1,6 @@
 """The deactivation state machine of Eq. (21) against the reference, cell by cell."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -11,6 +12,8 @@ import reference
 from helpers import DTYPE
 
 TS = 1e-3
+# One compilation per rule, then microseconds a sample (the loops below are long).
+update = jax.jit(deactivation.update, static_argnames=("ts", "start", "confirm"))
 
 
 @pytest.mark.parametrize("confirm", [1, 4])
@@ -34,13 +37,13 @@ def test_state_machine_matches_reference(start, confirm):
         sign = np.where(flip, rng.choice([-1.0, 0.0, 1.0, 1.0], size=(k, 6)), sign)
         a_v = np.clip(a_r + sign * 0.01, 0, 1)
         was = np.asarray(state.duration) > 0
-        state, a, ramping = deactivation.update(
+        state, a, ramping = update(
             p,
             state,
             jnp.asarray(a_r, DTYPE),
             jnp.asarray(a_v, DTYPE),
             i,
-            TS,
+            ts=TS,
             start=start,
             confirm=confirm,
         )

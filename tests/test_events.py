@@ -11,10 +11,13 @@ TS = 1e-3
 GAP = int(round(events.GAP / TS))
 
 
+_detect = jax.jit(events.detect, static_argnums=2)
+
+
 def detect(a, ramping=None):
     a = np.asarray(a, float)
     ramping = np.zeros(a.size, bool) if ramping is None else np.asarray(ramping, bool)
-    act, deact = events.detect(a, ramping, TS)
+    act, deact = _detect(a, ramping, TS)
     return list(np.flatnonzero(act)), list(np.flatnonzero(deact))
 
 
