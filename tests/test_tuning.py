@@ -70,7 +70,9 @@ def test_a_leaf_on_its_lower_bound_cannot_be_tuned():
 def test_rollout_gradient_matches_finite_differences(problem):
     if not X64:
         pytest.skip("finite differences need float64 (the float32 check is the next test)")
-    x0 = jnp.asarray([0.09, 0.2])
+    # d_th = 0.25: at 0.2 the distance constraint barely acts in these 0.6 s once
+    # Eq. (21) is confirmed over 50 ms (|dL/dd_th| 5e-4, a switch instant within +-h).
+    x0 = jnp.asarray([0.09, 0.25])
     f = jax.jit(lambda x: problem.loss(problem.params.replace(m_th=x[0], d_th=x[1]))[0])
     g = jax.jit(jax.grad(lambda x: problem.loss(problem.params.replace(m_th=x[0], d_th=x[1]))[0]))(
         x0
