@@ -31,6 +31,11 @@ class ControllerConfig:
         deactivation_start: where a ramp of Eq. (21) starts: ``"real"`` (a_r, docs/method.md §7)
             or ``"last"`` (the previous output; keeps ``a`` continuous when a ramp
             ends inside the band and re-triggers, an extension).
+        deactivation_confirm: by how much [s of samples] Eq. (21)'s comparison must
+            win (samples where the virtual arm leads less those where it lags) before
+            it starts a ramp, or lose before it cancels one: an extension that keeps
+            round-off and the hand's jitter from starting and cancelling ramps
+            (docs/method.md §7). 0: the paper's rule, which acts on the first sample.
         compensate_base_rotation: subtract w_z ẑ × r from the base's linear command
             so the base pivots about the TCP (extension, docs/method.md §3).
         limit_velocities: scale joint and base commands uniformly to their limits.
@@ -53,6 +58,7 @@ class ControllerConfig:
     ts: float = 1e-3
     deactivation: bool = _rule(True)
     deactivation_start: DeactivationStart = _rule(DeactivationStart.REAL)
+    deactivation_confirm: float = _rule(0.05)
     compensate_base_rotation: bool = False
     limit_velocities: bool = True
     singular_values: SingularValues = SingularValues.AUTO
@@ -72,6 +78,10 @@ class ControllerConfig:
             if isinstance(f.type, type) and issubclass(f.type, enum.StrEnum):
                 value = options.parse(f.type, getattr(self, f.name), f.name)
                 object.__setattr__(self, f.name, value)
+        if not self.deactivation_confirm >= 0:
+            raise InvalidConfig(
+                f"deactivation_confirm must be >= 0 [s], got {self.deactivation_confirm}"
+            )
         if not self.object_decel > 0:
             raise InvalidConfig(f"object_decel must be > 0 [m/s^2], got {self.object_decel}")
         if not self.joint_limit_decel > 0:

@@ -147,6 +147,7 @@ def test_saved_params_record_their_rules_and_warn_under_others(tmp_path):
         "axis_distance": "ray",
         "deactivation": True,
         "deactivation_start": "real",
+        "deactivation_confirm": 0.05,
         "object_limits": False,
     }
     # RULES comes from the config's field metadata: every field marked, in field order.
