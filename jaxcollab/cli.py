@@ -241,6 +241,24 @@ def main(argv=None):
     sim.add_argument("--duration", type=float, default=60.0, help="after the first command [s]")
     sim.add_argument("--faults", default="", help="e.g. corrupt_every=40,silent_after=2.5")
     sim.add_argument("--summary", type=Path, help="also write the JSON summary here")
+    sim.add_argument(
+        "--cmd-timeout",
+        type=float,
+        default=0.02,
+        help="apply zero velocity after this long without a valid command [s]",
+    )
+    sim.add_argument(
+        "--record",
+        type=Path,
+        help="write what the robot applied, tick by tick, here (NPZ: t, command, q, q_base)",
+    )
+    sim.add_argument("--seed", type=int, default=0, help="the simulated sensor's noise")
+    sim.add_argument(
+        "--operator",
+        default="",
+        metavar="T:DX:DY:DZ;...",
+        help="the hand's target path from the TCP's start [s, m] (default: a 0.1 m pull)",
+    )
     run = sub.add_parser("run", help="the 1 kHz control loop against a robot over UDP")
     run.add_argument("--robot", default="127.0.0.1:5005", help="the robot's HOST:PORT")
     run.add_argument("--model", type=_model, default=models.DEFAULT, help=_MODEL_HELP)
@@ -259,9 +277,26 @@ def main(argv=None):
         "--v-tcp-max", type=float, default=0.25, help="TCP speed cap [m/s] (docs/safety.md)"
     )
     run.add_argument(
-        "--no-safety",
-        action="store_true",
-        help="no hardware safety layer (timing comparisons only)",
+        "--reset",
+        choices=["manual", "auto"],
+        default="manual",
+        help="after a protective stop: 'manual' (the default, for hand guiding: the hand "
+        "released, then a resume message) or 'auto' (once the fault has been clear 50 ms; "
+        "only where the risk assessment allows it); docs/safety.md",
+    )
+    run.add_argument(
+        "--safety",
+        type=Path,
+        metavar="FILE",
+        help="safety parameters (JSON: SafetyParams fields, e.g. wrench_range, tool_points; "
+        "docs/safety.md) over the defaults",
+    )
+    run.add_argument(
+        "--robot-timeout",
+        type=float,
+        default=0.02,
+        help="the robot's own command timeout [s]: after a stall this long the commands "
+        "restart from zero (hardware/README.md)",
     )
     run.add_argument("--json", type=Path, help="write the timing summary here")
     run.add_argument("--plot", type=Path, help="write timing histograms (PNG) here")

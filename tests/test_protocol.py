@@ -87,16 +87,77 @@ def test_clock_map_sees_queued_and_old_packets_as_old():
     offset = 100.0  # our clock minus the robot's
     for k in range(1000):  # 1 ms apart, 50-150 us transit
         t = k * 1e-3
-        sent = c.update(t, t + offset + 50e-6 + 100e-6 * (k % 3 == 0))
-        assert abs(sent - (t + offset)) < 200e-6
+        sent, status = c.update(t, t + offset + 50e-6 + 100e-6 * (k % 3 == 0), ack_age=2e-3)
+        assert abs(sent - (t + offset)) < 200e-6 and status == "ok"
     t = 1.0
-    assert c.update(t - 0.1, t + offset + 60e-6) == pytest.approx(t - 0.1 + offset, abs=2e-4)
+    sent, status = c.update(t - 0.1, t + offset + 60e-6, ack_age=2e-3)
+    assert sent == pytest.approx(t - 0.1 + offset, abs=2e-4) and status == "ok"
     # A robot clock 50 ppm slower than ours is followed (drift allowance 100 ppm).
     c = protocol.ClockMap(drift=1e-4)
     for k in range(60_000):
         t = k * 1e-3
-        sent = c.update(t * (1 - 5e-5), t + 50e-6)
+        sent, _ = c.update(t * (1 - 5e-5), t + 50e-6)
     assert abs(sent - t) < 1e-3
+
+
+def _ages(c, stamps, now, ack_age=2e-3):
+    """Each packet's age on our clock by the map, and its status."""
+    out = [c.update(s, t, ack_age) for s, t in zip(stamps, now)]
+    return np.array([t - o[0] for t, o in zip(now, out)]), [o[1] for o in out]
+
+
+def test_one_future_stamp_is_refused_and_does_not_lock_the_session():
+    """The issue's case: one stamp 0.5 s in the future made every later packet look
+    0.5 s old (\"sent 498.7 ms ago\"), for good. Now that packet alone is refused as
+    "future" and the ones after it are fresh."""
+    c = protocol.ClockMap()
+    t = np.arange(3000) * 1e-3
+    stamps = t - 7.0 + 1e-4  # another clock; 0.1 ms transit
+    stamps[1500] += 0.5
+    age, status = _ages(c, stamps, t)
+    assert status[1500] == "future" and status.count("future") == 1
+    assert np.all(np.abs(age[1501:]) < 1e-3), age[1501:].max()
+
+
+@pytest.mark.parametrize("jump", [0.5, -0.5])
+def test_a_robot_clock_that_jumps_recovers_within_the_resync_time(jump):
+    """The robot's clock jumps (forward: every stamp ahead; back: every packet looks
+    old) while the acknowledgements show the packets are fresh: after ``resync`` (1 s)
+    the map starts again and the ages are right."""
+    c = protocol.ClockMap(resync=1.0)
+    t = np.arange(5000) * 1e-3
+    stamps = t + 3.0 + (t >= 1.0) * jump
+    age, status = _ages(c, stamps, t)
+    bad = np.flatnonzero((np.abs(age) > 5e-3) | (np.array(status) == "future"))
+    assert bad.min() >= 1000 and bad.max() < 2000 + 2, (bad.min(), bad.max())
+    assert status.count("resynced") == 1 and c.rate == 0  # a jump teaches no rate
+    # Without fresh acknowledgements (the packets might have queued), it never resyncs.
+    c = protocol.ClockMap(resync=1.0)
+    _, status = _ages(c, stamps, t, ack_age=np.inf)
+    assert "resynced" not in status
+
+
+def test_a_drifting_robot_clock_recovers_and_is_then_followed():
+    """A robot clock 500 ppm slow (beyond the 100 ppm allowance): the packets look
+    older and older, one stale spell, then the map learns the rate and follows it."""
+    c = protocol.ClockMap(resync=1.0)
+    t = np.arange(60_000) * 1e-3
+    age, status = _ages(c, t * (1 - 5e-4), t)
+    stale = age > 5e-3
+    assert stale.any() and status.count("resynced") == 1
+    assert c.rate == pytest.approx(5e-4, rel=0.05)
+    assert not stale[np.flatnonzero(np.array(status) == "resynced")[0] :].any()
+
+
+def test_resume_packets():
+    """A resume message: its own magic, no values; refused like any packet if damaged."""
+    buf = protocol.encode(protocol.RESUME, EPOCH, 1, 0, 1.0, ())
+    rx = protocol.Receiver(protocol.RESUME, 0)
+    assert rx.accept(buf).seq == 1 and rx.accept(buf) is None  # a duplicate
+    assert protocol.Receiver(protocol.STATE, N).accept(buf) is None  # not a state
+    b = bytearray(buf)
+    b[10] ^= 4
+    assert protocol.Receiver(protocol.RESUME, 0).accept(bytes(b)) is None
 
 
 def test_fuzz_100k_random_packets():

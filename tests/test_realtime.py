@@ -91,7 +91,7 @@ def test_bad_inputs_refused_without_recompiling(setup):
     compiled(x)
     with count_compilations() as n:
         for bad in (x[:-1], np.concatenate([x, [0.0]]), x.reshape(1, -1)):
-            with pytest.raises(ValueError, match=r"packed inputs have shape .*; expected \(29,\)"):
+            with pytest.raises(ValueError, match=r"packed inputs have shape .*; expected \(31,\)"):
                 compiled(bad)
         x_nan = x.copy()
         x_nan[robot.nj] = np.nan  # a NaN wrench: zero commands, ok = 0, state kept

@@ -1,15 +1,18 @@
-"""The safety layer (docs/safety.md): joint limits in ``jc.step``, the wrench, the TCP
-speed cap, acceleration limits across every fault, and random operators in batch."""
+"""The safety layer's limits (docs/safety.md): joint limits in ``jc.step``, the object
+bound, and the commands stage of the hardware path as a property: the acceleration
+bound, the velocity limits, the speed caps at the TCP and at the points, the joint
+limits, on every command sent. The measurement side: tests/test_sensing.py; the tick
+through the compiled step, every fault and the random-fault sweep: tests/test_hardware.py."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import props
 import pytest
 
 import jaxcollab as jc
-from jaxcollab import kinematics, safety
-from jaxcollab.realtime import compiled_step
-from jaxcollab.sim import operators, plants
+from jaxcollab import safety
+from jaxcollab.sim import operators
 from jaxcollab.sim.rollout import make_rollout
 
 from helpers import DTYPE, MODELS, X64, tol
@@ -97,171 +100,87 @@ def test_params_validation():
         safety.SafetyParams.create(vmax=1.0)
     with pytest.raises(safety.InvalidSafetyParams, match="base_acc_max must have shape"):
         safety.SafetyParams.create(base_acc_max=1.0)
-    p = safety.SafetyParams.create(qddot_max=2.0)
-    with pytest.raises(safety.InvalidSafetyParams, match="must be >= ControllerConfig.joint_limit"):
+    p = safety.SafetyParams.create(qddot_max=5.0)
+    with pytest.raises(safety.InvalidSafetyParams, match="must be > ControllerConfig.joint_limit"):
         safety.validate(p, None, 5.0)
+    with pytest.raises(safety.InvalidSafetyParams, match=r"tool_points must have shape \(k, 3\)"):
+        safety.SafetyParams.create(tool_points=(0.0, 0.0, 0.1))
+    with pytest.raises(safety.InvalidSafetyParams, match="manual_reset must be 0 or 1"):
+        safety.SafetyParams.create(manual_reset=0.5)
     with pytest.raises(jc.config.InvalidConfig, match="joint_limit_decel must be > 0"):
         jc.ControllerConfig(joint_limit_decel=0.0)
 
 
-def test_wrench_tare_filter_deadband():
-    """A sensor offset is tared away, a step is low-passed at the cutoff's time
-    constant, the deadband removes a small push, and a NaN leaves the state alone."""
-    p = safety.SafetyParams.create(DTYPE, wrench_cutoff=10.0, tare_time=0.1, force_deadband=1.0)
-    ts, bias = 1e-3, np.array([3.0, -2.0, 5.0, 0.1, 0.2, -0.1])
-    s = safety.initial_state(7, DTYPE)
-    cond = jax.jit(lambda s, h: safety.condition_wrench(p, s, h, ts))
-    for _ in range(100):
-        s, h = cond(s, jnp.asarray(bias, DTYPE))
-        assert not np.any(np.asarray(h))  # zero while taring
-    np.testing.assert_allclose(s.h_bias, bias, **tol(f32=1e-5))
-    push = np.array([0.0, 0, 20, 0, 0, 0])
-    out = []
-    for _ in range(200):
-        s, h = cond(s, jnp.asarray(bias + push, DTYPE))
-        out.append(np.asarray(h))
-    out = np.array(out)
-    # first order: 20 (1 - exp(-2 pi fc t)) minus the 1 N deadband, along z only
-    t = np.arange(1, 201) * ts
-    alpha = 1 - np.exp(-2 * np.pi * 10 * ts)
-    want = np.maximum(20 * (1 - (1 - alpha) ** np.arange(1, 201)) - 1.0, 0)
-    np.testing.assert_allclose(out[:, 2], want, atol=1e-4)
-    assert np.all(out[:, [0, 1, 3, 4, 5]] == 0) and t[-1] > 0
-    before = s
-    s, h = cond(s, jnp.full(6, jnp.nan, DTYPE))
-    assert np.all(np.isnan(h))  # passed on, so the step refuses it
-    for a, b in zip(s, before):
-        np.testing.assert_array_equal(a, b)
-    small = safety.initial_state(7, DTYPE)._replace(n_tare=jnp.asarray(1000, jnp.int32))
-    for _ in range(500):
-        small, h = cond(small, jnp.asarray([0.0, 0.8, 0, 0, 0, 0.05], DTYPE))
-    assert not np.any(np.asarray(h))  # inside both deadbands
-
-
-@pytest.fixture(scope="module")
-def compiled(lwr):
-    params = jc.ControllerParams.paper("operator", dtype=DTYPE)
-    config = jc.ControllerConfig.paper("operator", deactivation_start="last", axis_distance="ray")
-    state = jc.init(lwr, params, lwr.q_home, config)
-    return compiled_step.CompiledStep(lwr, params, state, config, DTYPE)
-
-
-def _drive(step, n, fault_at=(), nan_at=(), push=(0.0, 0.0, 40.0, 0.0, 0.0, 0.0), code=1):
-    """Kinematic plant under a constant push; ``fault_at`` ticks get the fault input
-    ``code``, ``nan_at`` ticks a NaN wrench. Returns commands (n, 10), held (n,)."""
-    robot = step.robot
-    step.restart(robot.q_home)
-    q, qb = np.asarray(robot.q_home, float), np.zeros(3)
-    x, cmds, held = np.zeros(step.shape), [], []
-    tare = int(round(float(step.safety.tare_time) / step.config.ts))
-    for k in range(n):
-        h = np.zeros(6) if k < tare else np.asarray(push)
-        if k in nan_at:
-            h = np.full(6, np.nan)
-        compiled_step.pack_inputs(robot, q, h_ext=h, q_base=qb, fault=code * (k in fault_at), out=x)
-        y = step(x)
-        cmds.append(y[:10].copy())
-        held.append(step.held(y))
-        q = q + y[:7] * step.config.ts
-        qb = qb + np.asarray(plants.base_twist_world(qb, y[7:10])) * step.config.ts
-    return np.array(cmds), np.array(held)
-
-
-@pytest.mark.parametrize("fault", ["stale", "nonfinite", "overrun", "not_ok", "restart"])
-def test_every_fault_stops_within_the_deceleration_bound(compiled, fault):
-    """Mid-motion, each fault brings the commands to zero at no more than the
-    acceleration bound (never in one step), holds them until the fault has been clear
-    for ``clear_time``, then ramps back, again within the bound."""
-    ts, sp = compiled.config.ts, compiled.safety
-    window = set(range(600, 900))
-    if fault == "not_ok":  # the step itself refuses a NaN measurement
-        cmds, held = _drive(compiled, 1300, nan_at=window)
+@pytest.mark.parametrize("caps", ["default", "fast"])
+def test_what_is_sent_stays_within_every_bound(lwr, caps):
+    """The commands stage as a property: random requests (jumps up to 1.5x the velocity
+    limits), joints started near their limits and driven toward them, the hold on and
+    off at random, on a kinematic plant. Every command sent changes by at most the
+    acceleration bound, stays within the velocity limits and the speed caps (at the
+    joints it is sent at), and no joint passes its limit. ``fast``: caps so high that
+    the joints reach full speed and brake on their bounds (the joint bound's case)."""
+    over = {} if caps == "default" else dict(v_tcp_max=10.0, w_tcp_max=10.0, v_point_max=10.0)
+    sp = safety.SafetyParams.create(DTYPE, lwr, **over)
+    got = props.commands_property(lwr, sp)
+    bad = {k: got[k] for k in ("acceleration", "velocity", "speed", "position")}
+    assert not any(bad.values()), got
+    assert got["at_acceleration"] > 1000, "the rate limiter must be at work"
+    if caps == "default":
+        assert got["at_speed"] > 1000, got
     else:
-        code = {"stale": 1, "nonfinite": 2, "overrun": 3, "restart": 5}[fault]
-        cmds, held = _drive(compiled, 1300, fault_at=window, code=code)
-    dmax = np.r_[np.full(7, float(sp.qddot_max)), np.asarray(sp.base_acc_max)] * ts
-    diffs = np.abs(np.diff(np.vstack([np.zeros(10), cmds]), axis=0))
-    assert np.all(diffs <= dmax * (1 + 1e-5) + 1e-12), diffs.max(axis=0) / dmax
-    speed = np.abs(cmds).max(axis=1)
-    assert speed[599] > 0.1, "moving when the fault comes"
-    assert speed[600] > 0.9 * speed[599], "no step to zero"
-    stop = 600 + int(np.ceil(np.max(np.abs(cmds[599]) / dmax))) + 1
-    assert stop < 900 and np.all(speed[stop:900] == 0), "stopped within the bound's time"
-    clear = int(np.ceil(float(sp.clear_time) / ts - 1e-6))
-    assert held[600 : 900 + clear].all() and np.all(speed[900 : 900 + clear] == 0)
-    assert not held[900 + clear + 1 :].any() and speed[-1] > 0.1, "ramps back"
+        assert got["near_limit"] > 100, got
 
 
-def test_tcp_speed_cap(compiled):
-    """A 50 N push gave 0.88 m/s at the TCP; with the layer the TCP's speed, by finite
-    differences of its world position under the commands, stays within 0.25 m/s."""
-    robot, ts = compiled.robot, compiled.config.ts
-    cmds, _ = _drive(compiled, 1500, push=(50.0, 30.0, 0.0, 0.0, 0.0, 0.0))
-    q, qb, speeds = np.asarray(robot.q_home, float), np.zeros(3), []
-    for c in cmds:
-        p0 = np.asarray(kinematics.tcp_pose_world(robot, jnp.asarray(q), jnp.asarray(qb))[0])
-        q = q + c[:7] * ts
-        qb = qb + np.asarray(plants.base_twist_world(qb, c[7:])) * ts
-        p1 = np.asarray(kinematics.tcp_pose_world(robot, jnp.asarray(q), jnp.asarray(qb))[0])
-        speeds.append(np.linalg.norm(p1 - p0) / ts)
-    speeds = np.array(speeds)
-    assert speeds.max() <= float(compiled.safety.v_tcp_max) * 1.01, speeds.max()
-    assert speeds.max() > 0.2, "the cap is reached"
+def test_point_jacobians_equal_mujoco(lwr):
+    """The capped points' Jacobians (the TCP, a tool point, every joint's anchor) equal
+    MuJoCo's mj_jac at those points; the base's part is v + w x p."""
+    import mujoco
+
+    m = mujoco.MjModel.from_xml_path(str(LWR))
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(2)
+    sp = safety.SafetyParams.create(DTYPE, lwr)
+    arm = [
+        m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)] for n in lwr.joint_names
+    ]
+    site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tcp")
+    bodies = [
+        m.jnt_bodyid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)] for n in lwr.joint_names
+    ]
+    base = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "base")
+    for _ in range(5):
+        q = rng.uniform(np.asarray(lwr.q_lo) + 0.1, np.asarray(lwr.q_hi) - 0.1)
+        for n, qi in zip(lwr.joint_names, q):
+            d.qpos[m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)]] = qi
+        mujoco.mj_forward(m, d)
+        pts = safety.point_jacobians(lwr, sp, jnp.asarray(q, DTYPE))
+        R_wb = d.xmat[base].reshape(3, 3)
+        R_wt = d.site_xmat[site].reshape(3, 3)
+        tool = d.site_xpos[site] + R_wt @ np.asarray(sp.tool_points[0])
+        points = [d.site_xpos[site], tool] + [d.xpos[b] for b in bodies]
+        for i, x in enumerate(points):
+            jac = np.zeros((3, m.nv))
+            mujoco.mj_jac(m, d, jac, None, x, bodies[-1] if i < 2 else bodies[i - 2])
+            want = R_wb.T @ jac[:, arm]
+            np.testing.assert_allclose(pts.A[i, :, :7], want, atol=tol(f64=1e-9, f32=2e-5)["atol"])
+        np.testing.assert_allclose(pts.Aw[:, :7], R_wb.T @ _jacr(m, d, site)[:, arm], atol=2e-5)
+    p_b = np.asarray(sp.base_points)
+    assert p_b.shape == (8, 3) and np.allclose(np.abs(p_b), [0.5, 0.5, 1.0])
+    c = np.r_[np.zeros(7), 0.1, -0.2, 0.3]  # the base alone: v + w x p at each corner
+    v = np.asarray(safety.point_speeds(pts, jnp.asarray(c, DTYPE))[0])[-8:]
+    want = np.linalg.norm(np.c_[0.1 - 0.3 * p_b[:, 1], -0.2 + 0.3 * p_b[:, 0]], axis=1)
+    np.testing.assert_allclose(v, want, rtol=1e-6)
 
 
-def random_operator_counts(
-    robot, n_ops, seconds, seed=0, plant=None, dtype=DTYPE, object_limits=True
-):
-    """Random hand operators in batch (kinematic plant unless ``plant``): counts of
-    joint-limit violations, non-finite commands, and samples with the TCP sphere closer
-    to an object than d_min minus round-off. Shared with benchmarks/safety_sweep.py."""
-    config = jc.ControllerConfig.paper("operator", object_limits=object_limits)
-    params = jc.ControllerParams.paper("operator", dtype=dtype)
-    ts, n = config.ts, int(round(seconds / config.ts))
-    eps = float(jnp.finfo(dtype).eps)
-    lo, hi = jnp.asarray(robot.q_lo, dtype), jnp.asarray(robot.q_hi, dtype)
-    d_min = float(params.distance.d_min)
+def _jacr(m, d, site):
+    import mujoco
 
-    def record(s):
-        bad = (s.q > hi + 8 * eps * jnp.abs(hi)) | (s.q < lo - 8 * eps * jnp.abs(lo))
-        finite = jnp.all(jnp.isfinite(s.out.qdot)) & jnp.all(jnp.isfinite(s.out.xdot_base))
-        close = jnp.any(s.out.diag.distance < d_min - 1e3 * eps)
-        return jnp.stack([jnp.sum(bad), (~finite).astype(jnp.int32), close.astype(jnp.int32)])
-
-    kw = {} if plant is None else {"plant": plant}
-    rollout = make_rollout(robot, config, record=record, jit=False, **kw)
-    q0 = jnp.asarray(robot.q_home, dtype)
-    p0 = kinematics.tcp_pose_world(robot, q0, jnp.zeros(3, dtype))[0]
-
-    @jax.jit
-    def run(keys):
-        def one(key):
-            sc = operators.random_scenario(key, n, ts, p0)
-            sc = jax.tree.map(lambda x: jnp.asarray(x, dtype), sc)
-            return jnp.sum(rollout(params, sc, q0, jnp.zeros(3, dtype)), axis=0)
-
-        return jnp.sum(jax.vmap(one)(keys), axis=0)
-
-    counts = np.asarray(run(jax.random.split(jax.random.key(seed), n_ops)))
-    return {
-        "joint_limit_violations": int(counts[0]),
-        "nonfinite_commands": int(counts[1]),
-        "closer_than_d_min": int(counts[2]),
-        "operators": n_ops,
-        "seconds": seconds,
-        "samples": n_ops * n,
-    }
+    jacr = np.zeros((3, m.nv))
+    mujoco.mj_jacSite(m, d, None, jacr, site)
+    return jacr
 
 
-def test_random_operators_in_batch(lwr):
-    """64 random operators x 10 s (CI's share of benchmarks/safety_sweep.py)."""
-    got = random_operator_counts(lwr, 64, 10.0)
-    assert got["joint_limit_violations"] == 0, got
-    assert got["nonfinite_commands"] == 0, got
-    assert got["closer_than_d_min"] == 0, got
-
-
-EPS = 1e-9 if X64 else 1e-5  # [m/s], [m]: round-off and the one-sample linearization
+TOL = 1e-9 if X64 else 1e-5  # [m/s], [m]: round-off and the one-sample linearization
 
 
 def test_object_bound_keeps_the_approach_speed_under_its_braking_curve():
@@ -282,7 +201,7 @@ def test_object_bound_keeps_the_approach_speed_under_its_braking_curve():
         out, scale = safety.scale_to_objects(J, qdot, c, d_min, decel, ts)
         approach = normal @ np.asarray(J[:3] @ out)
         allowed = np.asarray(safety.approach_bound(jnp.asarray(distance - d_min), decel, ts))
-        assert np.all(approach <= allowed + EPS), (approach, allowed)
+        assert np.all(approach <= allowed + TOL), (approach, allowed)
         assert 0 <= float(scale) <= 1
         np.testing.assert_allclose(out, float(scale) * np.asarray(qdot), **tol(f32=1e-6))
 
@@ -301,4 +220,4 @@ def test_object_bound_stops_the_sphere_at_d_min_where_the_constraint_is_off(lwr)
         rollout = make_rollout(lwr, config, record=lambda s: s.out.diag.distance.min())
         closest[on] = float(np.min(rollout(params, scenario, q0, jnp.zeros(3, DTYPE))))
     assert closest[False] < d_min - 0.01, "without the bound the sphere enters the body"
-    assert closest[True] >= d_min - EPS, closest
+    assert closest[True] >= d_min - TOL, closest

@@ -4,7 +4,8 @@
 over as constants, so few buffers cross the Python/XLA boundary per call: a packed
 input vector in, a packed output vector out, and the state in a few vectors of at most
 :data:`BUFFER_BYTES` that stay on the device (donated, so updated in place). The tick
-includes the hardware safety layer (:mod:`jaxcollab.safety`) unless ``safety=None``.
+is :func:`jaxcollab.hardware.step`: the controller inside the safety layer, unless
+``safety=None``.
 See ``docs/realtime.md`` for where the time goes and why :func:`configure_cpu` matters.
 """
 
@@ -14,10 +15,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollab import controller, kinematics, linalg
+from jaxcollab import controller, hardware, kinematics, linalg
 from jaxcollab import safety as _safety
 from jaxcollab.config import ControllerConfig
-from jaxcollab.deactivation import DeactivationState
 from jaxcollab.params import ControllerParams
 from jaxcollab.robot import Robot
 from jaxcollab.types import ControllerInputs, ControllerState
@@ -63,12 +63,24 @@ def fifo(priority: int = 50) -> bool:
 
 def input_size(robot: Robot) -> int:
     """Length of the packed input: q (nj), h_ext, xdot_ref_tool, xdot_ref_base (6 each),
-    q_base (nb), fault (1: nonzero while the loop's watchdog sees a fault)."""
-    return robot.nj + 18 + robot.base.n + 1
+    q_base (nb), then the loop's three: fault (its watchdog code, ``hardware.WATCHDOG``),
+    dt (robot time since the measurement before [s], 0 if the same one), resume (1 at
+    the tick a resume message arrived)."""
+    return robot.nj + 18 + robot.base.n + 3
 
 
 def pack_inputs(
-    robot, q, h_ext=None, xdot_ref_tool=None, xdot_ref_base=None, q_base=None, fault=0, out=None
+    robot,
+    q,
+    h_ext=None,
+    xdot_ref_tool=None,
+    xdot_ref_base=None,
+    q_base=None,
+    fault=0,
+    out=None,
+    *,
+    dt=0.0,
+    resume=0,
 ):
     """The packed input vector (float64; zeros where not given), into ``out`` if given."""
     out = np.zeros(input_size(robot)) if out is None else out
@@ -77,7 +89,7 @@ def pack_inputs(
     for i, x in enumerate((h_ext, xdot_ref_tool, xdot_ref_base)):
         out[nj + 6 * i : nj + 6 * i + 6] = 0 if x is None else x
     out[nj + 18 : nj + 18 + nb] = 0 if q_base is None else q_base
-    out[-1] = fault
+    out[-3:] = fault, dt, resume
     return out
 
 
@@ -86,21 +98,16 @@ def _unpack_inputs(robot, x):
     return ControllerInputs(*(x[a:b] for a, b in zip([0, *ends[:-1]], ends)))
 
 
+def output_size(robot: Robot) -> int:
+    """Length of the packed output: qdot (nj), xdot_base (3), a (6), then ok, held,
+    faults (bits of ``sensing.CHECKS``), tare (``sensing.TARE``), latched, resume
+    (``hardware.RESUME``)."""
+    return robot.nj + 15
+
+
 # XLA's CPU runtime runs a program on the calling thread only while every buffer is at
 # most this large; one larger buffer hands work to its thread pool, a wake-up per call.
 BUFFER_BYTES = 512
-
-
-def _fields(s):
-    """Float fields, then int fields, of ``(ControllerState, SafetyState)``."""
-    c, f = s
-    d = c.deactivation
-    return [c.R_ref, d.duration, d.a_start, d.a_last, f.h_filt, f.h_bias, f.cmd], [
-        c.step,
-        d.n_start,
-        f.n_tare,
-        f.clear,
-    ]
 
 
 def _groups(sizes, limit):
@@ -115,57 +122,56 @@ def _groups(sizes, limit):
 
 
 def _layout(template, dtype):
-    """Per chunk: (dtype, [(field index, size, shape)]), floats then ints."""
-    out = []
-    floats, ints = _fields(template)
-    for base, (fields, dt) in zip((0, len(floats)), ((floats, dtype), (ints, np.int32))):
-        sizes = [int(np.size(f)) for f in fields]
+    """``(treedef, chunks)``: the state's leaves as chunks of at most BUFFER_BYTES, floats
+    (in ``dtype``) then ints; per chunk ``(dtype, [(leaf index, size, shape)])``."""
+    leaves, treedef = jax.tree.flatten(template)
+    is_int = [np.issubdtype(np.asarray(x).dtype, np.integer) for x in leaves]
+    chunks = []
+    for want, dt in ((False, dtype), (True, np.int32)):
+        idx = [i for i, k in enumerate(is_int) if k == want]
+        sizes = [int(np.size(leaves[i])) for i in idx]
         for g in _groups(sizes, BUFFER_BYTES // np.dtype(dt).itemsize):
-            out.append((dt, [(base + i, sizes[i], np.shape(fields[i])) for i in g]))
-    return out
+            chunks.append((dt, [(idx[j], sizes[j], np.shape(leaves[idx[j]])) for j in g]))
+    return treedef, chunks
 
 
 def _pack_state(s, layout):
-    fields = sum(_fields(s), [])
+    leaves = jax.tree.leaves(s)
     return tuple(
-        jnp.concatenate([jnp.ravel(fields[i]).astype(dt) for i, _, _ in chunk])
-        for dt, chunk in layout
+        jnp.concatenate([jnp.ravel(leaves[i]).astype(dt) for i, _, _ in chunk])
+        for dt, chunk in layout[1]
     )
 
 
 def _unpack_state(chunks, layout):
-    fields = [None] * 11
-    for c, (_, chunk) in zip(chunks, layout):
+    treedef, spec = layout
+    leaves = [None] * treedef.num_leaves
+    for c, (_, chunk) in zip(chunks, spec):
         start = 0
         for i, size, shape in chunk:
-            fields[i] = c[start : start + size].reshape(shape)
+            leaves[i] = c[start : start + size].reshape(shape)
             start += size
-    R, duration, a_start, a_last, h_filt, h_bias, cmd, step, n_start, n_tare, clear = fields
-    return (
-        ControllerState(step, R, DeactivationState(n_start, duration, a_start, a_last)),
-        _safety.SafetyState(h_filt, h_bias, n_tare, clear, cmd),
-    )
+    return treedef.unflatten(leaves)
 
 
 class CompiledStep:
-    """``controller.step`` and the safety layer for one robot, parameters and config,
-    compiled for the CPU.
+    """:func:`jaxcollab.hardware.step` (the controller and the safety layer) for one
+    robot, parameters and config, compiled for the CPU.
 
-    ``y = step(x)`` takes the packed inputs (:func:`pack_inputs`) and returns
-    ``[qdot (nj), xdot_base (3), a (6), ok (1), held (1)]`` as one NumPy vector; the
-    controller and safety states advance inside. With the safety layer, the commands are
-    :func:`jaxcollab.safety.limit_commands`'s (a nonzero fault input brings them to zero
-    at the layer's deceleration; the controller state is then kept as it was) and the
-    wrench passes :func:`jaxcollab.safety.condition_wrench` first. Inputs of another
-    shape raise ``ValueError`` (never a recompilation); a non-finite input gives
-    ``ok = 0`` (zero commands without the layer; with it, a category-2 stop).
+    ``y = step(x)`` takes the packed inputs (:func:`pack_inputs`) and returns the packed
+    outputs (:func:`output_size`) as one NumPy vector; the controller and safety states
+    advance inside. With the safety layer, a fault (the input's watchdog code, an
+    implausible measurement, ``ok = 0``) brings the commands to zero at the layer's
+    deceleration and latches the stop (docs/safety.md). Inputs of another shape raise
+    ``ValueError`` (never a recompilation); another dtype is cast.
 
     Args:
         robot, params, config: as for :func:`jaxcollab.step`; baked in as constants.
         state: the first state (:func:`jaxcollab.init`); :meth:`reset` sets another.
         dtype: working precision; float64 (the default) needs ``jax_enable_x64``.
         safety: :class:`jaxcollab.safety.SafetyParams`; ``"default"`` for its defaults
-            (docs/safety.md); ``None``: no hardware layer (commands as ``jc.step``'s).
+            (docs/safety.md, with the robot's base corners); ``None``: no hardware layer
+            (the commands are ``jc.step``'s, for comparisons and timing only).
     """
 
     def __init__(
@@ -181,71 +187,82 @@ class CompiledStep:
         if self.dtype == np.float64 and not jax.config.jax_enable_x64:
             raise ValueError(f"{self.dtype} is not available: enable jax_enable_x64 for float64")
         if isinstance(safety, str) and safety == "default":
-            safety = _safety.SafetyParams.create(self.dtype)
+            safety = _safety.SafetyParams.create(self.dtype, robot)
         if safety is not None:
             _safety.validate(safety, robot, config.joint_limit_decel)
         self.robot, self.params, self.config, self.safety = robot, params, config, safety
         self.k = len(config.constraints)
         self.shape = (input_size(robot),)
         self.device = jax.devices("cpu")[0]
-        nj, dtype, sp, ts = robot.nj, self.dtype, safety, config.ts
-        layout = self._layout = _layout((state, _safety.initial_state(nj, dtype)), dtype)
+        nj, dtype, sp = robot.nj, self.dtype, safety
+        q_home = np.asarray(robot.q_home, dtype)
+        layout = self._layout = _layout((state, hardware.initial_state(q_home, nj, dtype)), dtype)
 
         def tick(x, *chunks):
             s, f = _unpack_state(chunks, layout)
             inputs = _unpack_inputs(robot, x)
-            fault = x[-1] != 0
-            if sp is not None:
-                f, h = _safety.condition_wrench(sp, f, inputs.h_ext, ts)
-                inputs = inputs._replace(h_ext=h)
-            s_new, out = controller.step(robot, params, s, inputs, config)
-            qdot, xdot_base, held = out.qdot, out.xdot_base, jnp.zeros((), bool)
-            if sp is not None:
-                s_new = jax.tree.map(lambda a, b: jnp.where(fault, b, a), s_new, s)
-                f, qdot, xdot_base, held = _safety.limit_commands(
-                    robot, sp, f, inputs.q, qdot, xdot_base, out.diag.twist_cmd,
-                    fault | ~out.ok, ts, config.joint_limit_decel,
-                )  # fmt: skip
-            flags = jnp.stack([out.ok, held]).astype(dtype)
-            y = jnp.concatenate([qdot, xdot_base, out.a, flags])
-            return y, *_pack_state((s_new, f), layout)
+            if sp is None:
+                s, out = controller.step(robot, params, s, inputs, config)
+                z = jnp.zeros(4, dtype)
+                flags = jnp.stack([out.ok, jnp.zeros((), bool)]).astype(dtype)
+                y = jnp.concatenate([out.qdot, out.xdot_base, out.a, flags, z])
+                return y, *_pack_state((s, f), layout)
+            hw = hardware.HardwareInputs(inputs, x[-3], x[-2], x[-1])
+            s, f, o = hardware.step(robot, params, sp, config, s, f, hw)
+            flags = jnp.stack([o.ok, o.held, o.faults, o.tare, o.latched, o.resume]).astype(dtype)
+            y = jnp.concatenate([o.qdot, o.xdot_base, o.a, flags])
+            return y, *_pack_state((s, f), layout)
+
+        def initial(q0):
+            R_ref = kinematics.tcp_pose(robot, q0)[1]
+            return controller.initial_state(R_ref, config, dtype)
+
+        def start(q0):
+            return _pack_state((initial(q0), hardware.initial_state(q0, nj, dtype)), layout)
+
+        def restart(q0, *chunks):
+            _, f = _unpack_state(chunks, layout)
+            return _pack_state((initial(q0), hardware.restarted(f, q0)), layout)
 
         self.reset(state)
         x = jax.ShapeDtypeStruct(self.shape, dtype)
-        donate = tuple(range(1, 1 + len(layout)))
-        tick = linalg.full_precision(tick)  # full float32 matmuls (docs/gpu.md)
-        self._exe = jax.jit(tick, donate_argnums=donate).lower(x, *self._state).compile()
-        fresh = lambda q: _pack_state(
-            (
-                controller.initial_state(kinematics.tcp_pose(robot, q)[1], config, dtype),
-                _safety.initial_state(nj, dtype),
-            ),
-            layout,
+        q = jax.ShapeDtypeStruct((nj,), dtype)
+        donate = tuple(range(1, 1 + len(layout[1])))
+        full = linalg.full_precision  # full float32 matmuls (docs/gpu.md)
+        self._exe = jax.jit(full(tick), donate_argnums=donate).lower(x, *self._state).compile()
+        self._start = jax.jit(full(start)).lower(q).compile()
+        self._restart = (
+            jax.jit(full(restart), donate_argnums=donate).lower(q, *self._state).compile()
         )
-        fresh = linalg.full_precision(fresh)
-        self._fresh = jax.jit(fresh).lower(jax.ShapeDtypeStruct((nj,), dtype)).compile()
-        self._scratch = self._fresh(np.asarray(robot.q_home, dtype))
+        self._scratch = self._start(q_home)
         self(pack_inputs(robot, robot.q_home))  # warm up
         self.reset(state)
 
     def reset(self, state: ControllerState, safety_state=None):
-        """Make ``state`` (and ``safety_state``, default: as at start) the current one
-        (host -> device once, not per call)."""
-        f = (
-            _safety.initial_state(self.robot.nj, self.dtype)
-            if safety_state is None
-            else safety_state
-        )
-        self._state = jax.device_put(_pack_state((state, f), self._layout), self.device)
+        """Make ``state`` (and ``safety_state``, default: as at start at the robot's home
+        joints) the current one (host -> device once, not per call)."""
+        if safety_state is None:
+            safety_state = hardware.initial_state(self.robot.q_home, self.robot.nj, self.dtype)
+        self._state = jax.device_put(_pack_state((state, safety_state), self._layout), self.device)
 
-    def restart(self, q0):
-        """The state of :func:`jaxcollab.init` at arm joints ``q0`` (θ* = the TCP
-        orientation there; the safety layer as at start: tare, hold, ramp), from a
-        compiled function: fast enough inside the loop."""
+    def _q0(self, q0):
         q0 = np.asarray(q0, self.dtype)
         if q0.shape != (self.robot.nj,) or not np.isfinite(q0).all():
             raise ValueError(f"q0 must be {self.robot.nj} finite joint positions, got {q0}")
-        self._state = self._fresh(q0)
+        return q0
+
+    def start(self, q0):
+        """A fresh start at arm joints ``q0``: the state of :func:`jaxcollab.init` there
+        (θ* = the TCP orientation) and the safety layer as at start (a tare due,
+        commands zero); from a compiled function (~µs)."""
+        self._state = self._start(self._q0(q0))
+
+    def restart(self, q0):
+        """The robot restarted at arm joints ``q0``: the controller starts afresh there;
+        the safety layer keeps its command (it ramps down from it, never a step), re-tares
+        (accepting no applied force) and latches a protective stop if it was running
+        (:func:`jaxcollab.hardware.restarted`)."""
+        self._state = self._restart(self._q0(q0), *self._state)
 
     @property
     def state(self) -> ControllerState:
@@ -253,19 +270,19 @@ class CompiledStep:
         return _unpack_state([np.asarray(a) for a in self._state], self._layout)[0]
 
     @property
-    def safety_state(self) -> _safety.SafetyState:
+    def safety_state(self) -> hardware.SafetyState:
         """The current safety-layer state (a copy, for inspection)."""
         return _unpack_state([np.asarray(a) for a in self._state], self._layout)[1]
 
     def __call__(self, x) -> np.ndarray:
-        """One tick: packed inputs (nj + 19 + nb,) in, packed outputs (nj + 11,) out."""
+        """One tick: packed inputs (:func:`input_size`) in, packed outputs out."""
         if not (isinstance(x, np.ndarray) and x.dtype == self.dtype):
             x = np.asarray(x, self.dtype)
         if x.shape != self.shape:
             raise ValueError(
                 f"packed inputs have shape {x.shape}; expected {self.shape} "
                 f"(q {self.robot.nj}, h_ext 6, xdot_ref_tool 6, xdot_ref_base 6, "
-                f"q_base {self.robot.base.n}, fault 1)"
+                f"q_base {self.robot.base.n}, fault 1, dt 1, resume 1)"
             )
         y, *self._state = self._exe(x, *self._state)
         return np.asarray(y)
@@ -284,3 +301,10 @@ class CompiledStep:
     def held(self, y) -> bool:
         """Whether the safety layer held the commands toward zero at this tick."""
         return bool(y[self.robot.nj + 10])
+
+    def status(self, y):
+        """``(faults, tare, latched, resume)`` of a packed output: the checks' bits
+        (``sensing.CHECKS``), the tare's condition (``sensing.TARE``), whether a stop is
+        latched, what a resume did (``hardware.RESUME``)."""
+        f, t, latched, r = (int(v) for v in y[self.robot.nj + 11 : self.robot.nj + 15])
+        return f, t, bool(latched), r

@@ -2,31 +2,33 @@
 
 Each tick starts on a monotonic-clock deadline (sleep, then spin), reads the newest
 measurement, runs :class:`jaxcollab.realtime.compiled_step.CompiledStep` (the
-controller and the safety layer, ``docs/safety.md``), clamps the commands to the
-robot's velocity limits and sends them. The watchdog tells the step of a fault, and
-the safety layer brings the commands to zero at its deceleration (a category-2 stop,
-never a velocity step), holds them there until the fault has been clear for
-``clear_time`` and ramps back; it logs one line when the condition starts (at most one
-a second per condition), if
+controller inside the safety layer, ``docs/safety.md``) and sends its commands. The
+watchdog tells the step of a fault, and the layer brings the commands to zero at its
+deceleration (a category-2 stop, never a velocity step) and latches the stop until a
+deliberate reset (``resume``); the watchdog's codes (``hardware.WATCHDOG``):
 
 - ``stale``: the measurement is older than ``stale_after`` [s], judged on the robot's
   own timestamps (:class:`jaxcollab.realtime.protocol.ClockMap`): the robot stopped
   sending, only corrupt packets arrive, or its packets waited in a queue;
+- ``clock``: the robot's stamp is ahead of the clock map (a stamp in the future);
 - ``nonfinite``: the measurement holds a NaN or an infinity;
 - ``overrun``: the step computed for longer than ``overrun_after`` [s] (its command,
   within the acceleration bound, is sent late; the next tick starts the stop);
 - ``not_ok``: the step itself refused its inputs (``ok = 0``);
-- ``restart``: the robot restarted (a new epoch): the controller and the safety layer
-  restart at its joints (tare, hold, ramp).
+- ``restart``: the robot restarted (a new epoch): the controller restarts at its
+  joints, the layer ramps down from its last command and re-tares;
+- ``stall``: nothing was sent for longer than ``robot_timeout`` (the loop itself
+  stalled): the robot has stopped by itself, so the layer's commands restart from zero;
+- ``stop``: SIGINT/SIGTERM or the end of ``duration``: the loop ends once the commands
+  are zero. On an exception the loop ramps the last command down itself (in NumPy, at
+  the layer's bound) before it lets the exception go.
 
+The step's own checks (implausible measurements, the tare, the latch and the resume:
+``docs/safety.md``) are logged by :mod:`jaxcollab.realtime.record` as they change.
 Inside the loop the garbage collector is frozen and off, memory is locked where the
-process may (:func:`lock_memory`, by ``jaxcollab run``), the input vector is reused (no
-per-tick arrays beyond the packets' own), and the step is run once on a scratch state
-before each deadline while time remains (``LoopConfig.warm_before``), so its caches are
-warm when the tick comes.
-
-Every tick is recorded (start, period, computation time, lateness, fault, measurement
-seq, commands); :func:`summary` and :func:`plot` report them.
+process may (:func:`lock_memory`, by ``jaxcollab run``), the input vector is reused,
+and the step is run once on a scratch state before each deadline while time remains
+(``LoopConfig.warm_before``), so its caches are warm when the tick comes.
 """
 
 import dataclasses
@@ -40,11 +42,16 @@ import time
 
 import numpy as np
 
+from jaxcollab.hardware import STALL, WATCHDOG
 from jaxcollab.realtime import compiled_step
 from jaxcollab.realtime.bridge import RobotInterface, UdpBridge
-from jaxcollab.realtime.record import FAULTS, Record, plot, summary
+from jaxcollab.realtime.record import Events, Record, plot, summary
 
 log = logging.getLogger(__name__)
+STALE, NONFINITE, OVERRUN, NOT_OK, RESTART, STOP, CLOCK = (
+    WATCHDOG.index(k)
+    for k in ("stale", "nonfinite", "overrun", "not_ok", "restart", "stop", "clock")
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,13 +59,16 @@ class LoopConfig:
     """Timing of the loop and its watchdog [s]."""
 
     period: float = 1e-3  # Ts, the paper's controller sample time
-    stale_after: float = 5e-3  # a measurement older than this gives zero commands
-    overrun_after: float = 0.8e-3  # a step longer than this gives zero commands
+    stale_after: float = 5e-3  # a measurement older than this stops the arm
+    overrun_after: float = 0.8e-3  # a step longer than this stops the arm
+    # The robot's own command timeout: after this long without a command it has
+    # stopped by itself (hardware/README.md), so the commands restart from zero.
+    robot_timeout: float = 20e-3
     # Busy-wait this long before a deadline (sleep before): a step right after a sleep
     # took 4x longer here (the core idled or ran others), so by default never sleep.
     spin: float = 1e-3
     connect_timeout: float = 30.0  # wait this long for the robot's first measurement
-    stop_timeout: float = 2.0  # on SIGINT/SIGTERM, decelerate for at most this long
+    stop_timeout: float = 2.0  # at a stop or the end, decelerate in the step this long
     freeze_gc: bool = True  # gc.freeze() and gc.disable() during the loop
     # While at least this long [s] remains before a deadline, run the step once on a
     # scratch state (CompiledStep.warm) to keep its caches warm; None: never.
@@ -72,11 +82,6 @@ def wait_until(deadline: float, spin: float):
         time.sleep(remaining)
     while time.monotonic() < deadline:
         pass
-
-
-def clamp(qdot, xdot_base, qdot_max, base_max):
-    """Last line of defence: each command inside ± its velocity limit."""
-    return np.clip(qdot, -qdot_max, qdot_max), np.clip(xdot_base, -base_max, base_max)
 
 
 def lock_memory() -> bool:
@@ -112,6 +117,24 @@ class SignalStop:
             signal.signal(s, h)
 
 
+class _Sent:
+    """The last command sent and when (the stall check and the last-resort ramp)."""
+
+    def __init__(self, n):
+        self.cmd, self.time = np.zeros(n), time.monotonic()
+
+
+def ramp_down(robot_io, cmd, step, period):
+    """Send ``cmd`` decelerated to zero by at most ``step`` per axis and period, one
+    scale for all (the category-2 stop, without the compiled step); then zero."""
+    cmd = np.array(cmd, float)
+    while np.any(cmd != 0):
+        cmd = cmd - cmd / max(1.0, float(np.max(np.abs(cmd) / step)))
+        cmd[np.abs(cmd) < 1e-12] = 0
+        time.sleep(period)
+        robot_io.send(cmd[: len(cmd) - 3], cmd[len(cmd) - 3 :])
+
+
 def run(
     robot_io: RobotInterface,
     step: compiled_step.CompiledStep,
@@ -119,37 +142,44 @@ def run(
     duration: float,
     config=LoopConfig(),
 ) -> Record:
-    """Run the loop for ``duration`` seconds after the robot's first measurement.
-
-    The controller state is restarted at the first measurement's joints (θ* of
-    Eq. 17 is the TCP orientation there). On SIGINT/SIGTERM, ends once the safety layer
-    has brought the commands to zero (at most ``stop_timeout``); always sends zero
-    commands before returning.
+    """Run the loop for ``duration`` seconds after the robot's first measurement, then
+    stop as for SIGINT/SIGTERM: once the safety layer has brought the commands to zero
+    (at most ``stop_timeout``). The controller and the layer start afresh at the first
+    measurement's joints (θ* of Eq. 17 is the TCP orientation there). Whatever ends
+    the loop, the commands come down within the acceleration bound before it returns.
     """
     robot, cfg = step.robot, config
-    zero_q, zero_b = np.zeros(robot.nj), np.zeros(3)
+    nj = robot.nj
+    sent = _Sent(nj + 3)
     give_up = time.monotonic() + cfg.connect_timeout
     while (m := robot_io.read()) is None:  # say hello (zero commands) until the robot answers
         if time.monotonic() > give_up:
             raise TimeoutError(f"no valid measurement from the robot in {cfg.connect_timeout} s")
-        robot_io.send(zero_q, zero_b)
+        robot_io.send(np.zeros(nj), np.zeros(3))
+        sent.time = time.monotonic()
         wait_until(time.monotonic() + cfg.period, cfg.spin)
-    step.restart(m.q)
+    (step.start if hasattr(step, "start") else step.restart)(m.q)
     log.info(
         "loop: running %.1f s at %.0f Hz from measurement seq %d", duration, 1 / cfg.period, m.seq
     )
-    rec = Record.empty(int(duration / cfg.period) + 1, robot.nj + 3, cfg.period)
+    n = int((duration + cfg.stop_timeout) / cfg.period) + 2
+    rec = Record.empty(n, nj + 3, cfg.period)
     t0 = time.monotonic() + cfg.period
-    gc_was_enabled, logged = gc.isenabled(), {}
+    gc_was_enabled = gc.isenabled()
     if cfg.freeze_gc:
         gc.collect()
         gc.freeze()  # what exists now is never scanned again
         gc.disable()  # no collector pauses inside the loop (reference counting still frees)
     try:
-        _ticks(robot_io, step, rec, t0, duration, cfg, logged, m.epoch)
-    finally:  # whatever happened: zero commands, collector back
+        _ticks(robot_io, step, rec, t0, duration, cfg, m, sent)
+    finally:  # whatever happened: down to zero within the bound, collector back
+        sp = getattr(step, "safety", None)
+        if sp is not None and np.any(sent.cmd != 0):
+            bound = np.r_[np.broadcast_to(np.asarray(sp.qddot_max, float), nj), sp.base_acc_max]
+            log.warning("loop: ended with the arm moving: ramping the last command down")
+            ramp_down(robot_io, sent.cmd, bound * cfg.period, cfg.period)
         for _ in range(3):
-            robot_io.send(zero_q, zero_b)
+            robot_io.send(np.zeros(nj), np.zeros(3))
         if cfg.freeze_gc:
             gc.unfreeze()
             if gc_was_enabled:
@@ -157,20 +187,25 @@ def run(
     return rec.trim()
 
 
-def _ticks(robot_io, step, rec, t0, duration, cfg, logged, epoch):
-    """The ticks themselves, recorded into ``rec``."""
+def _ticks(robot_io, step, rec, t0, duration, cfg, m, sent):
+    """The ticks themselves, recorded into ``rec``; ``m``: the first measurement."""
     robot = step.robot
     nj, nb = robot.nj, robot.base.n
     layer = getattr(step, "safety", None) is not None
     warm = cfg.warm_before is not None and hasattr(step, "warm")
     qdot_max, base_max = np.asarray(robot.qdot_max), np.asarray(robot.base_vel_max)
+    take_resume = getattr(robot_io, "take_resume", None)
+    events = Events(robot_io, step if layer else None)
     x = np.zeros(step.shape)  # reused every tick
     qdot, xdot_base = np.zeros(nj), np.zeros(3)
-    deadline, fault, pending, stopping = t0, 0, 0, None
+    deadline, pending, stopping, epoch, last = t0, 0, None, m.epoch, m
     with SignalStop() as stop:
         for k in range(len(rec.start)):
-            if stop.flag and stopping is None:
-                log.warning("stop requested at t=%.3f s: commands to zero", deadline - t0)
+            if stopping is None and (stop.flag or deadline - t0 >= duration):
+                why = "stop requested" if stop.flag else "end of the run"
+                log.warning(
+                    "%s at t=%.3f s: commands to zero (category-2 stop)", why, deadline - t0
+                )
                 stopping = deadline
             if stopping is not None and (
                 not (layer and (qdot.any() or xdot_base.any()))
@@ -182,35 +217,43 @@ def _ticks(robot_io, step, rec, t0, duration, cfg, logged, epoch):
             wait_until(deadline, cfg.spin)
             start = time.monotonic()
             m = robot_io.read()
-            new = 6 if stopping is not None else (_check(m, start, cfg) or pending)
-            if new == 0 and m.epoch != epoch:
+            code = _check(m, start, cfg) or pending
+            dt = 0.0
+            if m is not None and m.epoch == last.epoch and m.seq != last.seq:
+                dt = min(max(m.stamp - last.stamp, 0.0), 1.0)
+            if code == 0 and m.epoch != epoch:
                 step.restart(m.q)
-                epoch, new = m.epoch, 5
+                epoch, code = m.epoch, RESTART
+            if stopping is not None:
+                code = STOP
+            if start - sent.time > cfg.robot_timeout:
+                code = STALL  # the robot has stopped by itself: restart from zero
             if m is not None:
                 x[:nj], x[nj : nj + 6], x[nj + 18 : nj + 18 + nb] = m.q, m.h_ext, m.q_base
-            x[-1] = new
+                last = m
+            x[-3:] = code, dt, bool(take_resume and take_resume())
             t_step = time.monotonic()
             y = step(x)
             compute = time.monotonic() - t_step
             ok, held = y[nj + 9] != 0, layer and y[nj + 10] != 0
-            new = new or (0 if ok else 4)
-            pending = 3 if compute > cfg.overrun_after else 0
-            new = new or pending
+            code = code or (0 if ok else NOT_OK)
+            pending = OVERRUN if compute > cfg.overrun_after else 0
+            code = code or pending
             if layer:  # the layer's commands: decelerating on faults, never a step
                 np.clip(y[:nj], -qdot_max, qdot_max, out=qdot)
                 np.clip(y[nj : nj + 3], -base_max, base_max, out=xdot_base)
-            elif new:
+            elif code:
                 qdot[:], xdot_base[:] = 0, 0
             else:
                 np.clip(y[:nj], -qdot_max, qdot_max, out=qdot)
                 np.clip(y[nj : nj + 3], -base_max, base_max, out=xdot_base)
             robot_io.send(qdot, xdot_base)
-            if new != fault:
-                _log_fault(new, fault, start - t0, m, start, robot_io, compute, logged)
-                fault = new
-            end = time.monotonic()
+            sent.time = end = time.monotonic()
+            sent.cmd[:nj], sent.cmd[nj:] = qdot, xdot_base
+            events.tick(start, start - t0, code, m, y, compute, x[-1])
             rec.start[k], rec.late[k], rec.compute[k] = start - t0, start - deadline, compute
-            rec.busy[k], rec.fault[k], rec.held[k] = end - start, new, held
+            rec.busy[k], rec.fault[k], rec.held[k] = end - start, code, held
+            rec.checks[k], rec.latched[k] = (y[nj + 11], y[nj + 13]) if layer else (0, 0)
             rec.seq[k], rec.age[k] = (-1, np.inf) if m is None else (m.seq, start - m.sent)
             rec.command[k, :nj], rec.command[k, nj:] = qdot, xdot_base
             rec.n = k + 1
@@ -219,52 +262,18 @@ def _ticks(robot_io, step, rec, t0, duration, cfg, logged, epoch):
                 missed = int((end - deadline) / cfg.period) + 1
                 rec.skipped += missed
                 deadline += missed * cfg.period
-            if deadline - t0 > duration:
-                break
 
 
 def _check(m, now, cfg):
-    """Watchdog on the measurement: 0 (fine), 1 (stale) or 2 (non-finite)."""
-    if m is None or now - m.sent > cfg.stale_after:
-        return 1
+    """Watchdog on the measurement: 0 (fine), stale, clock (a future stamp) or nonfinite."""
+    if m is None:
+        return STALE
+    if getattr(m, "clock", "ok") == "future":
+        return CLOCK
+    if now - m.sent > cfg.stale_after:
+        return STALE
     finite = np.isfinite(m.q).all() and np.isfinite(m.h_ext).all() and np.isfinite(m.q_base).all()
-    return 0 if finite else 2
-
-
-def _log_fault(new, old, t, m, now, robot_io, compute, logged):
-    """One line per fault kind and second at most (``logged``: kind -> [t, suppressed])."""
-    if new == 0:
-        log.info("watchdog: %s cleared at t=%.3f s: commands resume", FAULTS[old], t)
-        return
-    last = logged.setdefault(new, [-np.inf, 0])
-    if t - last[0] < 1.0:
-        last[1] += 1
-        return
-    if new == 1:
-        why = (
-            "no valid measurement yet"
-            if m is None
-            else f"last valid one sent {1e3 * (now - m.sent):.1f} ms ago"
-        )
-        dropped = getattr(getattr(robot_io, "receiver", None), "dropped", None)
-        why += f"; packets dropped so far {dropped}" if dropped else ""
-    else:
-        why = {
-            2: lambda: f"non-finite measurement, seq {m.seq}",
-            3: lambda: f"the step took {1e3 * compute:.2f} ms",
-            4: lambda: "the step refused its inputs, ok = 0",
-            5: lambda: f"the robot restarted (epoch {m.epoch}): controller restarted",
-            6: lambda: "stop requested",
-        }[new]()
-    more = f"; {last[1]} more in the last {t - last[0]:.1f} s" if last[1] else ""
-    log.warning(
-        "watchdog: %s at t=%.3f s (%s): commands to zero (category-2 stop)%s",
-        FAULTS[new],
-        t,
-        why,
-        more,
-    )
-    logged[new] = [t, 0]
+    return 0 if finite else NONFINITE
 
 
 def default_core() -> int:
@@ -278,8 +287,9 @@ def main(args):
 
     Defaults to the configuration measured best on this machine (docs/realtime.md):
     pinned to :func:`default_core`, spinning between ticks (no SCHED_FIFO), collector
-    frozen, memory locked where permitted; the hardware safety layer on and the ``ray``
-    distance rule (docs/safety.md). Logs what it applied, and prints it in the summary.
+    frozen, memory locked where permitted; the hardware safety layer always on, the
+    object bound on, the ``ray`` distance rule (docs/safety.md). Logs what it applied,
+    and prints it in the summary.
     """
     core = default_core() if args.core is None else (None if args.core < 0 else args.core)
     applied = compiled_step.configure_cpu(core)
@@ -292,29 +302,33 @@ def main(args):
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     robot = jc.load_robot(args.model)
     # The one default deactivation rule ("real", docs/method.md §7, as the tuner and the
-    # experiments) and the distance rule that does not lock for far objects ("ray",
-    # as the tuner); docs/decisions.md.
+    # experiments), the distance rule that does not lock for far objects ("ray", as the
+    # tuner; docs/decisions.md) and the object bound (docs/safety.md).
     config = jc.ControllerConfig.paper("operator", axis_distance="ray", object_limits=True)
     if getattr(args, "params", None) is not None:
         params = jc.ControllerParams.load(args.params, dtype=args.dtype, config=config)
     else:
         params = jc.ControllerParams.paper("operator", dtype=args.dtype)
     state = jc.init(robot, params, robot.q_home, config)
-    layer = None
-    if not getattr(args, "no_safety", False):
-        layer = safety.SafetyParams.create(args.dtype, v_tcp_max=args.v_tcp_max)
+    options = json.loads(args.safety.read_text()) if getattr(args, "safety", None) else {}
+    options |= {"v_tcp_max": args.v_tcp_max, "manual_reset": float(args.reset == "manual")}
+    layer = safety.SafetyParams.create(args.dtype, robot, **options)
     step = compiled_step.CompiledStep(robot, params, state, config, args.dtype, safety=layer)
     host, port = args.robot.rsplit(":", 1)
     bridge = UdpBridge((host, int(port)), robot.nj, robot.base.n)
     applied["fifo"] = args.fifo > 0 and compiled_step.fifo(args.fifo)
     applied["mlockall"] = lock_memory()
-    applied["safety_layer"] = layer is not None
-    applied["v_tcp_max"] = None if layer is None else float(layer.v_tcp_max)
+    applied["safety_layer"] = True
+    applied["v_tcp_max"] = float(layer.v_tcp_max)
+    applied["reset"] = args.reset
     applied["axis_distance"] = config.axis_distance
+    applied["object_limits"] = config.object_limits
+    applied["params"] = None if getattr(args, "params", None) is None else str(args.params)
     # Under SCHED_FIFO, sleep most of each period: a thread spinning 100% of the time is
     # throttled by the kernel (sched_rt_runtime_us: 50 ms stalls every second here).
     cfg = LoopConfig(spin=0.2e-3) if applied["fifo"] else LoopConfig()
-    applied["spin_s"] = cfg.spin
+    cfg = dataclasses.replace(cfg, robot_timeout=args.robot_timeout)
+    applied["spin_s"], applied["robot_timeout_s"] = cfg.spin, cfg.robot_timeout
     log.info("applied: %s", json.dumps({k: v for k, v in applied.items() if k != "xla_flags"}))
     try:
         rec = run(bridge, step, duration=args.duration, config=cfg)
@@ -324,6 +338,7 @@ def main(args):
         "measurements_accepted": bridge.receiver.accepted,
         "measurements_dropped": bridge.receiver.dropped,
         "robot_restarts": bridge.receiver.restarts,
+        "resumes_received": bridge.resumes,
         "commands_sent": bridge.seq,
         "dtype": args.dtype,
         **applied,

@@ -27,47 +27,82 @@ from jaxcollab.robot import load_robot
 # waypoints (t [s], dx, dy, dz); the TCP orientation is held.
 OPERATOR = ((0.0, 0, 0, 0), (0.3, 0, 0, 0), (1.8, 0.10, 0.05, 0.0))
 HAND = dict(stiffness=150.0, damping=20.0, rot_stiffness=10.0, rot_damping=1.0)
+GRIP_TIME = 0.2  # after a release the hand's grip comes back over this long [s]
+# The wrist sensor: a constant bias (the tare removes it) and white noise, as a real
+# F/T sensor (the safety layer refuses a wrench that stays exactly constant).
+SENSOR_BIAS = (0.8, -0.5, 1.2, 0.02, -0.03, 0.01)  # [N, N m]
+SENSOR_NOISE = (0.05, 0.05, 0.05, 0.002, 0.002, 0.002)  # standard deviations
 
 
 @dataclasses.dataclass(frozen=True)
 class Faults:
-    """Deliberate damage to the state packets; times from the first command [s]."""
+    """Deliberate damage to the state packets and the robot; times from the first
+    command [s]. Window kinds take ``T0:T1`` (some a value after), event kinds ``T``
+    (some a value after); both may be given more than once."""
 
     corrupt_every: int = 0  # every Nth packet: in turn bit-flipped, truncated, dup., late
-    nan_wrench: tuple[float, float] | None = None  # send a NaN wrench in this window
-    garbage: tuple[float, float] | None = None  # every packet corrupt in this window
     silent_after: float | None = None  # stop sending state from then on
-    restart_at: float | None = None  # restart then: a new epoch, seq from 1 (an old
-    # epoch's packet is replayed right after, as a straggler)
-    stamp_lag: tuple[float, float] | None = None  # stamps 0.1 s old in this window
+    nan_wrench: tuple = ()  # windows: a NaN wrench
+    garbage: tuple = ()  # windows: every packet corrupt
+    stamp_lag: tuple = ()  # windows: stamps 0.1 s old
+    restart_at: tuple = ()  # events: restart (a new epoch, seq from 1; an old epoch's
+    # packet is replayed right after, as a straggler)
+    spike: tuple = ()  # events T[:F]: one packet whose forces are F N (default 1e100)
+    saturate: tuple = ()  # windows T0:T1[:F]: the sensor's x force stuck at F (250 N)
+    q_jump: tuple = ()  # events T[:D]: one packet with q[0] off by D rad (default 1)
+    q_frozen: tuple = ()  # windows: the joints sent stay as they were (a stuck encoder)
+    wrench_frozen: tuple = ()  # windows: the wrench sent stays exactly as it was
+    ignore_commands: tuple = ()  # windows: the drives apply zero whatever is commanded
+    push: tuple = ()  # windows T0:T1:F: a hand pressing F N along world x as well
+    release: tuple = ()  # windows: the operator's hand off the tool (then back gently)
+    resume_at: tuple = ()  # events: send a resume message (the operator's reset button)
+    stamp_future: tuple = ()  # events T[:S]: one packet stamped S s ahead (default 0.5)
+    clock_step: tuple = ()  # events T:S: the robot's clock jumps by S s then
+    clock_drift: float = 0.0  # the robot's clock runs this many ppm fast (< 0: slow)
 
     @classmethod
     def parse(cls, text: str) -> "Faults":
         """From ``"corrupt_every=40,nan_wrench=1.0:1.2,garbage=1.6:1.8,silent_after=2.4"``
-        (also ``restart_at=T`` and ``stamp_lag=T0:T1``)."""
+        (every field's name; window and event kinds may repeat)."""
+        scalar = {"corrupt_every": int, "silent_after": float, "clock_drift": float}
+        names = [f.name for f in dataclasses.fields(cls)]
         kw = {}
         for item in filter(None, text.split(",")):
             name, _, value = item.partition("=")
-            if name not in {f.name for f in dataclasses.fields(cls)}:
-                raise ValueError(
-                    f"unknown fault {name!r}; expected one of {list(cls.__annotations__)}"
-                )
-            kw[name] = (
-                tuple(float(v) for v in value.split(":"))
-                if ":" in value
-                else (int(value) if name == "corrupt_every" else float(value))
-            )
+            if name not in names:
+                raise ValueError(f"unknown fault {name!r}; expected one of {names}")
+            if name in scalar:
+                kw[name] = scalar[name](value)
+            else:
+                kw[name] = kw.get(name, ()) + (tuple(float(v) for v in value.split(":")),)
         return cls(**kw)
 
 
-def _within(window, t):
-    return window is not None and window[0] <= t < window[1]
+def _within(windows, t):
+    """The first window (t0, t1, ...) that holds ``t``, else None."""
+    return next((w for w in windows if w[0] <= t < w[1]), None)
+
+
+def _due(events, t, done):
+    """Events whose time has come and that were not yet counted in ``done``."""
+    new = [e for i, e in enumerate(events) if e[0] <= t and i not in done]
+    done.update(i for i, e in enumerate(events) if e[0] <= t)
+    return new
 
 
 class LoopbackRobot:
     """The simulated robot's state, its socket and its fault injection."""
 
-    def __init__(self, model_path, host="127.0.0.1", port=0, faults=Faults(), cmd_timeout=0.02):
+    def __init__(
+        self,
+        model_path,
+        host="127.0.0.1",
+        port=0,
+        faults=Faults(),
+        cmd_timeout=0.02,
+        seed=0,
+        operator=OPERATOR,
+    ):
         self.robot = load_robot(model_path)
         self.m = mujoco.MjModel.from_xml_path(str(model_path))
         self.d = mujoco.MjData(self.m)
@@ -86,6 +121,8 @@ class LoopbackRobot:
         self.p0 = self.d.site_xpos[self.site].copy()
         self.R0 = self.d.site_xmat[self.site].reshape(3, 3).copy()
         self.nj, self.faults, self.cmd_timeout = self.robot.nj, faults, cmd_timeout
+        self.operator = operator
+        self.rng = np.random.default_rng(seed)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)  # ride out stalls
         self.sock.bind((host, port))
@@ -93,22 +130,33 @@ class LoopbackRobot:
         self.address = self.sock.getsockname()
         self.receiver = protocol.Receiver(protocol.COMMAND, self.nj + 3)
         self.peer = None
-        self.seq = self.sent_total = 0
+        self.seq = self.sent_total = self.resume_seq = 0
         self.epoch = secrets.randbits(32)
-        self.restarted = False
+        self.done = {k: set() for k in ("restart_at", "spike", "q_jump", "stamp_future")}
+        self.done |= {"resume_at": set(), "clock_step": set()}
+        self.clock_offset = 0.0
         self.sent = []  # the last two valid packets (for duplicates and late ones)
-        extra = ("garbage", "nan_wrench", "stamp_lag", "restart")
+        self.frozen = {}  # what a frozen signal stays at
+        extra = ("garbage", "nan_wrench", "stamp_lag", "restart", "resume", "spike")
         self.injected = {r: [] for r in protocol.REASONS} | {k: [] for k in extra}
         self.lost = 0  # gaps in the command sequence
         self.timeouts = 0  # ticks with no valid command for cmd_timeout
         self.cmd = np.zeros(self.nj + 3)
         self.cmd_time = -np.inf
         self.last_received = None  # the newest valid command's values
+        self.log = []  # per tick: t, applied command, q, q_base, timed out
 
     def target(self, t):
         """The operator's target position in the world at operator time ``t``."""
-        ts, dp = np.array([w[0] for w in OPERATOR]), np.array([w[1:] for w in OPERATOR])
-        return self.p0 + np.array([np.interp(t, ts, dp[:, i]) for i in range(3)])
+        w = np.asarray(self.operator, float)
+        return self.p0 + np.array([np.interp(t, w[:, 0], w[:, 1 + i]) for i in range(3)])
+
+    def grip(self, t):
+        """The hand's grip in [0, 1]: 0 inside a release window, back over GRIP_TIME."""
+        if _within(self.faults.release, t):
+            return 0.0
+        ends = [w[1] for w in self.faults.release if w[1] <= t]
+        return float(np.clip((t - max(ends)) / GRIP_TIME, 0, 1)) if ends else 1.0
 
     def wrench_world(self, t):
         """The hand's [f, tau] on the TCP, world frame."""
@@ -120,8 +168,12 @@ class LoopbackRobot:
         quat, rotvec = np.zeros(4), np.zeros(3)
         mujoco.mju_mat2Quat(quat, (self.R0 @ R.T).ravel())
         mujoco.mju_quat2Vel(rotvec, quat, 1.0)
-        f = HAND["stiffness"] * (self.target(t) - p) - HAND["damping"] * v
-        tau = HAND["rot_stiffness"] * rotvec - HAND["rot_damping"] * w
+        g = self.grip(t)
+        f = g * (HAND["stiffness"] * (self.target(t) - p) - HAND["damping"] * v)
+        tau = g * (HAND["rot_stiffness"] * rotvec - HAND["rot_damping"] * w)
+        push = _within(self.faults.push, t)
+        if push is not None:
+            f = f + np.array([push[2], 0, 0])
         return f, tau
 
     def receive(self, now):
@@ -141,23 +193,29 @@ class LoopbackRobot:
             self.cmd, self.cmd_time, self.last_received = p.values, now, p.values
 
     def apply(self, t, now):
-        """Commands and the operator's wrench into the model; one mj_step."""
-        if now - self.cmd_time > self.cmd_timeout:
+        """Commands and the operator's wrench into the model; one mj_step. Returns the
+        wrench a wrist F/T sensor measures (tool frame, without its bias and noise)."""
+        timed_out = now - self.cmd_time > self.cmd_timeout
+        if timed_out:
             self.timeouts += self.peer is not None
             self.cmd = np.zeros(self.nj + 3)
+        cmd = np.zeros(self.nj + 3) if _within(self.faults.ignore_commands, t) else self.cmd
         d = self.d
-        d.ctrl[self.arm_act] = self.cmd[: self.nj]
-        vx, vy, wz = self.cmd[self.nj :]
+        d.ctrl[self.arm_act] = cmd[: self.nj]
+        vx, vy, wz = cmd[self.nj :]
         c, s = np.cos(d.qpos[self.base_qpos[2]]), np.sin(d.qpos[self.base_qpos[2]])
         d.ctrl[self.base_act] = (c * vx - s * vy, s * vx + c * vy, wz)  # body -> world rates
         f, tau = self.wrench_world(t) if self.peer is not None else (np.zeros(3), np.zeros(3))
+        if self.peer is not None:
+            q = d.qpos[self.arm_qpos].copy()
+            self.log.append((t, *self.cmd, *q, *d.qpos[self.base_qpos], timed_out))
         # xfrc_applied acts at the body's centre of mass: move the TCP wrench there.
         tau_com = tau + np.cross(d.site_xpos[self.site] - d.xipos[self.body], f)
         d.xfrc_applied[:] = 0
         d.xfrc_applied[self.body] = np.concatenate([f, tau_com])
         mujoco.mj_step(self.m, d)
         R = d.site_xmat[self.site].reshape(3, 3)
-        return np.concatenate([R.T @ f, R.T @ tau])  # what a wrist F/T sensor measures
+        return np.concatenate([R.T @ f, R.T @ tau])
 
     def send(self, t, h_tool):
         """One state packet to the controller, spoiled as ``faults`` say."""
@@ -165,23 +223,39 @@ class LoopbackRobot:
         if self.peer is None or (fl.silent_after is not None and t >= fl.silent_after):
             return
         straggler = None
-        if fl.restart_at is not None and t >= fl.restart_at and not self.restarted:
-            self.restarted, straggler = True, self.sent[-1] if self.sent else None
+        if _due(fl.restart_at, t, self.done["restart_at"]):
+            straggler = self.sent[-1] if self.sent else None
             self.epoch, self.seq, self.sent = secrets.randbits(32), 0, []
+            self.resume_seq = 0
+            self.injected["restart"].append(1)
         self.seq += 1
         self.sent_total += 1
-        if self.restarted and not self.injected["restart"]:
-            self.injected["restart"].append(self.seq)
+        h = h_tool + np.asarray(SENSOR_BIAS) + self.rng.normal(0, SENSOR_NOISE)
+        q = self.d.qpos[self.arm_qpos].copy()
+        for kind, value in (("wrench_frozen", h), ("q_frozen", q)):
+            if _within(getattr(fl, kind), t):
+                value[:] = self.frozen.setdefault(kind, value.copy())
+            else:
+                self.frozen.pop(kind, None)
         if _within(fl.nan_wrench, t):
-            h_tool = np.full(6, np.nan)
+            h = np.full(6, np.nan)
             self.injected["nan_wrench"].append(self.seq)
-        d = self.d
-        values = np.concatenate([d.qpos[self.arm_qpos], d.qpos[self.base_qpos], h_tool])
+        sat = _within(fl.saturate, t)
+        if sat is not None:
+            h[0] = sat[2] if len(sat) > 2 else 250.0
+        for e in _due(fl.spike, t, self.done["spike"]):
+            h[:3] = e[1] if len(e) > 1 else 1e100
+            self.injected["spike"].append(self.seq)
+        for e in _due(fl.q_jump, t, self.done["q_jump"]):
+            q[0] += e[1] if len(e) > 1 else 1.0
+        values = np.concatenate([q, self.d.qpos[self.base_qpos], h])
         ack = self.receiver.last_seq or 0
-        stamp = time.monotonic()
+        stamp = self.stamp()
         if _within(fl.stamp_lag, t):
             stamp -= 0.1
             self.injected["stamp_lag"].append(self.seq)
+        for e in _due(fl.stamp_future, t, self.done["stamp_future"]):
+            stamp += e[1] if len(e) > 1 else 0.5
         buf = protocol.encode(protocol.STATE, self.epoch, self.seq, ack, stamp, values)
         kind = None
         if _within(fl.garbage, t):
@@ -204,13 +278,26 @@ class LoopbackRobot:
             self.injected[kind].append(self.seq)
         if kind in (None, "duplicate", "late"):
             self.sent = [*self.sent[-1:], buf]
+        for _ in _due(fl.resume_at, t, self.done["resume_at"]):
+            self.resume_seq += 1
+            out.append(
+                protocol.encode(protocol.RESUME, self.epoch, self.resume_seq, ack, stamp, ())
+            )
+            self.injected["resume"].append(self.seq)
         for b in out:
             self.sock.sendto(b, self.peer)
+
+    def stamp(self):
+        """The robot's clock: ours, run ``clock_drift`` ppm fast, plus its jumps."""
+        now = time.monotonic()
+        for e in _due(self.faults.clock_step, self.t_op, self.done["clock_step"]):
+            self.clock_offset += e[1]
+        return now * (1 + 1e-6 * self.faults.clock_drift) + self.clock_offset
 
     def serve(self, duration, connect_timeout=60.0, period=1e-3):
         """Run until ``duration`` seconds after the first command (or a signal)."""
         start = time.monotonic()
-        t_op, t_first = 0.0, None
+        self.t_op, t_first = 0.0, None
         deadline, overruns = start, 0
         with SignalStop() as stop:
             while not stop.flag:
@@ -226,11 +313,23 @@ class LoopbackRobot:
                     mujoco.mj_step(self.m, self.d)  # standing still
                     continue
                 t_first = t_first if t_first is not None else now
-                t_op = now - t_first
-                if t_op > duration:
+                self.t_op = now - t_first
+                if self.t_op > duration:
                     break
-                self.send(t_op, self.apply(t_op, now))
-        return self.report(t_op, overruns)
+                self.send(self.t_op, self.apply(self.t_op, now))
+        return self.report(self.t_op, overruns)
+
+    def record(self):
+        """What the robot applied, tick by tick: arrays t, command, q, q_base, timed_out."""
+        a = np.array(self.log, float).reshape(-1, 1 + 2 * self.nj + 7)
+        nj = self.nj
+        return {
+            "t": a[:, 0],
+            "command": a[:, 1 : 4 + nj],
+            "q": a[:, 4 + nj : 4 + 2 * nj],
+            "q_base": a[:, 4 + 2 * nj : 7 + 2 * nj],
+            "timed_out": a[:, -1] != 0,
+        }
 
     def report(self, t_op, overruns):
         """What happened, as a dict (JSON-serializable)."""
@@ -238,7 +337,7 @@ class LoopbackRobot:
         goal = self.target(np.inf) - self.p0
         return {
             "operator_time_s": t_op,
-            "operator_done": bool(t_op >= OPERATOR[-1][0]),
+            "operator_done": bool(t_op >= self.operator[-1][0]),
             "tcp_error_m": float(np.linalg.norm(p - self.target(t_op))),
             "tcp_moved_m": (p - self.p0).tolist(),
             "operator_goal_m": goal.tolist(),
@@ -264,11 +363,28 @@ def _flip(buf: bytes, seed: int) -> bytes:
     return bytes(b)
 
 
+def parse_operator(text: str):
+    """Waypoints ``"T:DX:DY:DZ;..."`` (from the TCP's start [s, m]); "" for OPERATOR."""
+    if not text:
+        return OPERATOR
+    return tuple(tuple(float(v) for v in w.split(":")) for w in text.split(";"))
+
+
 def main(args):
     """``jaxcollab robot-sim``: serve, print the address first and a JSON summary last."""
-    sim = LoopbackRobot(args.model, args.host, args.port, Faults.parse(args.faults))
+    sim = LoopbackRobot(
+        args.model,
+        args.host,
+        args.port,
+        Faults.parse(args.faults),
+        cmd_timeout=args.cmd_timeout,
+        seed=args.seed,
+        operator=parse_operator(args.operator),
+    )
     print(f"robot-sim listening on {sim.address[0]}:{sim.address[1]}", flush=True)
     report = sim.serve(args.duration)
+    if args.record:
+        np.savez(args.record, **sim.record())
     text = json.dumps(report)
     if args.summary:
         args.summary.write_text(text + "\n")

@@ -13,7 +13,8 @@ One datagram is one packet, little-endian::
     crc     u32  CRC-32 (zlib) of every byte before it
 
 A state carries ``q (nj), q_base (3), h_ext (6, tool frame)``; a command carries
-``qdot (nj), xdot_base (3: vx, vy, wz in B)``. A :class:`Receiver` drops, and counts
+``qdot (nj), xdot_base (3: vx, vy, wz in B)``; a resume (``b"JCR2"``, robot ->
+controller, no values) asks to reset a protective stop (docs/safety.md). A :class:`Receiver` drops, and counts
 by reason, every packet that is truncated, corrupt (magic, size, CRC or a non-finite
 stamp), duplicated (seq already accepted), late (older than one already accepted in
 its epoch) or from an old epoch (a session the peer has since restarted from): those
@@ -29,11 +30,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-STATE, COMMAND = b"JCS2", b"JCC2"
+STATE, COMMAND, RESUME = b"JCS2", b"JCC2", b"JCR2"
 HEADER = struct.Struct("<4sHHIIId")
 CRC = struct.Struct("<I")
 REASONS = ("truncated", "corrupt", "duplicate", "late", "old_epoch")
 MAX_RETIRED = 64  # old epochs remembered (a restart a second for a minute)
+MAX_RATE = 1e-3  # the largest clock-rate difference a resynchronisation learns [s/s]
 
 
 class Packet(NamedTuple):
@@ -125,25 +127,57 @@ class ClockMap:
     """The peer's stamps on our clock: ``ours = stamp + offset``.
 
     ``offset`` is the smallest ``received - stamp`` seen (transit time plus the clocks'
-    difference), allowed to grow by ``drift`` seconds a second (the clocks' rates may
-    differ by that much), so a packet that waited in a queue, or one whose stamp is
-    old, is seen as old. :meth:`reset` on a new epoch (the peer's clock may have jumped).
+    difference), allowed to grow by ``drift`` seconds a second plus the rate learnt at
+    the last resynchronisation (the clocks' rates may differ), so a packet that waited
+    in a queue, or one whose stamp is old, is seen as old.
+
+    A stamp more than ``future`` ahead of the map, once the map has settled (``settle``
+    seconds after its first packet: until then transit times still fall as the
+    first, slow packets are followed by faster ones), is not believed: it leaves the
+    offset as it was and is reported as ``"future"`` (the loop stops on it). When the stamps
+    disagree with the acknowledgements for ``resync`` seconds on end (every packet ahead
+    of the map, or older than ``limit``, while each acknowledges a command we sent less
+    than ``limit`` ago, so it is fresh), the map starts again from the current packet
+    and, if the stamps had drifted away gradually (not jumped), learns the clocks' rate
+    difference since the last start (at most :data:`MAX_RATE`): a clock that jumped or
+    drifts recovers in bounded time.
+    :meth:`reset` on a new epoch.
     """
 
-    def __init__(self, drift: float = 1e-4):
-        self.drift = drift
+    def __init__(self, drift=1e-4, future=1e-3, resync=1.0, limit=5e-3, settle=0.5):
+        self.drift, self.future, self.resync, self.limit = drift, future, resync, limit
+        self.settle = settle
+        self.rate = 0.0
         self.reset()
 
     def reset(self):
-        self.offset = None
-        self.last = None
+        self.offset = self.last = self.bad_since = self.base = self.first = None
+        self.rate = 0.0
 
-    def update(self, stamp: float, received: float) -> float:
-        """Take one packet's stamp and our time of receipt; its send time on our clock."""
+    def update(self, stamp: float, received: float, ack_age: float = math.inf):
+        """Take one packet's stamp, our time of receipt and how long ago we sent the
+        command it acknowledges; ``(its send time on our clock, status)``, status one of
+        ``"ok"``, ``"future"``, ``"resynced"``."""
         gap = received - stamp
         if self.offset is None:
-            self.offset = gap
-        else:
-            self.offset = min(self.offset + self.drift * max(received - self.last, 0), gap)
+            self.offset, self.last, self.base, self.first = gap, received, (received, gap), received
+            return stamp + gap, "ok"
+        grown = self.offset + (self.drift + self.rate) * max(received - self.last, 0)
         self.last = received
-        return stamp + self.offset
+        ahead = gap < self.offset - self.future and received - self.first >= self.settle
+        if (ahead or gap > grown + self.limit) and ack_age <= self.limit:
+            if self.bad_since is None:  # a gradual drift crosses the limit by a little
+                self.bad_since, self.gradual = received, 0 < gap - grown < 2 * self.limit
+            if received - self.bad_since >= self.resync:
+                t0, g0 = self.base
+                if self.gradual:
+                    rate = (gap - g0) / max(received - t0, 1e-9)
+                    self.rate = min(max(rate, 0.0), MAX_RATE)
+                self.offset, self.base, self.bad_since = gap, (received, gap), None
+                return stamp + gap, "resynced"
+        else:
+            self.bad_since = None
+        if ahead:
+            return stamp + self.offset, "future"
+        self.offset = min(grown, gap)
+        return stamp + self.offset, "ok"
