@@ -250,7 +250,7 @@ def main(argv=None):
     sim.add_argument(
         "--record",
         type=Path,
-        help="write what the robot applied, tick by tick, here (NPZ: t, command, q, q_base)",
+        help="write every command received here (NPZ: t, command, q, q_base, after_timeout)",
     )
     sim.add_argument("--seed", type=int, default=0, help="the simulated sensor's noise")
     sim.add_argument(

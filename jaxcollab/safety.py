@@ -247,9 +247,10 @@ def tcp_twist(J, p_base_tcp, qdot, xdot_base):
 
 #: The caps are aimed this much (relative) below their values, so that the ticks a
 #: measurement may be late (up to the watchdog's stale_after) or frozen (until the
-#: stuck check stops the arm), while the arm's Jacobian changes under a command, do not
-#: take a point over its cap (the random-fault sweep saw 2e-5 over without it).
-CAP_MARGIN = 1e-3
+#: stuck check stops the arm) do not take a point over its cap as the arm's Jacobian
+#: turns under the command (at w_tcp_max, 1 rad/s, a point's velocity turns by 0.5 %
+#: in 5 ms; the random-fault sweep saw 1.0006 x the cap with a margin of 0.1 %).
+CAP_MARGIN = 0.02
 
 
 class Points(NamedTuple):

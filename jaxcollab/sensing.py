@@ -32,6 +32,11 @@ BIT = {name: 1 << i for i, name in enumerate(CHECKS)}
 TARE = ("done", "taring", "waiting", "refused_spread", "refused_bias", "refused_force")
 
 
+#: The most of the tare's window one sample stands for [s] (after a stall of the loop,
+#: one measurement may come seconds after the one before).
+SAMPLE_SPAN = 0.01
+
+
 class SensorState(NamedTuple):
     """What the measurement side carries between ticks."""
 
@@ -215,7 +220,7 @@ def _tare(p, s, h, h_lp, h_ok, dq, arm, dt, ts, primed):
     total = jnp.where(take, s.tare_sum + h, s.tare_sum)
     lo = jnp.where(take, jnp.where(first, h_lp, jnp.minimum(s.tare_lo, h_lp)), s.tare_lo)
     hi = jnp.where(take, jnp.where(first, h_lp, jnp.maximum(s.tare_hi, h_lp)), s.tare_hi)
-    t = s.tare_t + jnp.where(take, dt, 0)
+    t = s.tare_t + jnp.where(take, jnp.minimum(dt, SAMPLE_SPAN), 0)
     mean = total / jnp.maximum(n, 1).astype(h.dtype)
     again = s.has_bias > 0
     steady, bias_ok = tare_verdict(p, hi - lo, mean, s.h_bias, again)

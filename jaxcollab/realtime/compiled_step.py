@@ -234,7 +234,7 @@ class CompiledStep:
         self._restart = (
             jax.jit(full(restart), donate_argnums=donate).lower(q, *self._state).compile()
         )
-        self._scratch = self._start(q_home)
+        self._scratch = self._fresh(q_home)
         self(pack_inputs(robot, robot.q_home))  # warm up
         self.reset(state)
 
@@ -255,7 +255,13 @@ class CompiledStep:
         """A fresh start at arm joints ``q0``: the state of :func:`jaxcollab.init` there
         (θ* = the TCP orientation) and the safety layer as at start (a tare due,
         commands zero); from a compiled function (~µs)."""
-        self._state = self._start(self._q0(q0))
+        self._state = self._fresh(self._q0(q0))
+
+    def _fresh(self, q0):
+        # Copies: XLA may hand back the same buffer for a constant output of two calls,
+        # and the tick donates (overwrites) its state, so the scratch state would be
+        # the current one (the warm-up calls then advanced it).
+        return tuple(c.copy() for c in self._start(q0))
 
     def restart(self, q0):
         """The robot restarted at arm joints ``q0``: the controller starts afresh there;

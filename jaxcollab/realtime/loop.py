@@ -171,6 +171,8 @@ def run(
         gc.freeze()  # what exists now is never scanned again
         gc.disable()  # no collector pauses inside the loop (reference counting still frees)
     try:
+        robot_io.send(np.zeros(nj), np.zeros(3))  # the robot's timeout runs from here
+        sent.time = time.monotonic()
         _ticks(robot_io, step, rec, t0, duration, cfg, m, sent)
     finally:  # whatever happened: down to zero within the bound, collector back
         sp = getattr(step, "safety", None)
@@ -217,6 +219,7 @@ def _ticks(robot_io, step, rec, t0, duration, cfg, m, sent):
             wait_until(deadline, cfg.spin)
             start = time.monotonic()
             m = robot_io.read()
+            stalled, pending = pending == STALL, 0 if pending == STALL else pending
             code = _check(m, start, cfg) or pending
             dt = 0.0
             if m is not None and m.epoch == last.epoch and m.seq != last.seq:
@@ -226,7 +229,7 @@ def _ticks(robot_io, step, rec, t0, duration, cfg, m, sent):
                 epoch, code = m.epoch, RESTART
             if stopping is not None:
                 code = STOP
-            if start - sent.time > cfg.robot_timeout:
+            if stalled or start - sent.time > cfg.robot_timeout:
                 code = STALL  # the robot has stopped by itself: restart from zero
             if m is not None:
                 x[:nj], x[nj : nj + 6], x[nj + 18 : nj + 18 + nb] = m.q, m.h_ext, m.q_base
@@ -238,8 +241,11 @@ def _ticks(robot_io, step, rec, t0, duration, cfg, m, sent):
             ok, held = y[nj + 9] != 0, layer and y[nj + 10] != 0
             code = code or (0 if ok else NOT_OK)
             pending = OVERRUN if compute > cfg.overrun_after else 0
-            code = code or pending
-            if layer:  # the layer's commands: decelerating on faults, never a step
+            if time.monotonic() - sent.time > cfg.robot_timeout:
+                # The step itself stalled past the robot's timeout: the robot has stopped,
+                # so zero (what it does) goes out, and the next tick restarts from zero.
+                qdot[:], xdot_base[:], pending = 0, 0, STALL  # (first of every code)
+            elif layer:  # the layer's commands: decelerating on faults, never a step
                 np.clip(y[:nj], -qdot_max, qdot_max, out=qdot)
                 np.clip(y[nj : nj + 3], -base_max, base_max, out=xdot_base)
             elif code:
@@ -247,6 +253,7 @@ def _ticks(robot_io, step, rec, t0, duration, cfg, m, sent):
             else:
                 np.clip(y[:nj], -qdot_max, qdot_max, out=qdot)
                 np.clip(y[nj : nj + 3], -base_max, base_max, out=xdot_base)
+            code = code or pending
             robot_io.send(qdot, xdot_base)
             sent.time = end = time.monotonic()
             sent.cmd[:nj], sent.cmd[nj:] = qdot, xdot_base

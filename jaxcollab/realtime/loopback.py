@@ -25,7 +25,7 @@ from jaxcollab.robot import load_robot
 # The operator: a spring-damper hand pulling the TCP toward a target that moves, in
 # the world, by (dx, dy, dz) [m] relative to the TCP's start, linear between
 # waypoints (t [s], dx, dy, dz); the TCP orientation is held.
-OPERATOR = ((0.0, 0, 0, 0), (0.3, 0, 0, 0), (1.8, 0.10, 0.05, 0.0))
+OPERATOR = ((0.0, 0, 0, 0), (1.0, 0, 0, 0), (2.5, 0.10, 0.05, 0.0))  # after the tare
 HAND = dict(stiffness=150.0, damping=20.0, rot_stiffness=10.0, rot_damping=1.0)
 GRIP_TIME = 0.2  # after a release the hand's grip comes back over this long [s]
 # The wrist sensor: a constant bias (the tare removes it) and white noise, as a real
@@ -144,7 +144,9 @@ class LoopbackRobot:
         self.cmd = np.zeros(self.nj + 3)
         self.cmd_time = -np.inf
         self.last_received = None  # the newest valid command's values
-        self.log = []  # per tick: t, applied command, q, q_base, timed out
+        self.log = []  # per command received: t, its values, q, q_base, after a timeout
+        self.timed_out = False  # zero applied by the timeout since the last command
+        self.t_op = 0.0
 
     def target(self, t):
         """The operator's target position in the world at operator time ``t``."""
@@ -191,13 +193,18 @@ class LoopbackRobot:
                 self.lost += (p.seq - last - 1) % 2**32
             self.peer = self.peer or addr
             self.cmd, self.cmd_time, self.last_received = p.values, now, p.values
+            d = self.d
+            t = self.t_op
+            q, qb = d.qpos[self.arm_qpos], d.qpos[self.base_qpos]
+            self.log.append((t, *p.values, *q, *qb, self.timed_out))
+            self.timed_out = False
 
     def apply(self, t, now):
         """Commands and the operator's wrench into the model; one mj_step. Returns the
         wrench a wrist F/T sensor measures (tool frame, without its bias and noise)."""
-        timed_out = now - self.cmd_time > self.cmd_timeout
-        if timed_out:
+        if now - self.cmd_time > self.cmd_timeout:
             self.timeouts += self.peer is not None
+            self.timed_out |= bool(np.any(self.cmd != 0))
             self.cmd = np.zeros(self.nj + 3)
         cmd = np.zeros(self.nj + 3) if _within(self.faults.ignore_commands, t) else self.cmd
         d = self.d
@@ -206,9 +213,6 @@ class LoopbackRobot:
         c, s = np.cos(d.qpos[self.base_qpos[2]]), np.sin(d.qpos[self.base_qpos[2]])
         d.ctrl[self.base_act] = (c * vx - s * vy, s * vx + c * vy, wz)  # body -> world rates
         f, tau = self.wrench_world(t) if self.peer is not None else (np.zeros(3), np.zeros(3))
-        if self.peer is not None:
-            q = d.qpos[self.arm_qpos].copy()
-            self.log.append((t, *self.cmd, *q, *d.qpos[self.base_qpos], timed_out))
         # xfrc_applied acts at the body's centre of mass: move the TCP wrench there.
         tau_com = tau + np.cross(d.site_xpos[self.site] - d.xipos[self.body], f)
         d.xfrc_applied[:] = 0
@@ -320,7 +324,9 @@ class LoopbackRobot:
         return self.report(self.t_op, overruns)
 
     def record(self):
-        """What the robot applied, tick by tick: arrays t, command, q, q_base, timed_out."""
+        """Every command received, in order: arrays t (operator time), command, q and
+        q_base (the robot's when it came), after_timeout (the robot had applied zero by
+        its timeout since the command before)."""
         a = np.array(self.log, float).reshape(-1, 1 + 2 * self.nj + 7)
         nj = self.nj
         return {
@@ -328,7 +334,7 @@ class LoopbackRobot:
             "command": a[:, 1 : 4 + nj],
             "q": a[:, 4 + nj : 4 + 2 * nj],
             "q_base": a[:, 4 + 2 * nj : 7 + 2 * nj],
-            "timed_out": a[:, -1] != 0,
+            "after_timeout": a[:, -1] != 0,
         }
 
     def report(self, t_op, overruns):

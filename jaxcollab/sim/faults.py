@@ -48,6 +48,7 @@ NOISE = np.array([0.05, 0.05, 0.05, 0.002, 0.002, 0.002])  # its standard deviat
 ROBOT_TIMEOUT = 0.02  # the robot's command timeout [s]
 STALE_AFTER = 5e-3  # the loop's watchdog [s]
 REACT, LET_GO, GRIP = 0.3, 0.5, 0.2  # the operator: notices, lets go, takes hold [s]
+HAND_MAX = (100.0, 10.0)  # the largest force [N] and torque [N m] of the hand
 
 
 class Schedule(NamedTuple):
@@ -133,8 +134,8 @@ def make_sweep(
     d_min, radius = params.distance.d_min, params.distance.radius
     code = {name: hardware.WATCHDOG.index(name) for name in hardware.WATCHDOG}
 
-    def tick(tool0, c: _Carry, x):
-        sc, sched, key = x
+    def tick(tool0, sched, k_noise, c: _Carry, sc):
+        key = jax.random.fold_in(k_noise, c.k)
         dtype = c.q.dtype
         t = c.k.astype(dtype) * ts
         on = (sched.t0 <= t) & (t < sched.t1)
@@ -155,6 +156,11 @@ def make_sweep(
             1.0,
         )
         h_world = grip * hand_wrench(sc.hand, p, R, v, w, sc.target_pos, R_target)
+        # A person pulls with at most HAND_MAX (the spring alone would pull a stopped arm
+        # toward a target metres away with hundreds of newtons).
+        h_world = jnp.concatenate(
+            [_clip_norm(h_world[:3], HAND_MAX[0]), _clip_norm(h_world[3:], HAND_MAX[1])]
+        )
         push = (sched.tare_push > 0) & (t < 1.0)
         h_world = h_world.at[0].add(jnp.where(push, 20.0, 0))
         h = jnp.concatenate([R.T @ h_world[:3], R.T @ h_world[3:]])
@@ -278,8 +284,6 @@ def make_sweep(
         per_step = sc._replace(hand=jax.tree.map(lambda g: jnp.broadcast_to(g, (n,)), sc.hand))
         sched = schedule(k_f, seconds, events)
         sched = sched._replace(t0=sched.t0.astype(dtype), t1=sched.t1.astype(dtype))
-        scheds = jax.tree.map(lambda a: jnp.broadcast_to(a, (n, *jnp.shape(a))), sched)
-        keys = jax.random.split(k_n, n)
         R_ref = kinematics.tcp_pose(robot, q0)[1]
         z, zi = jnp.zeros((), dtype), jnp.zeros((), jnp.int32)
         counts = Counts(*([zi] * 6), z, z, jnp.asarray(jnp.inf, dtype), *([zi] * 5))
@@ -289,11 +293,16 @@ def make_sweep(
             jnp.zeros(nj + 3, dtype), jnp.zeros(nj + 3, dtype), z,
             (q0, jnp.asarray(BIAS, dtype)), -ts * jnp.ones((), dtype), zi, z, p0, tool0, counts,
         )  # fmt: skip
-        body = lambda c, x: tick(tool0, c, x)
-        last, ys = jax.lax.scan(body, carry, (per_step, scheds, keys))
+        body = lambda c, x: tick(tool0, sched, k_n, c, x)
+        last, ys = jax.lax.scan(body, carry, per_step)
         return (last.counts, ys) if trace else last.counts
 
     return run
+
+
+def _clip_norm(x, most):
+    norm = spatial.safe_norm(x)
+    return x * jnp.minimum(1, most / jnp.maximum(norm, most))
 
 
 def _inputs(q, h, qb, dtype):
