@@ -21,8 +21,8 @@ class Robot:
     """Answers with a fresh measurement each read; records every command received, and
     what it applied before it (zero after ROBOT_TIMEOUT without a command)."""
 
-    def __init__(self, robot):
-        self.q = np.asarray(robot.q_home, float)
+    def __init__(self, robot, timeout=ROBOT_TIMEOUT):
+        self.q, self.timeout = np.asarray(robot.q_home, float), timeout
         self.seq, self.received, self.applied, self.last = 0, [], np.zeros(10), None
 
     def read(self):
@@ -32,7 +32,7 @@ class Robot:
 
     def send(self, qdot, xdot_base):
         now = time.monotonic()
-        if self.last is not None and now - self.last > ROBOT_TIMEOUT:
+        if self.last is not None and now - self.last > self.timeout:
             self.applied = np.zeros(10)  # the robot stopped by itself
         cmd = np.r_[qdot, xdot_base]
         self.received.append((self.applied.copy(), cmd))
@@ -85,7 +85,7 @@ def lwr():
 
 
 def run(lwr, step, duration=0.4, **cfg):
-    robot = Robot(lwr)
+    robot = Robot(lwr, cfg["robot_timeout"])
     config = loop.LoopConfig(spin=2e-4, stale_after=1.0, overrun_after=1.0, **cfg)
     try:
         loop.run(robot, step, duration=duration, config=config)
