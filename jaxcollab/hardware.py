@@ -84,6 +84,12 @@ def restarted(f: SafetyState, q0) -> SafetyState:
     return f._replace(sensor=s, clear=jnp.zeros_like(f.clear), latched=f.latched | s.has_bias)
 
 
+def reset_allowed(sp, settled, taring, resumed):
+    """Whether a latched stop resets now: the fault clear for clear_time, the tare done,
+    and with ``manual_reset`` a resume accepted (the hand was off the tool)."""
+    return settled & ~taring & jnp.where(sp.manual_reset > 0, resumed, True)
+
+
 def _ticks(t, ts):
     return jnp.ceil(t / ts - 1e-6).astype(jnp.int32)
 
@@ -132,7 +138,7 @@ def step(
         ],
         RESUME.index("accepted"),
     ).astype(jnp.int32)
-    reset = settled & ~taring & jnp.where(manual, resume == RESUME.index("accepted"), True)
+    reset = reset_allowed(sp, settled, taring, resume == RESUME.index("accepted"))
     latched = latched & ~reset
     held = latched | taring
     objects = None

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcollab import hardware, kinematics, safety, sensing
+from jaxcollab.constraints import distance
 from jaxcollab.types import ControllerInputs
 
 from helpers import DTYPE
@@ -221,3 +222,35 @@ def tare_case(robot, push, n=1500, release=800, seed=1, ramp=False):
     h[:, 0] += hand
     q = np.tile(np.asarray(robot.q_home, float), (n, 1))
     return h, q, bias
+
+
+def objects_property(robot, sp, ticks=1500, d_min=0.001, radius=0.15):
+    """The arm pushed at full speed toward the base's own body (the TCP's Jacobian
+    pseudo-inverse of a twist toward it), the hold on and off, through
+    :func:`jaxcollab.safety.limit_commands` with the object bound: the smallest
+    distance minus ``d_min`` [m] and the largest acceleration ratio."""
+    nj = robot.nj
+    decel = 5.0
+    step = np.asarray(safety.step_max(robot, sp, TS))
+
+    def tick(c, held):
+        cmd, q = c
+        J = kinematics.tcp_jacobian(robot, q)
+        want = jnp.linalg.pinv(J[:3]) @ jnp.asarray([-0.6, 0.0, -0.2], q.dtype)
+        contacts = distance.contacts(robot.objects, kinematics.tcp_pose(robot, q)[0], radius)
+        new = safety.limit_commands(
+            robot, sp, cmd, q, want, jnp.zeros(3, q.dtype), held, TS, decel,
+            (contacts, d_min, 2.0),
+        )  # fmt: skip
+        out = (jnp.min(contacts.distance) - d_min, jnp.max(jnp.abs(new - cmd) / step))
+        return (new, q + new[:nj] * TS), out
+
+    held = (np.arange(ticks) % 400) > 360
+
+    @jax.jit
+    def run(held):
+        z = jnp.zeros(nj + 3, DTYPE)
+        return jax.lax.scan(tick, (z, jnp.asarray(robot.q_home, DTYPE)), held)[1]
+
+    gap, acc = (np.asarray(v) for v in run(jnp.asarray(held)))
+    return float(gap.min()), float(acc.max()), float(gap[0])

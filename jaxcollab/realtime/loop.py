@@ -229,7 +229,7 @@ def _ticks(robot_io, step, rec, t0, duration, cfg, m, sent):
                 epoch, code = m.epoch, RESTART
             if stopping is not None:
                 code = STOP
-            if stalled or start - sent.time > cfg.robot_timeout:
+            if stalled or robot_stopped(start, sent, cfg):
                 code = STALL  # the robot has stopped by itself: restart from zero
             if m is not None:
                 x[:nj], x[nj : nj + 6], x[nj + 18 : nj + 18 + nb] = m.q, m.h_ext, m.q_base
@@ -241,7 +241,7 @@ def _ticks(robot_io, step, rec, t0, duration, cfg, m, sent):
             ok, held = y[nj + 9] != 0, layer and y[nj + 10] != 0
             code = code or (0 if ok else NOT_OK)
             pending = OVERRUN if compute > cfg.overrun_after else 0
-            if time.monotonic() - sent.time > cfg.robot_timeout:
+            if robot_stopped(time.monotonic(), sent, cfg):
                 # The step itself stalled past the robot's timeout: the robot has stopped,
                 # so zero (what it does) goes out, and the next tick restarts from zero.
                 qdot[:], xdot_base[:], pending = 0, 0, STALL  # (first of every code)
@@ -269,6 +269,11 @@ def _ticks(robot_io, step, rec, t0, duration, cfg, m, sent):
                 missed = int((end - deadline) / cfg.period) + 1
                 rec.skipped += missed
                 deadline += missed * cfg.period
+
+
+def robot_stopped(now, sent, cfg) -> bool:
+    """Nothing sent for longer than the robot's command timeout: it has stopped."""
+    return now - sent.time > cfg.robot_timeout
 
 
 def _check(m, now, cfg):

@@ -32,7 +32,7 @@ KINDS = {
     "overrun": (0.001, 0.001),  # a step took too long
     "stall": (0.005, 0.1),  # the loop sends nothing (beyond 20 ms: the robot stops)
     "restart": (0.001, 0.001),  # the robot restarts (new epoch)
-    "stop": (0.5, 2.0),  # SIGTERM or the end of the run
+    "stop": (0.5, 2.0),  # SIGTERM or the end of the run, in the last 2 s
     "nonfinite": (0.001, 0.1),  # a NaN wrench
     "spike": (0.001, 0.001),  # one sample of 1e3-1e100 N
     "saturate": (0.005, 0.3),  # the force stuck at the sensor's range
@@ -67,7 +67,9 @@ def schedule(key, seconds, events=12):
     t0 = jax.random.uniform(k[1], (events,), minval=1.0, maxval=seconds - 0.5)
     u = jax.random.uniform(k[2], (events,))
     t1 = t0 + lo[kind] + u * (hi[kind] - lo[kind])
-    t1 = jnp.where(kind == NAMES.index("stop"), seconds + 1.0, t1)  # a stop is for good
+    stop = kind == NAMES.index("stop")  # for good, and near the end (as SIGTERM)
+    t0 = jnp.where(stop, seconds - 2.0 + 1.5 * u, t0)
+    t1 = jnp.where(stop, seconds + 1.0, t1)
     value = jax.random.uniform(k[3], (events,))
     push = jax.random.uniform(k[4], ()) < 0.3
     return Schedule(kind, t0, t1, value, push.astype(jnp.int32))
