@@ -254,3 +254,35 @@ def objects_property(robot, sp, ticks=1500, d_min=0.001, radius=0.15):
 
     gap, acc = (np.asarray(v) for v in run(jnp.asarray(held)))
     return float(gap.min()), float(acc.max()), float(gap[0])
+
+
+def received_violations(robot, sp, rec, params=None, d_min=0.001, radius=0.15, q_tol=1e-6):
+    """On every command a robot received (``robot-sim --record``): the largest change
+    from what it applied before (its last command, or zero after its timeout) over the
+    acceleration bound; the largest speed over its cap at the robot's joints then; the
+    largest command over its velocity limit; the farthest a joint was past its limit;
+    the smallest distance of the TCP sphere to an object minus d_min."""
+    cmd, q = np.asarray(rec["command"]), np.asarray(rec["q"])
+    before = np.vstack([np.zeros(cmd.shape[1]), cmd[:-1]])
+    before[np.asarray(rec["after_timeout"])] = 0
+    step = np.asarray(safety.step_max(robot, sp, TS))
+    vmax = np.r_[np.asarray(robot.qdot_max), np.asarray(robot.base_vel_max)]
+
+    @jax.jit
+    def at(q, c):
+        pts = safety.point_jacobians(robot, sp, q)
+        v, w = safety.point_speeds(pts, c)
+        contacts = distance.contacts(robot.objects, kinematics.tcp_pose(robot, q)[0], radius)
+        return jnp.max(jnp.r_[v / pts.cap, (w / pts.w_cap)[None]]), jnp.min(contacts.distance)
+
+    speed, dist = (np.asarray(a) for a in jax.vmap(at)(jnp.asarray(q), jnp.asarray(cmd)))
+    lo, hi = np.asarray(robot.q_lo), np.asarray(robot.q_hi)
+    return {
+        "acceleration": float(np.max(np.abs(cmd - before) / step, initial=0)),
+        "speed": float(np.max(speed, initial=0)),
+        "velocity": float(np.max(np.abs(cmd) / vmax, initial=0)),
+        "position": float(np.max(np.maximum(q - hi, lo - q), initial=-np.inf)),
+        "gap": float(np.min(dist, initial=np.inf) - d_min),
+        "commands": int(cmd.shape[0]),
+        "moving": int(np.sum(np.abs(cmd).max(axis=1, initial=0) > 1e-3)),
+    }

@@ -47,7 +47,7 @@ class Faults:
     stamp_lag: tuple = ()  # windows: stamps 0.1 s old
     restart_at: tuple = ()  # events: restart (a new epoch, seq from 1; an old epoch's
     # packet is replayed right after, as a straggler)
-    spike: tuple = ()  # events T[:F]: one packet whose forces are F N (default 1e100)
+    spike: tuple = ()  # windows T0:T1[:F]: the forces sent are F N (default 1e100)
     saturate: tuple = ()  # windows T0:T1[:F]: the sensor's x force stuck at F (250 N)
     q_jump: tuple = ()  # events T[:D]: one packet with q[0] off by D rad (default 1)
     q_frozen: tuple = ()  # windows: the joints sent stay as they were (a stuck encoder)
@@ -132,7 +132,7 @@ class LoopbackRobot:
         self.peer = None
         self.seq = self.sent_total = self.resume_seq = 0
         self.epoch = secrets.randbits(32)
-        self.done = {k: set() for k in ("restart_at", "spike", "q_jump", "stamp_future")}
+        self.done = {k: set() for k in ("restart_at", "q_jump", "stamp_future")}
         self.done |= {"resume_at": set(), "clock_step": set()}
         self.clock_offset = 0.0
         self.sent = []  # the last two valid packets (for duplicates and late ones)
@@ -192,6 +192,9 @@ class LoopbackRobot:
             if last is not None and p.epoch == epoch:
                 self.lost += (p.seq - last - 1) % 2**32
             self.peer = self.peer or addr
+            if now - self.cmd_time > self.cmd_timeout:  # it comes after the timeout: stopped
+                self.timed_out |= bool(np.any(self.cmd != 0))
+                self.cmd = np.zeros(self.nj + 3)
             self.cmd, self.cmd_time, self.last_received = p.values, now, p.values
             d = self.d
             t = self.t_op
@@ -247,8 +250,9 @@ class LoopbackRobot:
         sat = _within(fl.saturate, t)
         if sat is not None:
             h[0] = sat[2] if len(sat) > 2 else 250.0
-        for e in _due(fl.spike, t, self.done["spike"]):
-            h[:3] = e[1] if len(e) > 1 else 1e100
+        spike = _within(fl.spike, t)
+        if spike is not None:
+            h[:3] = spike[2] if len(spike) > 2 else 1e100
             self.injected["spike"].append(self.seq)
         for e in _due(fl.q_jump, t, self.done["q_jump"]):
             q[0] += e[1] if len(e) > 1 else 1.0

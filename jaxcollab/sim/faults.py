@@ -213,14 +213,17 @@ def make_sweep(
         keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(stall, b, a), new, old)
         s1, f1 = keep(s1, s), keep(f1, f)
         cmd = jnp.where(stall, c.sent, jnp.concatenate([out.qdot, out.xdot_base]))
+        # The robot's command timeout: a command that comes more than ROBOT_TIMEOUT after
+        # the one before finds the robot stopped (as the loop judges it: a stall).
         timed_out = t - c.t_sent > ROBOT_TIMEOUT
+        before = jnp.where(timed_out, 0, c.applied)
         applied = jnp.where(stall, jnp.where(timed_out, 0, c.sent), cmd)
         # What is sent, checked.
         pts = safety.point_jacobians(robot, sp, c.q)
         speeds, w_speed = safety.point_speeds(pts, applied)
         speed_ratio = jnp.max(jnp.r_[speeds / pts.cap, (w_speed / pts.w_cap)[None]])
         speed_ratio = jnp.where(stall, 0, speed_ratio)  # nothing sent: checked when it is
-        acc_ratio = jnp.max(jnp.abs(cmd - c.applied) / safety.step_max(robot, sp, ts))
+        acc_ratio = jnp.max(jnp.abs(cmd - before) / safety.step_max(robot, sp, ts))
         acc_ratio = jnp.where(stall, 0, acc_ratio)
         p_base_world, R_base_world = kinematics.base_pose(robot, c.qb)
         objs = distance.to_base(robot.objects, R_base_world, p_base_world)
