@@ -22,6 +22,7 @@ chunks there) and niced (``--nice``). CI runs a small share
 """
 
 import argparse
+import hashlib
 import json
 import os
 import platform
@@ -29,6 +30,15 @@ import time
 from pathlib import Path
 
 VIOLATIONS = ("velocity", "acceleration", "speed", "position", "d_min", "nonfinite")
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def code_hash():
+    """Of the sources a chunk's counts depend on: a rerun resumes only the same code."""
+    files = sorted((ROOT / "jaxcollab").glob("*.py"))
+    files += sorted((ROOT / "jaxcollab" / "constraints").glob("*.py"))
+    files += sorted((ROOT / "jaxcollab" / "sim").glob("*.py"))
+    return hashlib.sha256(b"".join(f.read_bytes() for f in files)).hexdigest()[:16]
 
 
 def main():
@@ -63,6 +73,7 @@ def main():
         "config": "ControllerConfig.paper('operator', axis_distance='ray', object_limits=True)",
         "safety": "SafetyParams.create(float, robot): the defaults of docs/safety.md",
         "kinds": list(faults.KINDS),
+        "code": code_hash(),
     }
     old = json.loads(args.json.read_text()) if args.json and args.json.exists() else {}
     result = {

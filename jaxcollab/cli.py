@@ -298,6 +298,18 @@ def main(argv=None):
         help="the robot's own command timeout [s]: after a stall this long the commands "
         "restart from zero (hardware/README.md)",
     )
+    run.add_argument(
+        "--stale-after",
+        type=float,
+        default=5e-3,
+        help="the watchdog: a measurement older than this stops the arm [s]",
+    )
+    run.add_argument(
+        "--overrun-after",
+        type=float,
+        default=0.8e-3,
+        help="the watchdog: a step longer than this stops the arm [s]",
+    )
     run.add_argument("--json", type=Path, help="write the timing summary here")
     run.add_argument("--plot", type=Path, help="write timing histograms (PNG) here")
     view = sub.add_parser(

@@ -237,6 +237,7 @@ def test_cli_run_stops_cleanly_on_sigterm(tmp_path, robot):
     cmd = [sys.executable, "-m", "jaxcollab.cli", "run", "--robot", f"{host}:{port}"]
     cmd += ["--dtype", DTYPE_NAME, "--params", str(params), "--reset", "auto"]
     cmd += ["--robot-timeout", str(TIMEOUT), "--duration", "30"]
+    cmd += ["--stale-after", "0.05", "--overrun-after", "0.03"]  # a busy machine
     log = tmp_path / "run.log"
     with open(log, "w") as err:
         run = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True)

@@ -280,24 +280,28 @@ class CompiledStep:
         """The current safety-layer state (a copy, for inspection)."""
         return _unpack_state([np.asarray(a) for a in self._state], self._layout)[1]
 
-    def __call__(self, x) -> np.ndarray:
-        """One tick: packed inputs (:func:`input_size`) in, packed outputs out."""
+    def _cast(self, x):
         if not (isinstance(x, np.ndarray) and x.dtype == self.dtype):
-            x = np.asarray(x, self.dtype)
+            with np.errstate(over="ignore"):  # beyond float32: an infinity, a fault
+                x = np.asarray(x, self.dtype)
         if x.shape != self.shape:
             raise ValueError(
                 f"packed inputs have shape {x.shape}; expected {self.shape} "
                 f"(q {self.robot.nj}, h_ext 6, xdot_ref_tool 6, xdot_ref_base 6, "
                 f"q_base {self.robot.base.n}, fault 1, dt 1, resume 1)"
             )
-        y, *self._state = self._exe(x, *self._state)
+        return x
+
+    def __call__(self, x) -> np.ndarray:
+        """One tick: packed inputs (:func:`input_size`) in, packed outputs out."""
+        y, *self._state = self._exe(self._cast(x), *self._state)
         return np.asarray(y)
 
     def warm(self, x):
         """Run the tick on ``x`` against a scratch state, outputs thrown away: the
         current state is untouched; the program's code and data stay in the caches
         (the loop calls it while it would otherwise spin before a deadline)."""
-        self._scratch = self._exe(x, *self._scratch)[1:]
+        self._scratch = self._exe(self._cast(x), *self._scratch)[1:]
 
     def split(self, y):
         """``(qdot, xdot_base, a, ok)`` of a packed output."""

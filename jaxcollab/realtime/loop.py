@@ -327,7 +327,7 @@ def main(args):
     layer = safety.SafetyParams.create(args.dtype, robot, **options)
     step = compiled_step.CompiledStep(robot, params, state, config, args.dtype, safety=layer)
     host, port = args.robot.rsplit(":", 1)
-    bridge = UdpBridge((host, int(port)), robot.nj, robot.base.n)
+    bridge = UdpBridge((host, int(port)), robot.nj, robot.base.n, stale_after=args.stale_after)
     applied["fifo"] = args.fifo > 0 and compiled_step.fifo(args.fifo)
     applied["mlockall"] = lock_memory()
     applied["safety_layer"] = True
@@ -339,8 +339,14 @@ def main(args):
     # Under SCHED_FIFO, sleep most of each period: a thread spinning 100% of the time is
     # throttled by the kernel (sched_rt_runtime_us: 50 ms stalls every second here).
     cfg = LoopConfig(spin=0.2e-3) if applied["fifo"] else LoopConfig()
-    cfg = dataclasses.replace(cfg, robot_timeout=args.robot_timeout)
+    cfg = dataclasses.replace(
+        cfg,
+        robot_timeout=args.robot_timeout,
+        stale_after=args.stale_after,
+        overrun_after=args.overrun_after,
+    )
     applied["spin_s"], applied["robot_timeout_s"] = cfg.spin, cfg.robot_timeout
+    applied["stale_after_s"], applied["overrun_after_s"] = cfg.stale_after, cfg.overrun_after
     log.info("applied: %s", json.dumps({k: v for k, v in applied.items() if k != "xla_flags"}))
     try:
         rec = run(bridge, step, duration=args.duration, config=cfg)
