@@ -182,7 +182,8 @@ def test_injected_faults_stop_within_the_bound(compiled, caplog, tmp_path):
     assert got["moving"] > 200, got
     for text in (
         "watchdog: nonfinite", "watchdog: stale", "watchdog: overrun", "the robot restarted",
-        "tare: started", "tare: done", "protective stop latched", "resume at", "wrench_range",
+        "tare: started", "tare: done", "protective stop latched", "resume at",
+        "implausible measurement", "wrench_range" if DTYPE == np.float64 else "nonfinite",
     ):  # fmt: skip
         assert text in log, text
     assert bridge.receiver.restarts == 1 and bridge.resumes == 5
