@@ -129,7 +129,6 @@ def step(
     taring = sensor.taring > 0
     latched = (f.latched > 0) | fault
     asked = inputs.resume != 0
-    manual = sp.manual_reset > 0
     resume = jnp.select(
         [~asked, ~latched, ~settled, taring, ~m.released],
         [

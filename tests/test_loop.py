@@ -20,6 +20,7 @@ import time
 import numpy as np
 import props
 import pytest
+import test_hardware
 
 import jaxcollab as jc
 from jaxcollab import hardware, safety
@@ -65,11 +66,11 @@ def robot():
 
 
 @pytest.fixture(scope="module")
-def compiled(robot):
-    params = jc.ControllerParams.paper("operator", dtype=DTYPE)
-    config = jc.ControllerConfig.paper("operator", axis_distance="ray", object_limits=True)
-    state = jc.init(robot, params, robot.q_home, config)
-    return compiled_step.CompiledStep(robot, params, state, config, DTYPE)
+def lwr(robot):
+    return robot
+
+
+compiled = test_hardware.compiled  # the fixture
 
 
 @pytest.fixture(scope="module")

@@ -15,23 +15,13 @@ import test_loop_stops
 import test_protocol
 import test_sensing
 
-import jaxcollab as jc
 from jaxcollab import hardware, safety, sensing
 from jaxcollab.realtime import loop, protocol
 
 from helpers import DTYPE, X64
 
 pytestmark = pytest.mark.skipif(not X64, reason="shows the tests can fail; dtype-independent")
-
-
-@pytest.fixture(scope="module")
-def lwr():
-    return jc.load_robot("mobile_lwr4")
-
-
-@pytest.fixture(scope="module")
-def sp(lwr):
-    return safety.SafetyParams.create(DTYPE, lwr)
+lwr, sp = test_sensing.lwr, test_sensing.sp  # the fixtures
 
 
 FAST = dict(v_tcp_max=10.0, w_tcp_max=10.0, v_point_max=10.0)
