@@ -24,7 +24,9 @@ mkdir -p runs
 stamp=$(date +%Y%m%d-%H%M%S)
 # `jaxcollab run` pins itself to --core (default: the last core) and logs what it applied;
 # --fifo stays 0 (spinning measured better than SCHED_FIFO here; try --fifo 50 on an
-# isolated core of a PREEMPT_RT kernel). The safety layer is on; --v-tcp-max defaults
-# to 0.25 m/s (ISO 10218-1 reduced speed).
+# isolated core of a PREEMPT_RT kernel). The safety layer is always on; --v-tcp-max
+# defaults to 0.25 m/s (ISO 10218-1 reduced speed); pass --safety FILE for your sensor's
+# range and your tool (hardware/safety.example.json); --reset stays manual (the hand
+# released, then the driver's resume) for hand guiding.
 exec jaxcollab run --robot "$robot" --core "$last" "${params[@]}" \
   --json "runs/$stamp.json" --plot "runs/$stamp.png" "$@"

@@ -274,7 +274,10 @@ def main(argv=None):
         help="SCHED_FIFO priority (0, the default: spin, measured best)",
     )
     run.add_argument(
-        "--v-tcp-max", type=float, default=0.25, help="TCP speed cap [m/s] (docs/safety.md)"
+        "--v-tcp-max",
+        type=float,
+        default=None,
+        help="TCP speed cap [m/s] (default 0.25 or --safety's; docs/safety.md)",
     )
     run.add_argument(
         "--reset",

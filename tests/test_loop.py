@@ -228,8 +228,8 @@ _WINDOWS |= {"ignore_commands"}
 
 
 def test_cli_run_stops_cleanly_on_sigterm(tmp_path, robot):
-    """``jaxcollab run --params FILE`` against ``jaxcollab robot-sim``, in the test dtype:
-    it logs what it applied (the object bound on, the parameters file), and SIGTERM while
+    """``jaxcollab run --params FILE --safety FILE`` against ``jaxcollab robot-sim``, in the
+    test dtype: it logs what it applied (the object bound on, the files), and SIGTERM while
     the arm moves brings the commands the robot received down within the acceleration
     bound (with the stop ramp removed this fails: docs/testing.md), then ends with exit
     status 0 and the summary."""
@@ -238,6 +238,7 @@ def test_cli_run_stops_cleanly_on_sigterm(tmp_path, robot):
     params.write_text((MODELS.parent / "hardware" / "params.example.json").read_text())
     cmd = [sys.executable, "-m", "jaxcollab.cli", "run", "--robot", f"{host}:{port}"]
     cmd += ["--dtype", DTYPE_NAME, "--params", str(params), "--reset", "auto"]
+    cmd += ["--safety", str(MODELS.parent / "hardware" / "safety.example.json")]
     cmd += ["--robot-timeout", str(TIMEOUT), "--duration", "30"]
     cmd += ["--stale-after", "0.05", "--overrun-after", "0.03"]  # a busy machine
     log = tmp_path / "run.log"
@@ -263,6 +264,7 @@ def test_cli_run_stops_cleanly_on_sigterm(tmp_path, robot):
     assert "stop requested" in text and "applied: " in text
     assert report["dtype"] == DTYPE_NAME and report["safety_layer"] and report["pinned_core"] >= 0
     assert report["object_limits"] is True and report["params"] == str(params)
+    assert report["safety"].endswith("safety.example.json") and report["reset"] == "auto"
     sp = safety.SafetyParams.create(DTYPE, robot)
     got = props.received_violations(robot, sp, received)
     assert got["acceleration"] <= 1 + 1e-6, got

@@ -323,7 +323,9 @@ def main(args):
         params = jc.ControllerParams.paper("operator", dtype=args.dtype)
     state = jc.init(robot, params, robot.q_home, config)
     options = json.loads(args.safety.read_text()) if getattr(args, "safety", None) else {}
-    options |= {"v_tcp_max": args.v_tcp_max, "manual_reset": float(args.reset == "manual")}
+    options |= {"manual_reset": float(args.reset == "manual")}
+    if args.v_tcp_max is not None:
+        options["v_tcp_max"] = args.v_tcp_max
     layer = safety.SafetyParams.create(args.dtype, robot, **options)
     step = compiled_step.CompiledStep(robot, params, state, config, args.dtype, safety=layer)
     host, port = args.robot.rsplit(":", 1)
@@ -333,6 +335,7 @@ def main(args):
     applied["safety_layer"] = True
     applied["v_tcp_max"] = float(layer.v_tcp_max)
     applied["reset"] = args.reset
+    applied["safety"] = None if getattr(args, "safety", None) is None else str(args.safety)
     applied["axis_distance"] = config.axis_distance
     applied["object_limits"] = config.object_limits
     applied["params"] = None if getattr(args, "params", None) is None else str(args.params)
