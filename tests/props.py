@@ -257,14 +257,16 @@ def objects_property(robot, sp, ticks=1500, d_min=0.001, radius=0.15):
 
 
 def received_violations(robot, sp, rec, params=None, d_min=0.001, radius=0.15, q_tol=1e-6):
-    """On every command a robot received (``robot-sim --record``): the largest change
-    from what it applied before (its last command, or zero after its timeout) over the
+    """On every command a robot received and applied (``robot-sim --record``; after its
+    timeout it applies none until one comes near zero): the largest change from what it
+    applied before (its last command, or zero after its timeout) over the
     acceleration bound; the largest speed over its cap at the robot's joints then; the
     largest command over its velocity limit; the farthest a joint was past its limit;
     the smallest distance of the TCP sphere to an object minus d_min."""
-    cmd, q = np.asarray(rec["command"]), np.asarray(rec["q"])
+    on = np.asarray(rec["applied"])  # the others: held at zero after its timeout
+    cmd, q = np.asarray(rec["command"])[on], np.asarray(rec["q"])[on]
     before = np.vstack([np.zeros(cmd.shape[1]), cmd[:-1]])
-    before[np.asarray(rec["after_timeout"])] = 0
+    before[np.asarray(rec["after_timeout"])[on]] = 0
     step = np.asarray(safety.step_max(robot, sp, TS))
     vmax = np.r_[np.asarray(robot.qdot_max), np.asarray(robot.base_vel_max)]
 
@@ -284,5 +286,6 @@ def received_violations(robot, sp, rec, params=None, d_min=0.001, radius=0.15, q
         "position": float(np.max(np.maximum(q - hi, lo - q), initial=-np.inf)),
         "gap": float(np.min(dist, initial=np.inf) - d_min),
         "commands": int(cmd.shape[0]),
+        "ignored": int(np.sum(~on)),
         "moving": int(np.sum(np.abs(cmd).max(axis=1, initial=0) > 1e-3)),
     }

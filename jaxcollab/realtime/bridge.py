@@ -28,6 +28,7 @@ class Measurement(NamedTuple):
     h_ext: np.ndarray  # (6,) wrench at the TCP, tool frame [N, N m]
     clock: str = "ok"  # the clock map's verdict on its stamp: ok, future or resynced
     ack_age: float = float("inf")  # how long ago we sent the command it acknowledges [s]
+    stopped: bool = False  # the robot says its command timeout holds it at rest
 
 
 class RobotInterface(Protocol):
@@ -109,8 +110,19 @@ class UdpBridge:
                 acked = 0 <= (self.seq - p.ack) % 2**32 < self.ACKS and p.ack != 0
                 ack_age = now - self.sent_at[p.ack % self.ACKS] if acked else np.inf
                 sent, clock = self.clock.update(p.stamp, now, ack_age)
+                stopped = bool(p.flags & protocol.STOPPED)
                 self.latest = Measurement(
-                    p.epoch, p.seq, p.stamp, now, sent, v[:nj], q_base, h_ext, clock, ack_age
+                    p.epoch,
+                    p.seq,
+                    p.stamp,
+                    now,
+                    sent,
+                    v[:nj],
+                    q_base,
+                    h_ext,
+                    clock,
+                    ack_age,
+                    stopped,
                 )
 
     def send(self, qdot, xdot_base):

@@ -18,7 +18,8 @@ deliberate reset (``resume``); the watchdog's codes (``hardware.WATCHDOG``):
 - ``restart``: the robot restarted (a new epoch): the controller restarts at its
   joints, the layer ramps down from its last command and re-tares;
 - ``stall``: nothing was sent for longer than ``robot_timeout`` (the loop itself
-  stalled): the robot has stopped by itself, so the layer's commands restart from zero;
+  stalled), or the robot says its timeout holds it stopped (the state's ``STOPPED``
+  flag): the robot has stopped by itself, so the layer's commands restart from zero;
 - ``stop``: SIGINT/SIGTERM or the end of ``duration``: the loop ends once the commands
   are zero. On an exception the loop ramps the last command down itself (in NumPy, at
   the layer's bound) before it lets the exception go.
@@ -229,7 +230,7 @@ def _ticks(robot_io, step, rec, t0, duration, cfg, m, sent):
                 epoch, code = m.epoch, RESTART
             if stopping is not None:
                 code = STOP
-            if stalled or robot_stopped(start, sent, cfg):
+            if stalled or robot_stopped(start, sent, cfg) or getattr(m, "stopped", False):
                 code = STALL  # the robot has stopped by itself: restart from zero
             if m is not None:
                 x[:nj], x[nj : nj + 6], x[nj + 18 : nj + 18 + nb] = m.q, m.h_ext, m.q_base

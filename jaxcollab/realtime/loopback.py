@@ -32,6 +32,10 @@ GRIP_TIME = 0.2  # after a release the hand's grip comes back over this long [s]
 # F/T sensor (the safety layer refuses a wrench that stays exactly constant).
 SENSOR_BIAS = (0.8, -0.5, 1.2, 0.02, -0.03, 0.01)  # [N, N m]
 SENSOR_NOISE = (0.05, 0.05, 0.05, 0.002, 0.002, 0.002)  # standard deviations
+# After its command timeout the robot holds zero until a command comes within one tick
+# of its drives' acceleration limits of zero (10 rad/s^2; 1, 1 m/s^2, 2 rad/s^2): it
+# then never jumps, whichever side of the timeout a late command fell on.
+REARM = (0.01,) * 7 + (0.001, 0.001, 0.002)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -144,8 +148,9 @@ class LoopbackRobot:
         self.cmd = np.zeros(self.nj + 3)
         self.cmd_time = -np.inf
         self.last_received = None  # the newest valid command's values
-        self.log = []  # per command received: t, its values, q, q_base, after a timeout
+        self.log = []  # per command received: t, values, q, q_base, after a timeout, applied
         self.timed_out = False  # zero applied by the timeout since the last command
+        self.stopped = False  # held at rest by the timeout until a command near zero
         self.t_op = 0.0
 
     def target(self, t):
@@ -193,22 +198,28 @@ class LoopbackRobot:
                 self.lost += (p.seq - last - 1) % 2**32
             self.peer = self.peer or addr
             if now - self.cmd_time > self.cmd_timeout:  # it comes after the timeout: stopped
-                self.timed_out |= bool(np.any(self.cmd != 0))
-                self.cmd = np.zeros(self.nj + 3)
-            self.cmd, self.cmd_time, self.last_received = p.values, now, p.values
+                self._time_out()
+            applied = not self.stopped or np.all(np.abs(p.values) <= np.asarray(REARM) * (1 + 1e-9))
+            if applied:
+                self.cmd, self.stopped = p.values, False
+            self.cmd_time, self.last_received = now, p.values
             d = self.d
-            t = self.t_op
             q, qb = d.qpos[self.arm_qpos], d.qpos[self.base_qpos]
-            self.log.append((t, *p.values, *q, *qb, self.timed_out))
-            self.timed_out = False
+            self.log.append((self.t_op, *p.values, *q, *qb, self.timed_out, applied))
+            self.timed_out = self.timed_out and not applied
+
+    def _time_out(self):
+        """No command for cmd_timeout: zero, and held there (re-armed by one near zero)."""
+        self.timed_out |= bool(np.any(self.cmd != 0))
+        self.stopped |= self.peer is not None
+        self.cmd = np.zeros(self.nj + 3)
 
     def apply(self, t, now):
         """Commands and the operator's wrench into the model; one mj_step. Returns the
         wrench a wrist F/T sensor measures (tool frame, without its bias and noise)."""
         if now - self.cmd_time > self.cmd_timeout:
             self.timeouts += self.peer is not None
-            self.timed_out |= bool(np.any(self.cmd != 0))
-            self.cmd = np.zeros(self.nj + 3)
+            self._time_out()
         cmd = np.zeros(self.nj + 3) if _within(self.faults.ignore_commands, t) else self.cmd
         d = self.d
         d.ctrl[self.arm_act] = cmd[: self.nj]
@@ -264,7 +275,8 @@ class LoopbackRobot:
             self.injected["stamp_lag"].append(self.seq)
         for e in _due(fl.stamp_future, t, self.done["stamp_future"]):
             stamp += e[1] if len(e) > 1 else 0.5
-        buf = protocol.encode(protocol.STATE, self.epoch, self.seq, ack, stamp, values)
+        flags = protocol.STOPPED if self.stopped else 0
+        buf = protocol.encode(protocol.STATE, self.epoch, self.seq, ack, stamp, values, flags)
         kind = None
         if _within(fl.garbage, t):
             kind = "garbage"
@@ -312,8 +324,10 @@ class LoopbackRobot:
                 deadline += period
                 wait_until(deadline, 2e-4)
                 now = time.monotonic()
-                if now - deadline > period:
+                behind = min(int((now - deadline) / period), 100)  # whole periods late
+                if behind:
                     overruns += 1
+                    deadline += behind * period
                 self.receive(now)
                 if self.peer is None:
                     if now - start > connect_timeout:
@@ -324,21 +338,25 @@ class LoopbackRobot:
                 self.t_op = now - t_first
                 if self.t_op > duration:
                     break
+                for _ in range(behind):  # the physics keeps to the clock
+                    self.apply(self.t_op, now)
                 self.send(self.t_op, self.apply(self.t_op, now))
         return self.report(self.t_op, overruns)
 
     def record(self):
         """Every command received, in order: arrays t (operator time), command, q and
         q_base (the robot's when it came), after_timeout (the robot had applied zero by
-        its timeout since the command before)."""
-        a = np.array(self.log, float).reshape(-1, 1 + 2 * self.nj + 7)
+        its timeout since the command it last applied), applied (False: held at zero
+        after a timeout, the command too far from zero to re-arm)."""
+        a = np.array(self.log, float).reshape(-1, 1 + 2 * self.nj + 8)
         nj = self.nj
         return {
             "t": a[:, 0],
             "command": a[:, 1 : 4 + nj],
             "q": a[:, 4 + nj : 4 + 2 * nj],
             "q_base": a[:, 4 + 2 * nj : 7 + 2 * nj],
-            "after_timeout": a[:, -1] != 0,
+            "after_timeout": a[:, -2] != 0,
+            "applied": a[:, -1] != 0,
         }
 
     def report(self, t_op, overruns):

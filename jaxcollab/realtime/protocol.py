@@ -4,7 +4,7 @@ One datagram is one packet, little-endian::
 
     magic   4s   b"JCS2" (state, robot -> controller) or b"JCC2" (command, controller -> robot)
     n       u16  number of float64 values that follow the header
-    flags   u16  0 (reserved)
+    flags   u16  state: bit 0 set while the robot's command timeout holds it stopped
     epoch   u32  the sender's session id, drawn at random when it starts
     seq     u32  sender's sequence number in this epoch, +1 per packet (wraps at 2**32)
     ack     u32  seq of the last packet the sender accepted from its peer
@@ -36,6 +36,7 @@ CRC = struct.Struct("<I")
 REASONS = ("truncated", "corrupt", "duplicate", "late", "old_epoch")
 MAX_RETIRED = 64  # old epochs remembered (a restart a second for a minute)
 MAX_RATE = 1e-3  # the largest clock-rate difference a resynchronisation learns [s/s]
+STOPPED = 1  # state flag: the robot's command timeout holds it at rest
 
 
 class Packet(NamedTuple):
@@ -46,6 +47,7 @@ class Packet(NamedTuple):
     ack: int
     stamp: float  # sender's monotonic clock [s]
     values: np.ndarray  # (n,) float64
+    flags: int = 0  # STOPPED in a state: the robot's command timeout holds it at rest
 
 
 def size(n: int) -> int:
@@ -53,11 +55,11 @@ def size(n: int) -> int:
     return HEADER.size + 8 * n + CRC.size
 
 
-def encode(magic: bytes, epoch: int, seq: int, ack: int, stamp: float, values) -> bytes:
+def encode(magic: bytes, epoch: int, seq: int, ack: int, stamp: float, values, flags=0) -> bytes:
     """One packet; ``values`` is anything float64-convertible, flat."""
     values = np.ascontiguousarray(values, dtype="<f8").ravel()
     body = (
-        HEADER.pack(magic, values.size, 0, epoch % 2**32, seq % 2**32, ack % 2**32, stamp)
+        HEADER.pack(magic, values.size, flags, epoch % 2**32, seq % 2**32, ack % 2**32, stamp)
         + values.tobytes()
     )
     return body + CRC.pack(zlib.crc32(body))
@@ -68,7 +70,7 @@ def decode(buf: bytes, magic: bytes, n: int) -> Packet | str:
     ``"truncated"`` (shorter than announced or than a header) or ``"corrupt"``."""
     if len(buf) < HEADER.size + CRC.size:
         return "truncated"
-    got_magic, got_n, _, epoch, seq, ack, stamp = HEADER.unpack_from(buf)
+    got_magic, got_n, flags, epoch, seq, ack, stamp = HEADER.unpack_from(buf)
     if got_magic != magic or got_n != n:
         return "corrupt"
     if len(buf) != size(n):
@@ -78,7 +80,7 @@ def decode(buf: bytes, magic: bytes, n: int) -> Packet | str:
     if not math.isfinite(stamp):
         return "corrupt"
     values = np.frombuffer(buf, "<f8", n, HEADER.size).astype(float)
-    return Packet(epoch, seq, ack, stamp, values)
+    return Packet(epoch, seq, ack, stamp, values, flags)
 
 
 def newer(seq: int, last: int) -> bool:
@@ -131,7 +133,8 @@ class ClockMap:
     the last resynchronisation (the clocks' rates may differ), so a packet that waited
     in a queue, or one whose stamp is old, is seen as old.
 
-    A stamp more than ``future`` ahead of the map, once the map has settled (``settle``
+    A stamp more than ``future`` (the staleness bound, by default) ahead of the map,
+    once the map has settled (``settle``
     seconds after its first packet: until then transit times still fall as the
     first, slow packets are followed by faster ones), is not believed: it leaves the
     offset as it was and is reported as ``"future"`` (the loop stops on it). When the stamps
@@ -144,7 +147,7 @@ class ClockMap:
     :meth:`reset` on a new epoch.
     """
 
-    def __init__(self, drift=1e-4, future=1e-3, resync=1.0, limit=5e-3, settle=0.5):
+    def __init__(self, drift=1e-4, future=5e-3, resync=1.0, limit=5e-3, settle=0.5):
         self.drift, self.future, self.resync, self.limit = drift, future, resync, limit
         self.settle = settle
         self.rate = 0.0
