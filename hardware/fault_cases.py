@@ -10,6 +10,7 @@ per case with the issue's figure before and the ratio now; ``--json FILE`` write
 
 import argparse
 import json
+import logging
 import subprocess
 import sys
 import tempfile
@@ -121,7 +122,7 @@ def main():
 
     jax.config.update("jax_enable_x64", True)
     import jaxcollab as jc
-    from jaxcollab import safety, sensing
+    from jaxcollab import kinematics, safety, sensing
     from jaxcollab.realtime import compiled_step
 
     robot = jc.load_robot("mobile_lwr4")
@@ -138,6 +139,7 @@ def main():
     )
     bound = np.asarray(safety.step_max(robot, step.safety, 1e-3))
     cases = {}
+    logging.getLogger("jaxcollab.realtime.loop").setLevel(logging.ERROR)
 
     def report(name, before, now, note=""):
         cases[name] = {"issue": before, "now": now, "note": note}
@@ -152,19 +154,28 @@ def main():
     report("robot restart mid-push", "10.0x", f"{worst:.3f}x ({n} over)")
     _, rec, loop_rec = against_robot(auto, 6.0, "", PULL, 0.02, lambda s: Stalls(s, 300, 0.03))
     worst, n = worst_step(auto, rec)
-    stalls = int(np.sum(loop_rec.fault == 7))
+    stalls, held = int(np.sum(loop_rec.fault == 7)), int(np.sum(~rec["applied"]))
     report("loop stalls of 30 ms (robot timeout 20 ms)", "16.5x, 54 times in 14 s, no fault",
-           f"{worst:.3f}x ({n} over; {stalls} stall faults)")  # fmt: skip
+           f"{worst:.3f}x ({n} over; {stalls} stall faults, {held} commands held back)")  # fmt: skip
+    tcp = jax.jit(jax.vmap(lambda q, qb: kinematics.tcp_pose_world(robot, q, qb)[0]))
     rob, rec, _ = against_robot(step, 5.0, "push=0:2.0:20", "0:0:0:0")
-    moved = float(np.linalg.norm(rob["tcp_moved_m"]))
-    report(
-        "tare under a 20 N hand", "learnt; the arm drove 618 mm", f"TCP moved {1e3 * moved:.2f} mm"
-    )
+    p = np.asarray(tcp(rec["q"], rec["q_base"]))
+    after = np.linalg.norm(p[-1] - p[np.searchsorted(rec["t"], 2.3)])
+    sent = np.abs(rec["command"]).max()
+    report("tare under a 20 N hand", "learnt; the arm drove 618 mm after the release",
+           f"largest command sent {sent:.3g} (the TCP moved {1e3 * after:.1f} mm after the "
+           "release: the simulated servos yielding to the hand's spring)")  # fmt: skip
     rob, rec, _ = against_robot(step, 4.0, "spike=2.0:2.005", PULL)
-    cmd = np.abs(rec["command"]).max(axis=1)
-    after = cmd[rec["t"] > 2.5]
+    p = np.asarray(tcp(rec["q"], rec["q_base"]))
+    i = np.searchsorted(rec["t"], 2.0)
+    v = np.linalg.norm(p[i] - p[i - 5]) / max(rec["t"][i] - rec["t"][i - 5], 1e-6)
+    t_stop = np.max(np.abs(rec["command"][i]) / bound) * 1e-3
+    zero = i + int(np.argmax(~np.abs(rec["command"][i:]).any(axis=1)))  # the stop's end
+    travel = np.linalg.norm(np.diff(p[i : zero + 1], axis=0), axis=1).sum()
+    rest = int(np.sum(np.abs(rec["command"][rec["t"] > 2.5]).max(axis=1) > 0))
     report("1e100 N for 5 ms mid-push", "no fault; 0.72 m at the cap",
-           f"stopped: {int(np.sum(after > 0))} nonzero commands after 0.5 s")  # fmt: skip
+           f"TCP travel while stopping {1e3 * travel:.2f} mm, stop distance "
+           f"{1e3 * v * t_stop / 2:.2f} mm; {rest} nonzero commands after 0.5 s")  # fmt: skip
     rob, rec, loop_rec = against_robot(
         step, 5.0, "stamp_future=1.5,release=1.8:2.6,resume_at=2.2", PULL
     )
@@ -204,14 +215,14 @@ def main():
     h = np.zeros((2000, 6))
     h[:, 0] = 40 * np.clip((np.arange(2000) - 300) / 100, 0, 1)
     for newtons, before in ((1e4, "3.8 mm"), (1e6, "11.8 mm")):
-        _, _, ps = kinematic(
-            step, 2000, h=h, spike={1000: np.r_[newtons, newtons, newtons, 0, 0, 0]}
-        )
-        _, _, ps0 = kinematic(step, 2000, h=h)
-        extra = np.linalg.norm(ps[-1] - ps0[-1])
+        spike = {1000: np.r_[newtons, newtons, newtons, 0, 0, 0]}
+        cmds, _, ps = kinematic(step, 2000, h=h, spike=spike)
+        v = np.linalg.norm(ps[1000] - ps[999]) / 1e-3
+        t_stop = np.max(np.abs(cmds[999]) / bound) * 1e-3
+        travel = np.linalg.norm(np.diff(ps[1000:], axis=0), axis=1).sum()
         report(f"one sample of {newtons:g} N (compiled step)", f"moved the TCP {before}",
-               f"stopped: {1e3 * np.linalg.norm(ps[-1] - ps[1100]):.3f} mm after 0.1 s "
-               f"({1e3 * extra:.0f} mm short of the undisturbed run)")  # fmt: skip
+               f"a stop: TCP travel {1e3 * travel:.2f} mm, stop distance "
+               f"{1e3 * v * t_stop / 2:.2f} mm")  # fmt: skip
     _, ys, _ = kinematic(step, 1500, h=h[:1500], q_jump=1000)
     bits = int(ys[1000, 18])
     report("1 rad jump of q in one sample", "accepted silently",

@@ -5,11 +5,11 @@ It binds a UDP port, learns the controller's address from the first valid comman
 then every millisecond: applies the newest valid command (zero velocity when none
 came for ``cmd_timeout``, as a real drive's own watchdog would), applies the
 operator's wrench at the TCP, steps the model and sends the state. Operator time
-starts at the first command. ``Faults`` spoil the outgoing state packets on purpose
-(for tests and for anyone's driver); the run ends with a JSON summary.
+starts at the first command. ``Faults`` (:mod:`jaxcollab.realtime.injection`) spoil the
+outgoing state packets and the robot on purpose (for tests and for anyone's driver);
+the run ends with a JSON summary.
 """
 
-import dataclasses
 import json
 import secrets
 import socket
@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 
 from jaxcollab.realtime import protocol
+from jaxcollab.realtime.injection import Faults, due, flip, within
 from jaxcollab.realtime.loop import SignalStop, wait_until
 from jaxcollab.robot import load_robot
 
@@ -36,62 +37,6 @@ SENSOR_NOISE = (0.05, 0.05, 0.05, 0.002, 0.002, 0.002)  # standard deviations
 # of its drives' acceleration limits of zero (10 rad/s^2; 1, 1 m/s^2, 2 rad/s^2): it
 # then never jumps, whichever side of the timeout a late command fell on.
 REARM = (0.01,) * 7 + (0.001, 0.001, 0.002)
-
-
-@dataclasses.dataclass(frozen=True)
-class Faults:
-    """Deliberate damage to the state packets and the robot; times from the first
-    command [s]. Window kinds take ``T0:T1`` (some a value after), event kinds ``T``
-    (some a value after); both may be given more than once."""
-
-    corrupt_every: int = 0  # every Nth packet: in turn bit-flipped, truncated, dup., late
-    silent_after: float | None = None  # stop sending state from then on
-    nan_wrench: tuple = ()  # windows: a NaN wrench
-    garbage: tuple = ()  # windows: every packet corrupt
-    stamp_lag: tuple = ()  # windows: stamps 0.1 s old
-    restart_at: tuple = ()  # events: restart (a new epoch, seq from 1; an old epoch's
-    # packet is replayed right after, as a straggler)
-    spike: tuple = ()  # windows T0:T1[:F]: the forces sent are F N (default 1e100)
-    saturate: tuple = ()  # windows T0:T1[:F]: the sensor's x force stuck at F (250 N)
-    q_jump: tuple = ()  # events T[:D]: one packet with q[0] off by D rad (default 1)
-    q_frozen: tuple = ()  # windows: the joints sent stay as they were (a stuck encoder)
-    wrench_frozen: tuple = ()  # windows: the wrench sent stays exactly as it was
-    ignore_commands: tuple = ()  # windows: the drives apply zero whatever is commanded
-    push: tuple = ()  # windows T0:T1:F: a hand pressing F N along world x as well
-    release: tuple = ()  # windows: the operator's hand off the tool (then back gently)
-    resume_at: tuple = ()  # events: send a resume message (the operator's reset button)
-    stamp_future: tuple = ()  # events T[:S]: one packet stamped S s ahead (default 0.5)
-    clock_step: tuple = ()  # events T:S: the robot's clock jumps by S s then
-    clock_drift: float = 0.0  # the robot's clock runs this many ppm fast (< 0: slow)
-
-    @classmethod
-    def parse(cls, text: str) -> "Faults":
-        """From ``"corrupt_every=40,nan_wrench=1.0:1.2,garbage=1.6:1.8,silent_after=2.4"``
-        (every field's name; window and event kinds may repeat)."""
-        scalar = {"corrupt_every": int, "silent_after": float, "clock_drift": float}
-        names = [f.name for f in dataclasses.fields(cls)]
-        kw = {}
-        for item in filter(None, text.split(",")):
-            name, _, value = item.partition("=")
-            if name not in names:
-                raise ValueError(f"unknown fault {name!r}; expected one of {names}")
-            if name in scalar:
-                kw[name] = scalar[name](value)
-            else:
-                kw[name] = kw.get(name, ()) + (tuple(float(v) for v in value.split(":")),)
-        return cls(**kw)
-
-
-def _within(windows, t):
-    """The first window (t0, t1, ...) that holds ``t``, else None."""
-    return next((w for w in windows if w[0] <= t < w[1]), None)
-
-
-def _due(events, t, done):
-    """Events whose time has come and that were not yet counted in ``done``."""
-    new = [e for i, e in enumerate(events) if e[0] <= t and i not in done]
-    done.update(i for i, e in enumerate(events) if e[0] <= t)
-    return new
 
 
 class LoopbackRobot:
@@ -160,7 +105,7 @@ class LoopbackRobot:
 
     def grip(self, t):
         """The hand's grip in [0, 1]: 0 inside a release window, back over GRIP_TIME."""
-        if _within(self.faults.release, t):
+        if within(self.faults.release, t):
             return 0.0
         ends = [w[1] for w in self.faults.release if w[1] <= t]
         return float(np.clip((t - max(ends)) / GRIP_TIME, 0, 1)) if ends else 1.0
@@ -178,7 +123,7 @@ class LoopbackRobot:
         g = self.grip(t)
         f = g * (HAND["stiffness"] * (self.target(t) - p) - HAND["damping"] * v)
         tau = g * (HAND["rot_stiffness"] * rotvec - HAND["rot_damping"] * w)
-        push = _within(self.faults.push, t)
+        push = within(self.faults.push, t)
         if push is not None:
             f = f + np.array([push[2], 0, 0])
         return f, tau
@@ -220,7 +165,7 @@ class LoopbackRobot:
         if now - self.cmd_time > self.cmd_timeout:
             self.timeouts += self.peer is not None
             self._time_out()
-        cmd = np.zeros(self.nj + 3) if _within(self.faults.ignore_commands, t) else self.cmd
+        cmd = np.zeros(self.nj + 3) if within(self.faults.ignore_commands, t) else self.cmd
         d = self.d
         d.ctrl[self.arm_act] = cmd[: self.nj]
         vx, vy, wz = cmd[self.nj :]
@@ -241,7 +186,7 @@ class LoopbackRobot:
         if self.peer is None or (fl.silent_after is not None and t >= fl.silent_after):
             return
         straggler = None
-        if _due(fl.restart_at, t, self.done["restart_at"]):
+        if due(fl.restart_at, t, self.done["restart_at"]):
             straggler = self.sent[-1] if self.sent else None
             self.epoch, self.seq, self.sent = secrets.randbits(32), 0, []
             self.resume_seq = 0
@@ -251,39 +196,39 @@ class LoopbackRobot:
         h = h_tool + np.asarray(SENSOR_BIAS) + self.rng.normal(0, SENSOR_NOISE)
         q = self.d.qpos[self.arm_qpos].copy()
         for kind, value in (("wrench_frozen", h), ("q_frozen", q)):
-            if _within(getattr(fl, kind), t):
+            if within(getattr(fl, kind), t):
                 value[:] = self.frozen.setdefault(kind, value.copy())
             else:
                 self.frozen.pop(kind, None)
-        if _within(fl.nan_wrench, t):
+        if within(fl.nan_wrench, t):
             h = np.full(6, np.nan)
             self.injected["nan_wrench"].append(self.seq)
-        sat = _within(fl.saturate, t)
+        sat = within(fl.saturate, t)
         if sat is not None:
             h[0] = sat[2] if len(sat) > 2 else 250.0
-        spike = _within(fl.spike, t)
+        spike = within(fl.spike, t)
         if spike is not None:
             h[:3] = spike[2] if len(spike) > 2 else 1e100
             self.injected["spike"].append(self.seq)
-        for e in _due(fl.q_jump, t, self.done["q_jump"]):
+        for e in due(fl.q_jump, t, self.done["q_jump"]):
             q[0] += e[1] if len(e) > 1 else 1.0
         values = np.concatenate([q, self.d.qpos[self.base_qpos], h])
         ack = self.receiver.last_seq or 0
         stamp = self.stamp()
-        if _within(fl.stamp_lag, t):
+        if within(fl.stamp_lag, t):
             stamp -= 0.1
             self.injected["stamp_lag"].append(self.seq)
-        for e in _due(fl.stamp_future, t, self.done["stamp_future"]):
+        for e in due(fl.stamp_future, t, self.done["stamp_future"]):
             stamp += e[1] if len(e) > 1 else 0.5
         flags = protocol.STOPPED if self.stopped else 0
         buf = protocol.encode(protocol.STATE, self.epoch, self.seq, ack, stamp, values, flags)
         kind = None
-        if _within(fl.garbage, t):
+        if within(fl.garbage, t):
             kind = "garbage"
         elif fl.corrupt_every and self.seq % fl.corrupt_every == 0 and len(self.sent) == 2:
             kind = protocol.REASONS[(self.seq // fl.corrupt_every) % 4]  # not old_epoch
         if kind in ("garbage", "corrupt"):
-            out = [_flip(buf, self.seq)]
+            out = [flip(buf, self.seq)]
         elif kind == "truncated":
             out = [buf[: len(buf) // 2]]
         elif kind == "duplicate":
@@ -298,7 +243,7 @@ class LoopbackRobot:
             self.injected[kind].append(self.seq)
         if kind in (None, "duplicate", "late"):
             self.sent = [*self.sent[-1:], buf]
-        for _ in _due(fl.resume_at, t, self.done["resume_at"]):
+        for _ in due(fl.resume_at, t, self.done["resume_at"]):
             self.resume_seq += 1
             out.append(
                 protocol.encode(protocol.RESUME, self.epoch, self.resume_seq, ack, stamp, ())
@@ -310,7 +255,7 @@ class LoopbackRobot:
     def stamp(self):
         """The robot's clock: ours, run ``clock_drift`` ppm fast, plus its jumps."""
         now = time.monotonic()
-        for e in _due(self.faults.clock_step, self.t_op, self.done["clock_step"]):
+        for e in due(self.faults.clock_step, self.t_op, self.done["clock_step"]):
             self.clock_offset += e[1]
         return now * (1 + 1e-6 * self.faults.clock_drift) + self.clock_offset
 
@@ -381,14 +326,6 @@ class LoopbackRobot:
             "sim_overruns": overruns,
             "injected": self.injected,
         }
-
-
-def _flip(buf: bytes, seed: int) -> bytes:
-    """``buf`` with one bit of its values flipped (the CRC no longer matches)."""
-    b = bytearray(buf)
-    i = protocol.HEADER.size + seed % (len(b) - protocol.HEADER.size - protocol.CRC.size)
-    b[i] ^= 1 << (seed % 8)
-    return bytes(b)
 
 
 def parse_operator(text: str):
