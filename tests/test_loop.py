@@ -227,20 +227,27 @@ _WINDOWS = {"nan_wrench", "stamp_lag", "garbage", "saturate", "q_frozen", "wrenc
 _WINDOWS |= {"ignore_commands"}
 
 
-def test_cli_run_stops_cleanly_on_sigterm(tmp_path, robot):
+def test_cli_run_stops_cleanly_on_sigterm(tmp_path, robot, prelude=""):
     """``jaxcollab run --params FILE --safety FILE`` against ``jaxcollab robot-sim``, in the
     test dtype: it logs what it applied (the object bound on, the files), and SIGTERM while
     the arm moves brings the commands the robot received down within the acceleration
     bound (with the stop ramp removed this fails: docs/testing.md), then ends with exit
-    status 0 and the summary."""
-    proc, (host, port), record = start_robot(60.0, "", tmp_path, "0:0:0:0;1:0:0:0;2:0.2:0:0")
+    status 0 and the summary. ``prelude``: Python run in the process before ``run`` (a
+    mutation, tests/test_mutations.py)."""
+    # A slow pull from 1 s to 9 s: the arm still moves when SIGTERM comes, however late
+    # a busy machine starts the loop or holds it by its watchdog.
+    pull = "0:0:0:0;1:0:0:0;9:0.6:0:0"
+    proc, (host, port), record = start_robot(60.0, "", tmp_path, pull)
     params = tmp_path / "params.json"
     params.write_text((MODELS.parent / "hardware" / "params.example.json").read_text())
-    cmd = [sys.executable, "-m", "jaxcollab.cli", "run", "--robot", f"{host}:{port}"]
+    main = f"{prelude}\nimport sys\nfrom jaxcollab import cli\nsys.exit(cli.main())"
+    cmd = [sys.executable, "-c", main, "run", "--robot", f"{host}:{port}"]
     cmd += ["--dtype", DTYPE_NAME, "--params", str(params), "--reset", "auto"]
     cmd += ["--safety", str(MODELS.parent / "hardware" / "safety.example.json")]
     cmd += ["--robot-timeout", str(TIMEOUT), "--duration", "30"]
-    cmd += ["--stale-after", "0.05", "--overrun-after", "0.03"]  # a busy machine
+    # Wide watchdog bounds: on a busy machine robot-sim's packets come 50 ms late for
+    # seconds at a time, and the arm must be moving when SIGTERM comes.
+    cmd += ["--stale-after", "0.3", "--overrun-after", "0.1"]
     log = tmp_path / "run.log"
     with open(log, "w") as err:
         run = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True)
@@ -248,7 +255,7 @@ def test_cli_run_stops_cleanly_on_sigterm(tmp_path, robot):
         deadline = time.monotonic() + 90
         while "loop: running" not in log.read_text() and time.monotonic() < deadline:
             time.sleep(0.05)
-        time.sleep(1.8)  # the hand pulls from 1 s on
+        time.sleep(3.0)
         run.send_signal(signal.SIGTERM)
         out, _ = run.communicate(timeout=30)
     finally:
@@ -270,5 +277,5 @@ def test_cli_run_stops_cleanly_on_sigterm(tmp_path, robot):
     assert got["acceleration"] <= 1 + 1e-6, got
     stop = float(text.split("stop requested at t=")[1].split(" s")[0])
     cmd = np.abs(received["command"]).max(axis=1)
-    assert cmd[-600:].max() > 0.01, "the arm moved when SIGTERM came"
+    assert cmd[-600:].max() > 0.01, ("the arm moved when SIGTERM came", report, text[-2000:])
     assert robot_report["last_command"] == [0.0] * 10 and stop > 1.0

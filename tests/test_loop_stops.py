@@ -121,3 +121,12 @@ def test_after_a_stall_longer_than_the_robot_timeout_commands_restart_from_zero(
     robot = run(lwr, step, duration=0.5, robot_timeout=ROBOT_TIMEOUT)
     assert step.codes[60] == hardware.STALL, step.codes[55:65]  # the call after the stall
     assert robot.worst(step.bound) <= 1 + 1e-9
+
+
+def test_run_cannot_turn_the_layer_off(capsys):
+    """``jaxcollab run --no-safety`` is gone: refused before anything starts."""
+    from jaxcollab import cli
+
+    with pytest.raises(SystemExit) as e:
+        cli.main(["run", "--no-safety"])
+    assert e.value.code == 2 and "unrecognized arguments: --no-safety" in capsys.readouterr().err

@@ -11,12 +11,14 @@ import numpy as np
 import props
 import pytest
 import test_hardware
+import test_loop
 import test_loop_stops
 import test_protocol
 import test_sensing
 
+import jaxcollab as jc
 from jaxcollab import hardware, safety, sensing
-from jaxcollab.realtime import loop, protocol
+from jaxcollab.realtime import compiled_step, loop, protocol
 
 from helpers import DTYPE, X64
 
@@ -77,6 +79,16 @@ def test_tare_bounds_removed(lwr, sp, monkeypatch):
         test_sensing.test_tare_under_a_20N_hand_refuses_and_holds(lwr, sp)
 
 
+def test_retare_bound_removed(lwr, sp, monkeypatch):
+    """A re-tare after a restart judged as a first tare learns a 5 N pull."""
+    verdict = sensing.tare_verdict
+    monkeypatch.setattr(
+        sensing, "tare_verdict", lambda p, sp, m, b, again: verdict(p, sp, m, b, False)
+    )
+    with pytest.raises(AssertionError):
+        test_sensing.test_no_retare_while_a_force_is_applied(lwr, sp)
+
+
 def test_latch_removed(lwr, monkeypatch):
     """A stop that resets once clear (the old behaviour) under the manual rule."""
     monkeypatch.setattr(hardware, "reset_allowed", lambda sp, settled, taring, r: settled & ~taring)
@@ -85,11 +97,43 @@ def test_latch_removed(lwr, monkeypatch):
 
 
 def test_stop_ramp_removed(lwr, monkeypatch):
-    """The loop ends at once on a stop and sends zeros, as before."""
+    """The loop ends at once on a stop, or on an exception, and sends zeros, as before."""
     zeros = lambda robot_io, cmd, step, period: robot_io.send(np.zeros(7), np.zeros(3))
     monkeypatch.setattr(loop, "ramp_down", zeros)
     with pytest.raises(AssertionError):
         test_loop_stops.test_the_end_of_the_run_ramps_the_commands_down(lwr, 0.0)
+    with pytest.raises(AssertionError):
+        test_loop_stops.test_an_exception_ramps_the_commands_down(lwr)
+
+
+def test_restart_zeroes_the_command(lwr, monkeypatch):
+    """A robot restart that zeroes the layer's command (as before: a 10x step)."""
+    restarted = hardware.restarted
+    zeroed = lambda f, q0: restarted(f, q0)._replace(cmd=jnp.zeros_like(f.cmd))
+    monkeypatch.setattr(hardware, "restarted", zeroed)
+    params = jc.ControllerParams.paper("operator", dtype=DTYPE)
+    config = jc.ControllerConfig.paper("operator", axis_distance="ray", object_limits=True)
+    state = jc.init(lwr, params, lwr.q_home, config)
+    step = compiled_step.CompiledStep(lwr, params, state, config, DTYPE)
+    with pytest.raises(AssertionError, match=r"^\(np\.int64\(800\), "):  # at the restart
+        test_hardware.test_every_fault_stops_within_the_bound_and_waits_for_the_reset(
+            step, "restart"
+        )
+
+
+#: The stop ramp removed in ``jaxcollab run``'s own process, as above.
+NO_RAMP = """import functools
+import numpy as np
+from jaxcollab.realtime import loop
+loop.ramp_down = lambda robot_io, cmd, step, period: robot_io.send(np.zeros(7), np.zeros(3))
+loop.LoopConfig = functools.partial(loop.LoopConfig, stop_timeout=0.0)"""
+
+
+@pytest.mark.realtime
+def test_stop_ramp_removed_in_run(lwr, tmp_path):
+    """SIGTERM to ``jaxcollab run`` then ends the loop at once and sends zeros: a step."""
+    with pytest.raises(AssertionError, match="'acceleration'"):
+        test_loop.test_cli_run_stops_cleanly_on_sigterm(tmp_path, lwr, NO_RAMP)
 
 
 def test_stall_restart_removed(lwr, monkeypatch):
