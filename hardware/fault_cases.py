@@ -20,7 +20,9 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-WATCH = dict(stale_after=0.05, overrun_after=0.03, spin=2e-4)  # a busy machine
+# Watchdog bounds for a busy machine: robot-sim's packets can come 50 ms late, and a
+# stop latched by the load itself (no resume follows it here) would hide the case.
+WATCH = dict(stale_after=0.2, overrun_after=0.1, spin=2e-4)
 
 
 def robot_sim(duration, faults="", operator="", timeout=0.1, folder=None):
@@ -152,6 +154,11 @@ def main():
     _, rec, _ = against_robot(auto, 4.0, "restart_at=2.2", PULL)
     worst, n = worst_step(auto, rec)
     report("robot restart mid-push", "10.0x", f"{worst:.3f}x ({n} over)")
+    from jaxcollab.realtime.loopback import SENSOR_BIAS
+
+    learnt = np.asarray(auto.safety_state.sensor.h_bias)[:3] - np.asarray(SENSOR_BIAS)[:3]
+    report("re-tare after the restart, the hand pulling", "14.3 N learnt",
+           f"bias off the sensor's by {np.linalg.norm(learnt):.3f} N")  # fmt: skip
     _, rec, loop_rec = against_robot(auto, 6.0, "", PULL, 0.02, lambda s: Stalls(s, 300, 0.03))
     worst, n = worst_step(auto, rec)
     stalls, held = int(np.sum(loop_rec.fault == 7)), int(np.sum(~rec["applied"]))
@@ -165,17 +172,29 @@ def main():
     report("tare under a 20 N hand", "learnt; the arm drove 618 mm after the release",
            f"largest command sent {sent:.3g} (the TCP moved {1e3 * after:.1f} mm after the "
            "release: the simulated servos yielding to the hand's spring)")  # fmt: skip
-    rob, rec, _ = against_robot(step, 4.0, "spike=2.0:2.005", PULL)
+    # The hand from 2 s on, the spike at 3 s: a busy machine's slow start leaves the tare
+    # its time (a tare the hand interrupts is refused, and the arm would not be moving).
+    late = "0:0:0:0;2.0:0:0:0;3.5:0.15:0.05:0;5:0.15:0.05:0"
+    rob, rec, _ = against_robot(step, 5.0, "spike=3.0:3.005", late)
     p = np.asarray(tcp(rec["q"], rec["q_base"]))
-    i = np.searchsorted(rec["t"], 2.0)
+    i = np.searchsorted(rec["t"], 3.0)
     v = np.linalg.norm(p[i] - p[i - 5]) / max(rec["t"][i] - rec["t"][i - 5], 1e-6)
     t_stop = np.max(np.abs(rec["command"][i]) / bound) * 1e-3
     zero = i + int(np.argmax(~np.abs(rec["command"][i:]).any(axis=1)))  # the stop's end
     travel = np.linalg.norm(np.diff(p[i : zero + 1], axis=0), axis=1).sum()
-    rest = int(np.sum(np.abs(rec["command"][rec["t"] > 2.5]).max(axis=1) > 0))
+    # What the commands alone move (the robot's servos lag them and yield to the hand).
+    c = rec["command"][i : zero + 1]
+    yaw = rec["q_base"][i][2]
+    R = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+    qc = rec["q"][i] + np.cumsum(c[:, :7], axis=0) * 1e-3
+    qbc = rec["q_base"][i] + np.cumsum(np.c_[c[:, 7:9] @ R.T, c[:, 9]], axis=0) * 1e-3
+    pc = np.vstack([p[i], np.asarray(tcp(qc, qbc))])
+    commanded = np.linalg.norm(np.diff(pc, axis=0), axis=1).sum()
+    rest = int(np.sum(np.abs(rec["command"][rec["t"] > 3.5]).max(axis=1) > 0))
     report("1e100 N for 5 ms mid-push", "no fault; 0.72 m at the cap",
-           f"TCP travel while stopping {1e3 * travel:.2f} mm, stop distance "
-           f"{1e3 * v * t_stop / 2:.2f} mm; {rest} nonzero commands after 0.5 s")  # fmt: skip
+           f"TCP travel while stopping {1e3 * travel:.2f} mm (of the commands "
+           f"{1e3 * commanded:.2f} mm), stop distance {1e3 * v * t_stop / 2:.2f} mm; "
+           f"{rest} nonzero commands after 0.5 s")  # fmt: skip
     rob, rec, loop_rec = against_robot(
         step, 5.0, "stamp_future=1.5,release=1.8:2.6,resume_at=2.2", PULL
     )
