@@ -193,6 +193,10 @@ def test_injected_faults_stop_within_the_bound(compiled, caplog, tmp_path):
     for fault_t, resume_t in ((1.5, 2.0), (3.3, 3.8), (5.4, 5.8)):
         hold = (t > fault_t + 0.3) & (t < resume_t)
         assert hold.any() and not cmd[hold].any(), (fault_t, cmd[hold].max())
+    # The restart's tick, where the step was (10x): the arm moved when the restart came.
+    at = np.searchsorted(t, 4.3)
+    step_max = np.asarray(safety.step_max(compiled.robot, compiled.safety, 1e-3))
+    assert (np.abs(received["command"][at - 5 : at]) / step_max).max() > 2, "moving at 4.3 s"
     # Silence: stale to the end, held, and the last commands zero.
     names = np.array(hardware.WATCHDOG)[rec.fault]
     assert np.all(names[-10:] == "stale") and not rec.command[-10:].any()
