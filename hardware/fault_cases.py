@@ -175,7 +175,9 @@ def main():
     # The hand from 2 s on, the spike at 3 s: a busy machine's slow start leaves the tare
     # its time (a tare the hand interrupts is refused, and the arm would not be moving).
     late = "0:0:0:0;2.0:0:0:0;3.5:0.15:0.05:0;5:0.15:0.05:0"
-    rob, rec, _ = against_robot(step, 5.0, "spike=3.0:3.005", late)
+    # 20 ms of it: robot-sim running late sends one packet for several ticks, and a 5 ms
+    # window could fall between two packets (no spike sent at all).
+    rob, rec, _ = against_robot(step, 5.0, "spike=3.0:3.02", late)
     p = np.asarray(tcp(rec["q"], rec["q_base"]))
     i = np.searchsorted(rec["t"], 3.0)
     v = np.linalg.norm(p[i] - p[i - 5]) / max(rec["t"][i] - rec["t"][i - 5], 1e-6)
@@ -191,10 +193,11 @@ def main():
     pc = np.vstack([p[i], np.asarray(tcp(qc, qbc))])
     commanded = np.linalg.norm(np.diff(pc, axis=0), axis=1).sum()
     rest = int(np.sum(np.abs(rec["command"][rec["t"] > 3.5]).max(axis=1) > 0))
-    report("1e100 N for 5 ms mid-push", "no fault; 0.72 m at the cap",
+    report("1e100 N for 20 ms mid-push", "5 ms: no fault; 0.72 m at the cap",
            f"TCP travel while stopping {1e3 * travel:.2f} mm (of the commands "
            f"{1e3 * commanded:.2f} mm), stop distance {1e3 * v * t_stop / 2:.2f} mm; "
-           f"{rest} nonzero commands after 0.5 s")  # fmt: skip
+           f"{rest} nonzero commands after 0.5 s; {len(rob['injected']['spike'])} spiked "
+           "packets")  # fmt: skip
     rob, rec, loop_rec = against_robot(
         step, 5.0, "stamp_future=1.5,release=1.8:2.6,resume_at=2.2", PULL
     )
