@@ -5,11 +5,11 @@ It binds a UDP port, learns the controller's address from the first valid comman
 then every millisecond: applies the newest valid command (zero velocity when none
 came for ``cmd_timeout``, as a real drive's own watchdog would), applies the
 operator's wrench at the TCP, steps the model and sends the state. Operator time
-starts at the first command. ``Faults`` spoil the outgoing state packets on purpose
-(for tests and for anyone's driver); the run ends with a JSON summary.
+starts at the first command. ``Faults`` (:mod:`jaxcollab.realtime.injection`) spoil the
+outgoing state packets and the robot on purpose (for tests and for anyone's driver);
+the run ends with a JSON summary.
 """
 
-import dataclasses
 import json
 import secrets
 import socket
@@ -19,55 +19,39 @@ import mujoco
 import numpy as np
 
 from jaxcollab.realtime import protocol
+from jaxcollab.realtime.injection import Faults, due, flip, within
 from jaxcollab.realtime.loop import SignalStop, wait_until
 from jaxcollab.robot import load_robot
 
 # The operator: a spring-damper hand pulling the TCP toward a target that moves, in
 # the world, by (dx, dy, dz) [m] relative to the TCP's start, linear between
 # waypoints (t [s], dx, dy, dz); the TCP orientation is held.
-OPERATOR = ((0.0, 0, 0, 0), (0.3, 0, 0, 0), (1.8, 0.10, 0.05, 0.0))
+OPERATOR = ((0.0, 0, 0, 0), (1.0, 0, 0, 0), (2.5, 0.10, 0.05, 0.0))  # after the tare
 HAND = dict(stiffness=150.0, damping=20.0, rot_stiffness=10.0, rot_damping=1.0)
-
-
-@dataclasses.dataclass(frozen=True)
-class Faults:
-    """Deliberate damage to the state packets; times from the first command [s]."""
-
-    corrupt_every: int = 0  # every Nth packet: in turn bit-flipped, truncated, dup., late
-    nan_wrench: tuple[float, float] | None = None  # send a NaN wrench in this window
-    garbage: tuple[float, float] | None = None  # every packet corrupt in this window
-    silent_after: float | None = None  # stop sending state from then on
-    restart_at: float | None = None  # restart then: a new epoch, seq from 1 (an old
-    # epoch's packet is replayed right after, as a straggler)
-    stamp_lag: tuple[float, float] | None = None  # stamps 0.1 s old in this window
-
-    @classmethod
-    def parse(cls, text: str) -> "Faults":
-        """From ``"corrupt_every=40,nan_wrench=1.0:1.2,garbage=1.6:1.8,silent_after=2.4"``
-        (also ``restart_at=T`` and ``stamp_lag=T0:T1``)."""
-        kw = {}
-        for item in filter(None, text.split(",")):
-            name, _, value = item.partition("=")
-            if name not in {f.name for f in dataclasses.fields(cls)}:
-                raise ValueError(
-                    f"unknown fault {name!r}; expected one of {list(cls.__annotations__)}"
-                )
-            kw[name] = (
-                tuple(float(v) for v in value.split(":"))
-                if ":" in value
-                else (int(value) if name == "corrupt_every" else float(value))
-            )
-        return cls(**kw)
-
-
-def _within(window, t):
-    return window is not None and window[0] <= t < window[1]
+GRIP_TIME = 0.2  # after a release the hand's grip comes back over this long [s]
+# The wrist sensor: a constant bias (the tare removes it) and white noise, as a real
+# F/T sensor (the safety layer refuses a wrench that stays exactly constant).
+SENSOR_BIAS = (0.8, -0.5, 1.2, 0.02, -0.03, 0.01)  # [N, N m]
+SENSOR_NOISE = (0.05, 0.05, 0.05, 0.002, 0.002, 0.002)  # standard deviations
+# After its command timeout the robot holds zero until a command comes within one tick
+# of its drives' acceleration limits of zero (10 rad/s^2; 1, 1 m/s^2, 2 rad/s^2): it
+# then never jumps, whichever side of the timeout a late command fell on.
+REARM = (0.01,) * 7 + (0.001, 0.001, 0.002)
 
 
 class LoopbackRobot:
     """The simulated robot's state, its socket and its fault injection."""
 
-    def __init__(self, model_path, host="127.0.0.1", port=0, faults=Faults(), cmd_timeout=0.02):
+    def __init__(
+        self,
+        model_path,
+        host="127.0.0.1",
+        port=0,
+        faults=Faults(),
+        cmd_timeout=0.02,
+        seed=0,
+        operator=OPERATOR,
+    ):
         self.robot = load_robot(model_path)
         self.m = mujoco.MjModel.from_xml_path(str(model_path))
         self.d = mujoco.MjData(self.m)
@@ -86,6 +70,8 @@ class LoopbackRobot:
         self.p0 = self.d.site_xpos[self.site].copy()
         self.R0 = self.d.site_xmat[self.site].reshape(3, 3).copy()
         self.nj, self.faults, self.cmd_timeout = self.robot.nj, faults, cmd_timeout
+        self.operator = operator
+        self.rng = np.random.default_rng(seed)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)  # ride out stalls
         self.sock.bind((host, port))
@@ -93,22 +79,36 @@ class LoopbackRobot:
         self.address = self.sock.getsockname()
         self.receiver = protocol.Receiver(protocol.COMMAND, self.nj + 3)
         self.peer = None
-        self.seq = self.sent_total = 0
+        self.seq = self.sent_total = self.resume_seq = 0
         self.epoch = secrets.randbits(32)
-        self.restarted = False
+        self.done = {k: set() for k in ("restart_at", "q_jump", "stamp_future")}
+        self.done |= {"resume_at": set(), "clock_step": set()}
+        self.clock_offset = 0.0
         self.sent = []  # the last two valid packets (for duplicates and late ones)
-        extra = ("garbage", "nan_wrench", "stamp_lag", "restart")
+        self.frozen = {}  # what a frozen signal stays at
+        extra = ("garbage", "nan_wrench", "stamp_lag", "restart", "resume", "spike")
         self.injected = {r: [] for r in protocol.REASONS} | {k: [] for k in extra}
         self.lost = 0  # gaps in the command sequence
         self.timeouts = 0  # ticks with no valid command for cmd_timeout
         self.cmd = np.zeros(self.nj + 3)
         self.cmd_time = -np.inf
         self.last_received = None  # the newest valid command's values
+        self.log = []  # per command received: t, values, q, q_base, after a timeout, applied
+        self.timed_out = False  # zero applied by the timeout since the last command
+        self.stopped = False  # held at rest by the timeout until a command near zero
+        self.t_op = 0.0
 
     def target(self, t):
         """The operator's target position in the world at operator time ``t``."""
-        ts, dp = np.array([w[0] for w in OPERATOR]), np.array([w[1:] for w in OPERATOR])
-        return self.p0 + np.array([np.interp(t, ts, dp[:, i]) for i in range(3)])
+        w = np.asarray(self.operator, float)
+        return self.p0 + np.array([np.interp(t, w[:, 0], w[:, 1 + i]) for i in range(3)])
+
+    def grip(self, t):
+        """The hand's grip in [0, 1]: 0 inside a release window, back over GRIP_TIME."""
+        if within(self.faults.release, t):
+            return 0.0
+        ends = [w[1] for w in self.faults.release if w[1] <= t]
+        return float(np.clip((t - max(ends)) / GRIP_TIME, 0, 1)) if ends else 1.0
 
     def wrench_world(self, t):
         """The hand's [f, tau] on the TCP, world frame."""
@@ -120,8 +120,12 @@ class LoopbackRobot:
         quat, rotvec = np.zeros(4), np.zeros(3)
         mujoco.mju_mat2Quat(quat, (self.R0 @ R.T).ravel())
         mujoco.mju_quat2Vel(rotvec, quat, 1.0)
-        f = HAND["stiffness"] * (self.target(t) - p) - HAND["damping"] * v
-        tau = HAND["rot_stiffness"] * rotvec - HAND["rot_damping"] * w
+        g = self.grip(t)
+        f = g * (HAND["stiffness"] * (self.target(t) - p) - HAND["damping"] * v)
+        tau = g * (HAND["rot_stiffness"] * rotvec - HAND["rot_damping"] * w)
+        push = within(self.faults.push, t)
+        if push is not None:
+            f = f + np.array([push[2], 0, 0])
         return f, tau
 
     def receive(self, now):
@@ -138,16 +142,33 @@ class LoopbackRobot:
             if last is not None and p.epoch == epoch:
                 self.lost += (p.seq - last - 1) % 2**32
             self.peer = self.peer or addr
-            self.cmd, self.cmd_time, self.last_received = p.values, now, p.values
+            if now - self.cmd_time > self.cmd_timeout:  # it comes after the timeout: stopped
+                self._time_out()
+            applied = not self.stopped or np.all(np.abs(p.values) <= np.asarray(REARM) * (1 + 1e-9))
+            if applied:
+                self.cmd, self.stopped = p.values, False
+            self.cmd_time, self.last_received = now, p.values
+            d = self.d
+            q, qb = d.qpos[self.arm_qpos], d.qpos[self.base_qpos]
+            self.log.append((self.t_op, *p.values, *q, *qb, self.timed_out, applied))
+            self.timed_out = self.timed_out and not applied
+
+    def _time_out(self):
+        """No command for cmd_timeout: zero, and held there (re-armed by one near zero)."""
+        self.timed_out |= bool(np.any(self.cmd != 0))
+        self.stopped |= self.peer is not None
+        self.cmd = np.zeros(self.nj + 3)
 
     def apply(self, t, now):
-        """Commands and the operator's wrench into the model; one mj_step."""
+        """Commands and the operator's wrench into the model; one mj_step. Returns the
+        wrench a wrist F/T sensor measures (tool frame, without its bias and noise)."""
         if now - self.cmd_time > self.cmd_timeout:
             self.timeouts += self.peer is not None
-            self.cmd = np.zeros(self.nj + 3)
+            self._time_out()
+        cmd = np.zeros(self.nj + 3) if within(self.faults.ignore_commands, t) else self.cmd
         d = self.d
-        d.ctrl[self.arm_act] = self.cmd[: self.nj]
-        vx, vy, wz = self.cmd[self.nj :]
+        d.ctrl[self.arm_act] = cmd[: self.nj]
+        vx, vy, wz = cmd[self.nj :]
         c, s = np.cos(d.qpos[self.base_qpos[2]]), np.sin(d.qpos[self.base_qpos[2]])
         d.ctrl[self.base_act] = (c * vx - s * vy, s * vx + c * vy, wz)  # body -> world rates
         f, tau = self.wrench_world(t) if self.peer is not None else (np.zeros(3), np.zeros(3))
@@ -157,7 +178,7 @@ class LoopbackRobot:
         d.xfrc_applied[self.body] = np.concatenate([f, tau_com])
         mujoco.mj_step(self.m, d)
         R = d.site_xmat[self.site].reshape(3, 3)
-        return np.concatenate([R.T @ f, R.T @ tau])  # what a wrist F/T sensor measures
+        return np.concatenate([R.T @ f, R.T @ tau])
 
     def send(self, t, h_tool):
         """One state packet to the controller, spoiled as ``faults`` say."""
@@ -165,31 +186,49 @@ class LoopbackRobot:
         if self.peer is None or (fl.silent_after is not None and t >= fl.silent_after):
             return
         straggler = None
-        if fl.restart_at is not None and t >= fl.restart_at and not self.restarted:
-            self.restarted, straggler = True, self.sent[-1] if self.sent else None
+        if due(fl.restart_at, t, self.done["restart_at"]):
+            straggler = self.sent[-1] if self.sent else None
             self.epoch, self.seq, self.sent = secrets.randbits(32), 0, []
+            self.resume_seq = 0
+            self.injected["restart"].append(1)
         self.seq += 1
         self.sent_total += 1
-        if self.restarted and not self.injected["restart"]:
-            self.injected["restart"].append(self.seq)
-        if _within(fl.nan_wrench, t):
-            h_tool = np.full(6, np.nan)
+        h = h_tool + np.asarray(SENSOR_BIAS) + self.rng.normal(0, SENSOR_NOISE)
+        q = self.d.qpos[self.arm_qpos].copy()
+        for kind, value in (("wrench_frozen", h), ("q_frozen", q)):
+            if within(getattr(fl, kind), t):
+                value[:] = self.frozen.setdefault(kind, value.copy())
+            else:
+                self.frozen.pop(kind, None)
+        if within(fl.nan_wrench, t):
+            h = np.full(6, np.nan)
             self.injected["nan_wrench"].append(self.seq)
-        d = self.d
-        values = np.concatenate([d.qpos[self.arm_qpos], d.qpos[self.base_qpos], h_tool])
+        sat = within(fl.saturate, t)
+        if sat is not None:
+            h[0] = sat[2] if len(sat) > 2 else 250.0
+        spike = within(fl.spike, t)
+        if spike is not None:
+            h[:3] = spike[2] if len(spike) > 2 else 1e100
+            self.injected["spike"].append(self.seq)
+        for e in due(fl.q_jump, t, self.done["q_jump"]):
+            q[0] += e[1] if len(e) > 1 else 1.0
+        values = np.concatenate([q, self.d.qpos[self.base_qpos], h])
         ack = self.receiver.last_seq or 0
-        stamp = time.monotonic()
-        if _within(fl.stamp_lag, t):
+        stamp = self.stamp()
+        if within(fl.stamp_lag, t):
             stamp -= 0.1
             self.injected["stamp_lag"].append(self.seq)
-        buf = protocol.encode(protocol.STATE, self.epoch, self.seq, ack, stamp, values)
+        for e in due(fl.stamp_future, t, self.done["stamp_future"]):
+            stamp += e[1] if len(e) > 1 else 0.5
+        flags = protocol.STOPPED if self.stopped else 0
+        buf = protocol.encode(protocol.STATE, self.epoch, self.seq, ack, stamp, values, flags)
         kind = None
-        if _within(fl.garbage, t):
+        if within(fl.garbage, t):
             kind = "garbage"
         elif fl.corrupt_every and self.seq % fl.corrupt_every == 0 and len(self.sent) == 2:
             kind = protocol.REASONS[(self.seq // fl.corrupt_every) % 4]  # not old_epoch
         if kind in ("garbage", "corrupt"):
-            out = [_flip(buf, self.seq)]
+            out = [flip(buf, self.seq)]
         elif kind == "truncated":
             out = [buf[: len(buf) // 2]]
         elif kind == "duplicate":
@@ -204,21 +243,36 @@ class LoopbackRobot:
             self.injected[kind].append(self.seq)
         if kind in (None, "duplicate", "late"):
             self.sent = [*self.sent[-1:], buf]
+        for _ in due(fl.resume_at, t, self.done["resume_at"]):
+            self.resume_seq += 1
+            out.append(
+                protocol.encode(protocol.RESUME, self.epoch, self.resume_seq, ack, stamp, ())
+            )
+            self.injected["resume"].append(self.seq)
         for b in out:
             self.sock.sendto(b, self.peer)
+
+    def stamp(self):
+        """The robot's clock: ours, run ``clock_drift`` ppm fast, plus its jumps."""
+        now = time.monotonic()
+        for e in due(self.faults.clock_step, self.t_op, self.done["clock_step"]):
+            self.clock_offset += e[1]
+        return now * (1 + 1e-6 * self.faults.clock_drift) + self.clock_offset
 
     def serve(self, duration, connect_timeout=60.0, period=1e-3):
         """Run until ``duration`` seconds after the first command (or a signal)."""
         start = time.monotonic()
-        t_op, t_first = 0.0, None
+        self.t_op, t_first = 0.0, None
         deadline, overruns = start, 0
         with SignalStop() as stop:
             while not stop.flag:
                 deadline += period
                 wait_until(deadline, 2e-4)
                 now = time.monotonic()
-                if now - deadline > period:
+                behind = min(int((now - deadline) / period), 100)  # whole periods late
+                if behind:
                     overruns += 1
+                    deadline += behind * period
                 self.receive(now)
                 if self.peer is None:
                     if now - start > connect_timeout:
@@ -226,11 +280,29 @@ class LoopbackRobot:
                     mujoco.mj_step(self.m, self.d)  # standing still
                     continue
                 t_first = t_first if t_first is not None else now
-                t_op = now - t_first
-                if t_op > duration:
+                self.t_op = now - t_first
+                if self.t_op > duration:
                     break
-                self.send(t_op, self.apply(t_op, now))
-        return self.report(t_op, overruns)
+                for _ in range(behind):  # the physics keeps to the clock
+                    self.apply(self.t_op, now)
+                self.send(self.t_op, self.apply(self.t_op, now))
+        return self.report(self.t_op, overruns)
+
+    def record(self):
+        """Every command received, in order: arrays t (operator time), command, q and
+        q_base (the robot's when it came), after_timeout (the robot had applied zero by
+        its timeout since the command it last applied), applied (False: held at zero
+        after a timeout, the command too far from zero to re-arm)."""
+        a = np.array(self.log, float).reshape(-1, 1 + 2 * self.nj + 8)
+        nj = self.nj
+        return {
+            "t": a[:, 0],
+            "command": a[:, 1 : 4 + nj],
+            "q": a[:, 4 + nj : 4 + 2 * nj],
+            "q_base": a[:, 4 + 2 * nj : 7 + 2 * nj],
+            "after_timeout": a[:, -2] != 0,
+            "applied": a[:, -1] != 0,
+        }
 
     def report(self, t_op, overruns):
         """What happened, as a dict (JSON-serializable)."""
@@ -238,7 +310,7 @@ class LoopbackRobot:
         goal = self.target(np.inf) - self.p0
         return {
             "operator_time_s": t_op,
-            "operator_done": bool(t_op >= OPERATOR[-1][0]),
+            "operator_done": bool(t_op >= self.operator[-1][0]),
             "tcp_error_m": float(np.linalg.norm(p - self.target(t_op))),
             "tcp_moved_m": (p - self.p0).tolist(),
             "operator_goal_m": goal.tolist(),
@@ -256,19 +328,28 @@ class LoopbackRobot:
         }
 
 
-def _flip(buf: bytes, seed: int) -> bytes:
-    """``buf`` with one bit of its values flipped (the CRC no longer matches)."""
-    b = bytearray(buf)
-    i = protocol.HEADER.size + seed % (len(b) - protocol.HEADER.size - protocol.CRC.size)
-    b[i] ^= 1 << (seed % 8)
-    return bytes(b)
+def parse_operator(text: str):
+    """Waypoints ``"T:DX:DY:DZ;..."`` (from the TCP's start [s, m]); "" for OPERATOR."""
+    if not text:
+        return OPERATOR
+    return tuple(tuple(float(v) for v in w.split(":")) for w in text.split(";"))
 
 
 def main(args):
     """``jaxcollab robot-sim``: serve, print the address first and a JSON summary last."""
-    sim = LoopbackRobot(args.model, args.host, args.port, Faults.parse(args.faults))
+    sim = LoopbackRobot(
+        args.model,
+        args.host,
+        args.port,
+        Faults.parse(args.faults),
+        cmd_timeout=args.cmd_timeout,
+        seed=args.seed,
+        operator=parse_operator(args.operator),
+    )
     print(f"robot-sim listening on {sim.address[0]}:{sim.address[1]}", flush=True)
     report = sim.serve(args.duration)
+    if args.record:
+        np.savez(args.record, **sim.record())
     text = json.dumps(report)
     if args.summary:
         args.summary.write_text(text + "\n")
