@@ -20,11 +20,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcollab import geometry, kinematics, redundancy
+from jaxcollab.errors import InvalidSafetyParams
 from jaxcollab.robot import Robot
-
-
-class InvalidSafetyParams(ValueError):
-    """Safety parameters outside their ranges."""
 
 
 class SafetyParams(NamedTuple):

@@ -275,6 +275,11 @@ def test_cli_run_stops_cleanly_on_sigterm(tmp_path, robot, prelude=""):
     assert "stop requested" in text and "applied: " in text
     assert report["dtype"] == DTYPE_NAME and report["safety_layer"] and report["pinned_core"] >= 0
     assert report["object_limits"] is True and report["params"] == str(params)
+    example = json.loads(params.read_text())  # the run records the values it used
+    used = report["params_values"]
+    assert set(used) == set(example) | {"axis_tol"}
+    for k, v in example.items():
+        np.testing.assert_allclose(used[k], v, rtol=1e-6, err_msg=k)
     assert report["safety"].endswith("safety.example.json") and report["reset"] == "auto"
     sp = safety.SafetyParams.create(DTYPE, robot)
     got = props.received_violations(robot, sp, received)

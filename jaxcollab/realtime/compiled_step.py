@@ -18,6 +18,7 @@ import numpy as np
 from jaxcollab import controller, hardware, kinematics, linalg
 from jaxcollab import safety as _safety
 from jaxcollab.config import ControllerConfig
+from jaxcollab.errors import InvalidConfig, InvalidInputs
 from jaxcollab.params import ControllerParams
 from jaxcollab.robot import Robot
 from jaxcollab.types import ControllerInputs, ControllerState
@@ -185,7 +186,7 @@ class CompiledStep:
     ):
         self.dtype = np.dtype(dtype)
         if self.dtype == np.float64 and not jax.config.jax_enable_x64:
-            raise ValueError(f"{self.dtype} is not available: enable jax_enable_x64 for float64")
+            raise InvalidConfig(f"{self.dtype} is not available: enable jax_enable_x64 for float64")
         if isinstance(safety, str) and safety == "default":
             safety = _safety.SafetyParams.create(self.dtype, robot)
         if safety is not None:
@@ -248,7 +249,7 @@ class CompiledStep:
     def _q0(self, q0):
         q0 = np.asarray(q0, self.dtype)
         if q0.shape != (self.robot.nj,) or not np.isfinite(q0).all():
-            raise ValueError(f"q0 must be {self.robot.nj} finite joint positions, got {q0}")
+            raise InvalidInputs(f"q0 must be {self.robot.nj} finite joint positions, got {q0}")
         return q0
 
     def start(self, q0):
@@ -285,7 +286,7 @@ class CompiledStep:
             with np.errstate(over="ignore"):  # beyond float32: an infinity, a fault
                 x = np.asarray(x, self.dtype)
         if x.shape != self.shape:
-            raise ValueError(
+            raise InvalidInputs(
                 f"packed inputs have shape {x.shape}; expected {self.shape} "
                 f"(q {self.robot.nj}, h_ext 6, xdot_ref_tool 6, xdot_ref_base 6, "
                 f"q_base {self.robot.base.n}, fault 1, dt 1, resume 1)"

@@ -4,6 +4,7 @@ Times are the operator's, from the first command [s]."""
 
 import dataclasses
 
+from jaxcollab.errors import InvalidConfig
 from jaxcollab.realtime import protocol
 
 
@@ -43,7 +44,7 @@ class Faults:
         for item in filter(None, text.split(",")):
             name, _, value = item.partition("=")
             if name not in names:
-                raise ValueError(f"unknown fault {name!r}; expected one of {names}")
+                raise InvalidConfig(f"unknown fault {name!r}; expected one of {names}")
             if name in scalar:
                 kw[name] = scalar[name](value)
             else:

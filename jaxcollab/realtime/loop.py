@@ -43,6 +43,7 @@ import time
 
 import numpy as np
 
+from jaxcollab.errors import InvalidConfig
 from jaxcollab.hardware import STALL, WATCHDOG
 from jaxcollab.realtime import compiled_step
 from jaxcollab.realtime.bridge import RobotInterface, UdpBridge
@@ -295,6 +296,27 @@ def default_core() -> int:
     return max(os.sched_getaffinity(0))
 
 
+def _safety_params(args, robot, safety):
+    """The safety layer's limits: ``--safety FILE`` (JSON), ``--reset``, ``--v-tcp-max``."""
+    path, options = getattr(args, "safety", None), {}
+    if path is not None:
+        try:
+            options = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise safety.InvalidSafetyParams(
+                f"{path}: cannot read the safety limits: {e}"
+            ) from None
+        if not isinstance(options, dict):
+            raise safety.InvalidSafetyParams(f"{path}: must hold a JSON object {{name: value}}")
+    options |= {"manual_reset": float(args.reset == "manual")}
+    if args.v_tcp_max is not None:
+        options["v_tcp_max"] = args.v_tcp_max
+    try:
+        return safety.SafetyParams.create(args.dtype, robot, **options)
+    except safety.InvalidSafetyParams as e:
+        raise safety.InvalidSafetyParams(f"{path or '--v-tcp-max'}: {e}") from None
+
+
 def main(args):
     """``jaxcollab run``: the loop against the robot at ``args.robot`` (host:port).
 
@@ -320,14 +342,11 @@ def main(args):
     config = jc.ControllerConfig.paper("operator", axis_distance="ray", object_limits=True)
     if getattr(args, "params", None) is not None:
         params = jc.ControllerParams.load(args.params, dtype=args.dtype, config=config)
+        log.info("params: %s sets %s", args.params, ", ".join(jc.params.read(args.params)[0]))
     else:
         params = jc.ControllerParams.paper("operator", dtype=args.dtype)
     state = jc.init(robot, params, robot.q_home, config)
-    options = json.loads(args.safety.read_text()) if getattr(args, "safety", None) else {}
-    options |= {"manual_reset": float(args.reset == "manual")}
-    if args.v_tcp_max is not None:
-        options["v_tcp_max"] = args.v_tcp_max
-    layer = safety.SafetyParams.create(args.dtype, robot, **options)
+    layer = _safety_params(args, robot, safety)
     step = compiled_step.CompiledStep(robot, params, state, config, args.dtype, safety=layer)
     host, port = args.robot.rsplit(":", 1)
     bridge = UdpBridge((host, int(port)), robot.nj, robot.base.n, stale_after=args.stale_after)
@@ -340,6 +359,7 @@ def main(args):
     applied["axis_distance"] = config.axis_distance
     applied["object_limits"] = config.object_limits
     applied["params"] = None if getattr(args, "params", None) is None else str(args.params)
+    applied["params_values"] = {k: np.asarray(v).tolist() for k, v in params.flat().items()}
     # Under SCHED_FIFO, sleep most of each period: a thread spinning 100% of the time is
     # throttled by the kernel (sched_rt_runtime_us: 50 ms stalls every second here).
     cfg = LoopConfig(spin=0.2e-3) if applied["fifo"] else LoopConfig()
@@ -349,6 +369,10 @@ def main(args):
         stale_after=args.stale_after,
         overrun_after=args.overrun_after,
     )
+    if cfg.period != config.ts:  # the controller's Ts is the loop's period (Eqs. 18, 21)
+        raise InvalidConfig(
+            f"the loop's period {cfg.period} s differs from the controller's ts {config.ts} s"
+        )
     applied["spin_s"], applied["robot_timeout_s"] = cfg.spin, cfg.robot_timeout
     applied["stale_after_s"], applied["overrun_after_s"] = cfg.stale_after, cfg.overrun_after
     log.info("applied: %s", json.dumps({k: v for k, v in applied.items() if k != "xla_flags"}))

@@ -13,7 +13,7 @@ import numpy as np
 
 from jaxcollab import kinematics, models, presets, sim
 from jaxcollab.config import ControllerConfig
-from jaxcollab.errors import InvalidParams
+from jaxcollab.errors import InvalidConfig, InvalidParams
 from jaxcollab.params import ControllerParams, validate
 from jaxcollab.redundancy import SHARED
 from jaxcollab.robot import load_robot
@@ -44,7 +44,7 @@ def _plant(plant, model, robot, dtype):
     if plant == "mjx":
         m = model if isinstance(model, mujoco.MjModel) else mujoco.MjModel.from_xml_path(str(model))
         return sim.MjxPlant(m, robot, joint_limits=False, dtype=dtype)
-    raise ValueError(f"plant must be 'kinematic' or 'mjx', got {plant!r}")
+    raise InvalidConfig(f"plant must be 'kinematic' or 'mjx', got {plant!r}")
 
 
 def setup(
