@@ -81,7 +81,7 @@ def commands_property(robot, sp, n_cases=32, ticks=600, seed=0):
         "speed": int(np.sum(out["speed"] > 1 + tol)),
         "position": int(np.sum(out["position"] > tol)),
         "at_acceleration": int(np.sum(out["acceleration"] > 1 - 1e-6)),
-        "at_speed": int(np.sum(out["speed"] > 0.99)),
+        "at_speed": int(np.sum(out["speed"] > 1 - safety.CAP_MARGIN - 1e-3)),  # aimed below
         "near_limit": int(np.sum(out["position"] > -1e-3)),
         "worst": {k: float(np.max(v)) for k, v in out.items()},
     }
