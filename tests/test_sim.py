@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 import jaxcollab as jc
-from jaxcollab import sim
+from jaxcollab import presets, sim
 from jaxcollab.sim import operators
 
-from helpers import DTYPE, MODELS, X64
+from helpers import DTYPE, MODELS, X64, tol
 
 LWR = MODELS / "mobile_lwr4.xml"
 N = 3000
@@ -75,7 +75,7 @@ def test_mjx_plant_matches_mujoco_c(setup):
     traj = sim.make_rollout(robot, config, plant)(params, scenario, q0, jnp.zeros(3, DTYPE))
 
     m, d = plant.model, mujoco.MjData(plant.model)
-    d.qpos[plant.arm_qpos] = np.asarray(robot.q_home)
+    d.qpos[plant.at.arm_qpos] = np.asarray(robot.q_home)
     mujoco.mj_forward(m, d)
     state = jc.init(robot, params, robot.q_home, config)
     step = jax.jit(jc.step, static_argnames="config")
@@ -83,16 +83,16 @@ def test_mjx_plant_matches_mujoco_c(setup):
     q_ref = np.asarray(robot.q_home, float).copy()
     assert plant.position_gain > 0, "the joint position loop is on"
     for k in range(n):
-        q, qb = d.qpos[plant.arm_qpos].copy(), d.qpos[plant.base_qpos].copy()
+        q, qb = d.qpos[plant.at.arm_qpos].copy(), d.qpos[plant.at.base_qpos].copy()
         q_c[k] = q
         inputs = jc.ControllerInputs.create(
             jnp.asarray(q, DTYPE), xdot_ref_base=scenario.xdot_ref_base[k], q_base=qb
         )
         state, out = step(robot, params, state, inputs, config)
         qdot = np.asarray(out.qdot, float)
-        d.ctrl[plant.arm_act] = qdot + plant.position_gain * (q_ref - q)
+        d.ctrl[plant.at.arm_act] = qdot + plant.position_gain * (q_ref - q)
         q_ref = np.clip(q_ref + qdot * config.ts, robot.q_lo, robot.q_hi)
-        d.ctrl[plant.base_act] = np.asarray(sim.base_twist_world(jnp.asarray(qb), out.xdot_base))
+        d.ctrl[plant.at.base_act] = np.asarray(sim.base_twist_world(jnp.asarray(qb), out.xdot_base))
         mujoco.mj_step(m, d)
     assert float(np.min(np.asarray(traj.out.a[:, 0]))) < 0.99, "the constraint is exercised"
     # Documented tolerance: MJX and C MuJoCo agree to round-off per step (float64); the
@@ -111,3 +111,32 @@ def test_random_scenarios_are_pure_functions_of_the_key(setup):
     assert a.target_pos.shape == (4, 2000, 3)
     assert not np.allclose(a.target_pos[0], a.target_pos[1])
     np.testing.assert_allclose(a.target_pos[:, 0], np.broadcast_to(p0, (4, 3)), atol=1e-6)
+
+
+def test_host_twins_equal_the_jax_physics():
+    """The loopback robot's NumPy physics (sim.host) against the rollout's JAX versions."""
+    from jaxcollab.sim import host
+
+    rng = np.random.default_rng(3)
+    gains = presets.HAND_GAINS
+    jgains = sim.HandGains(*(jnp.asarray(gains[k]) for k in sim.HandGains._fields))
+    for _ in range(20):
+        q_base, twist = rng.normal(size=3) * 2, rng.normal(size=3)
+        np.testing.assert_allclose(
+            host.base_twist_world(q_base, twist),
+            sim.base_twist_world(jnp.asarray(q_base), jnp.asarray(twist)),
+            **tol(f64=1e-12, f32=1e-5),
+        )
+        p, v, w, target = (rng.normal(size=3) for _ in range(4))
+        R, R_target = (mujoco_rotation(rng) for _ in range(2))
+        f, tau = host.hand_wrench(gains, p, np.asarray(R), v, w, target, np.asarray(R_target))
+        want = sim.hand_wrench(jgains, *(jnp.asarray(x) for x in (p, R, v, w, target, R_target)))
+        np.testing.assert_allclose(np.r_[f, tau], want, **tol(f64=1e-9, f32=1e-4))
+
+
+def mujoco_rotation(rng):
+    """A random rotation matrix, from a random unit quaternion by MuJoCo."""
+    quat = rng.normal(size=4)
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, quat / np.linalg.norm(quat))
+    return R.reshape(3, 3)

@@ -18,16 +18,17 @@ import time
 import mujoco
 import numpy as np
 
+from jaxcollab import mjcf, presets
 from jaxcollab.realtime import protocol
 from jaxcollab.realtime.injection import Faults, due, flip, within
 from jaxcollab.realtime.loop import SignalStop, wait_until
 from jaxcollab.robot import load_robot
+from jaxcollab.sim import host
 
 # The operator: a spring-damper hand pulling the TCP toward a target that moves, in
 # the world, by (dx, dy, dz) [m] relative to the TCP's start, linear between
 # waypoints (t [s], dx, dy, dz); the TCP orientation is held.
 OPERATOR = ((0.0, 0, 0, 0), (1.0, 0, 0, 0), (2.5, 0.10, 0.05, 0.0))  # after the tare
-HAND = dict(stiffness=150.0, damping=20.0, rot_stiffness=10.0, rot_damping=1.0)
 GRIP_TIME = 0.2  # after a release the hand's grip comes back over this long [s]
 # The wrist sensor: a constant bias (the tare removes it) and white noise, as a real
 # F/T sensor (the safety layer refuses a wrench that stays exactly constant).
@@ -54,19 +55,10 @@ class LoopbackRobot:
     ):
         self.robot = load_robot(model_path)
         self.m = mujoco.MjModel.from_xml_path(str(model_path))
-        self.d = mujoco.MjData(self.m)
-        key = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_KEY, "home")
-        if key >= 0:
-            mujoco.mj_resetDataKeyframe(self.m, self.d, key)
-        mujoco.mj_forward(self.m, self.d)
-        jid = lambda n: mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, n)
-        arm = [jid(n) for n in self.robot.joint_names]
-        base = [jid(n) for n in self.robot.base_joint_names]
-        self.arm_qpos, self.base_qpos = self.m.jnt_qposadr[arm], self.m.jnt_qposadr[base]
-        act = {int(self.m.actuator_trnid[a, 0]): a for a in range(self.m.nu)}
-        self.arm_act, self.base_act = [act[j] for j in arm], [act[j] for j in base]
-        self.site = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_SITE, self.robot.tcp_site)
-        self.body = int(self.m.site_bodyid[self.site])
+        self.at = mjcf.bind(self.m, self.robot, "robot-sim")
+        self.d = self.at.reset(self.m, mujoco.MjData(self.m))
+        self.arm_qpos, self.base_qpos = self.at.arm_qpos, self.at.base_qpos
+        self.site, self.body = self.at.tcp_site, self.at.tcp_body
         self.p0 = self.d.site_xpos[self.site].copy()
         self.R0 = self.d.site_xmat[self.site].reshape(3, 3).copy()
         self.nj, self.faults, self.cmd_timeout = self.robot.nj, faults, cmd_timeout
@@ -117,12 +109,9 @@ class LoopbackRobot:
         vel = np.zeros(6)
         mujoco.mj_objectVelocity(self.m, d, mujoco.mjtObj.mjOBJ_SITE, s, vel, 0)
         w, v = vel[:3], vel[3:]
-        quat, rotvec = np.zeros(4), np.zeros(3)
-        mujoco.mju_mat2Quat(quat, (self.R0 @ R.T).ravel())
-        mujoco.mju_quat2Vel(rotvec, quat, 1.0)
+        f, tau = host.hand_wrench(presets.HAND_GAINS, p, R, v, w, self.target(t), self.R0)
         g = self.grip(t)
-        f = g * (HAND["stiffness"] * (self.target(t) - p) - HAND["damping"] * v)
-        tau = g * (HAND["rot_stiffness"] * rotvec - HAND["rot_damping"] * w)
+        f, tau = g * f, g * tau
         push = within(self.faults.push, t)
         if push is not None:
             f = f + np.array([push[2], 0, 0])
@@ -167,15 +156,13 @@ class LoopbackRobot:
             self._time_out()
         cmd = np.zeros(self.nj + 3) if within(self.faults.ignore_commands, t) else self.cmd
         d = self.d
-        d.ctrl[self.arm_act] = cmd[: self.nj]
-        vx, vy, wz = cmd[self.nj :]
-        c, s = np.cos(d.qpos[self.base_qpos[2]]), np.sin(d.qpos[self.base_qpos[2]])
-        d.ctrl[self.base_act] = (c * vx - s * vy, s * vx + c * vy, wz)  # body -> world rates
+        d.ctrl[self.at.arm_act] = cmd[: self.nj]
+        d.ctrl[self.at.base_act] = host.base_twist_world(d.qpos[self.base_qpos], cmd[self.nj :])
         f, tau = self.wrench_world(t) if self.peer is not None else (np.zeros(3), np.zeros(3))
-        # xfrc_applied acts at the body's centre of mass: move the TCP wrench there.
-        tau_com = tau + np.cross(d.site_xpos[self.site] - d.xipos[self.body], f)
         d.xfrc_applied[:] = 0
-        d.xfrc_applied[self.body] = np.concatenate([f, tau_com])
+        d.xfrc_applied[self.body] = host.wrench_at_com(
+            f, tau, d.site_xpos[self.site], d.xipos[self.body]
+        )
         mujoco.mj_step(self.m, d)
         R = d.site_xmat[self.site].reshape(3, 3)
         return np.concatenate([R.T @ f, R.T @ tau])

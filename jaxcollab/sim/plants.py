@@ -16,9 +16,8 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from jaxcollab import spatial
+from jaxcollab import mjcf, spatial
 from jaxcollab.errors import InvalidConfig
-from jaxcollab.mjcf import joint_actuators
 from jaxcollab.robot import Robot
 from jaxcollab.sim._mjx import mjx
 
@@ -109,17 +108,9 @@ class MjxPlant:
         position_gain=POSITION_GAIN,
     ):
         m = copy.copy(model)  # edited below; the caller's model stays as it is
-        jid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)
-        arm = [jid(n) for n in robot.joint_names]
-        base = [jid(n) for n in robot.base_joint_names]
+        self.at = at = mjcf.bind(m, robot, "MjxPlant")
         if not joint_limits:
-            m.jnt_limited[arm] = 0
-        self.arm_qpos = np.array(m.jnt_qposadr[arm])
-        self.base_qpos = np.array(m.jnt_qposadr[base], dtype=int)
-        self.arm_act = joint_actuators(m, robot.joint_names, "MjxPlant")
-        self.base_act = joint_actuators(m, robot.base_joint_names, "MjxPlant")
-        site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.tcp_site)
-        self.tcp_site, self.tcp_body = site, int(m.site_bodyid[site])
+            m.jnt_limited[m.dof_jntid[at.arm_qvel]] = 0
         self.model = m
         if not position_gain >= 0:
             raise InvalidConfig(f"position_gain must be >= 0 [1/s], got {position_gain}")
@@ -141,12 +132,12 @@ class MjxPlant:
         d = mjx.make_data(self.mx)
         if self.dtype is not None:
             d = spatial.cast_floats(d, self.dtype)
-        qpos = d.qpos.at[self.arm_qpos].set(q0).at[self.base_qpos].set(q_base0)
+        qpos = d.qpos.at[self.at.arm_qpos].set(q0).at[self.at.base_qpos].set(q_base0)
         return MjxState(mjx.forward(self.mx, d.replace(qpos=qpos)), jnp.asarray(q0, d.qpos.dtype))
 
     def observe(self, state):
         d = state.data
-        return d.qpos[self.arm_qpos], d.qpos[self.base_qpos]
+        return d.qpos[self.at.arm_qpos], d.qpos[self.at.base_qpos]
 
     def arm_ctrl(self, q_ref, q, qdot):
         """The arm servos' velocity commands: ``qdot`` plus the position loop's share."""
@@ -154,14 +145,15 @@ class MjxPlant:
 
     def apply(self, state, qdot, xdot_base, wrench_world, ts):
         d, q_ref = state
-        q_base = d.qpos[self.base_qpos]
-        ctrl = d.ctrl.at[self.arm_act].set(self.arm_ctrl(q_ref, d.qpos[self.arm_qpos], qdot))
-        if self.base_act.size:
-            ctrl = ctrl.at[self.base_act].set(base_twist_world(q_base, xdot_base))
+        at = self.at
+        q_base = d.qpos[at.base_qpos]
+        ctrl = d.ctrl.at[at.arm_act].set(self.arm_ctrl(q_ref, d.qpos[at.arm_qpos], qdot))
+        if at.base_act.size:
+            ctrl = ctrl.at[at.base_act].set(base_twist_world(q_base, xdot_base))
         # xfrc_applied acts at the body's centre of mass: move the TCP wrench there.
         f, tau = wrench_world[:3], wrench_world[3:]
-        tau = tau + jnp.cross(d.site_xpos[self.tcp_site] - d.xipos[self.tcp_body], f)
-        xfrc = jnp.zeros_like(d.xfrc_applied).at[self.tcp_body].set(jnp.concatenate([f, tau]))
+        tau = tau + jnp.cross(d.site_xpos[at.tcp_site] - d.xipos[at.tcp_body], f)
+        xfrc = jnp.zeros_like(d.xfrc_applied).at[at.tcp_body].set(jnp.concatenate([f, tau]))
         lo, hi = (jnp.asarray(x, q_ref.dtype) for x in (self.q_lo, self.q_hi))
         q_ref = jnp.clip(q_ref + qdot * ts, lo, hi)
         with jax.numpy_rank_promotion("allow"):  # MJX relies on implicit rank promotion
