@@ -18,12 +18,6 @@ UR = MODELS / "ur_offset6.xml"
 
 
 @pytest.fixture(scope="module")
-def lwr():
-    """The bundled robot: its one constraint object is the base's body box."""
-    return jc.load_robot(LWR)
-
-
-@pytest.fixture(scope="module")
 def lwr_objects(lwr):
     """The robot with extra world- and base-attached objects of every kind."""
     robot = lwr

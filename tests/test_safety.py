@@ -21,11 +21,6 @@ LWR = MODELS / "mobile_lwr4.xml"
 EPS = float(jnp.finfo(DTYPE).eps)
 
 
-@pytest.fixture(scope="module")
-def lwr():
-    return jc.load_robot(LWR)
-
-
 def test_bounds_brake_and_never_pass_the_limit():
     """A joint driven at full speed toward its limit (kinematic plant) brakes on the
     curve sqrt(2 a d), never passes the limit, and ends on it."""

@@ -12,7 +12,7 @@ from helpers import DTYPE
 
 
 @pytest.fixture(scope="module")
-def lwr():
+def control_path():
     m = mujoco.MjModel.from_xml_path(str(experiments.MODEL))
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, 0)
@@ -30,10 +30,10 @@ def drag(m, d, body):
     return pert, d.xpos[body].copy()
 
 
-def test_tool_force_becomes_h_ext_in_the_tool_frame(lwr):
+def test_tool_force_becomes_h_ext_in_the_tool_frame(control_path):
     """The perturbation's force and torque at the tool body's centre of mass, moved to
     the TCP and expressed in the tool frame, do the same generalized work."""
-    m, _, path = lwr
+    m, _, path = control_path
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, 0)
     mujoco.mj_forward(m, d)
@@ -52,8 +52,8 @@ def test_tool_force_becomes_h_ext_in_the_tool_frame(lwr):
     assert path.state.step.dtype == np.int32 and path._dtype == DTYPE
 
 
-def test_scripted_drag_moves_the_base_only_at_a_constraint(lwr):
-    m, d, path = lwr
+def test_scripted_drag_moves_the_base_only_at_a_constraint(control_path):
+    m, d, path = control_path
     body = path.tool_bodies[0]
     pert, p0 = drag(m, d, body)
     log = []
