@@ -172,6 +172,36 @@ def _tune(args):
     return 0
 
 
+def _analyze(args):
+    import json
+
+    from jaxcollab import ControllerParams
+    from jaxcollab.studies import analysis, study_file
+
+    cfg = study_file.override(study_file.load(args.config), args.set)
+    prob = study_file.problem(cfg)
+    params = prob.params
+    if args.params is not None:
+        params = ControllerParams.load(
+            args.params, experiment="operator", dtype=prob.local.dtype, config=prob.config
+        )
+    result = analysis.sensitivity(prob, params)
+    shown = analysis.default_metrics(prob)
+    at = args.params or "the study's values"
+    print(
+        f"p d metric / d p at {at}, mean of {prob.n_scenarios} scenarios "
+        "(jacfwd through the closed loop):"
+    )
+    print(analysis.table(result, shown))
+    out = str(args.out or cfg.get("tune", {}).get("out", "results/study") + ".analysis")
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    doc = {"at": str(args.params or "study"), "scenarios": prob.n_scenarios, **result}
+    Path(out + ".json").write_text(json.dumps(doc, indent=2) + "\n")
+    analysis.heatmap(out + ".png", result, shown)
+    print(f"wrote {out}.json, {out}.png")
+    return 0
+
+
 def _viewer(args):
     from jaxcollab import ControllerConfig, ControllerParams
     from jaxcollab.tools import viewer
@@ -234,6 +264,20 @@ def main(argv=None):
         )
         p.add_argument("--num-processes", type=int, default=None, help="(or JAX_NUM_PROCESSES)")
         p.add_argument("--process-id", type=int, default=None, help="(or JAX_PROCESS_ID)")
+    an = sub.add_parser(
+        "analyze", help="sensitivity of every metric to every parameter (jacfwd) at a point"
+    )
+    an.add_argument("config", type=Path, help="a study config (tuning/mth_dth.toml)")
+    an.add_argument(
+        "--params", type=Path, default=None, metavar="FILE", help="the point (default: the study's)"
+    )
+    an.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="writes OUT.json and OUT.png (default: the tune out + .analysis)",
+    )
+    an.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     sim = sub.add_parser("robot-sim", help="loopback robot: MuJoCo C at 1 kHz over UDP")
     sim.add_argument("--model", type=_model, default=models.DEFAULT, help=_MODEL_HELP)
     sim.add_argument("--host", default="127.0.0.1")
@@ -286,9 +330,13 @@ def main(argv=None):
         from jaxcollab.realtime import loop, loopback
 
         return {"robot-sim": loopback.main, "run": loop.main}[args.command](args)
-    return {"demo": _demo, "experiment": _experiment, "sweep": _sweep, "tune": _tune}[args.command](
-        args
-    )
+    return {
+        "demo": _demo,
+        "experiment": _experiment,
+        "sweep": _sweep,
+        "tune": _tune,
+        "analyze": _analyze,
+    }[args.command](args)
 
 
 if __name__ == "__main__":

@@ -114,3 +114,40 @@ def test_gradients_finite_at_degenerate_points(lwr, where):
         g = jax.grad(rollout_loss)(params, robot, state, q0, zero, zero, config)
         for name, v in g.flat().items():
             assert np.all(np.isfinite(np.asarray(v))), f"{name} at {where}"
+
+
+@pytest.mark.skipif(
+    not X64,
+    reason="central differences need float64 (a float32 difference is round-off); the float64 pass runs it",
+)
+def test_sensitivity_matches_central_differences():
+    """``jaxcollab analyze``'s table: jacfwd through the closed loop, every metric by
+    every parameter, equals central differences."""
+    from jaxcollab.studies import analysis, tuning
+
+    prob = tuning.reach_problem(
+        dict(tracking_transport=20.0, base_jerk_transport=1e-3),
+        scenarios=2,
+        duration=0.4,
+        seed=1,
+        dtype=DTYPE,
+        params=dict(m_th=0.09, d_th=0.25, eps=0.3, dtheta_th=0.01, dtheta_max=0.5, T_deact=0.05),
+        generator=dict(p_local_only=0.0),
+        constraints=dict(base_travel_local={"max": 1e-3}),
+    )
+    ad = analysis.sensitivity(prob)
+    fd = analysis.central_differences(prob)
+    assert ad["metrics"] == fd["metrics"] and ad["params"] == fd["params"]
+    assert len(ad["params"]) == 17 and "B[5]" in ad["params"]  # axis_tol: no derivative
+    J, F = np.asarray(ad["jacobian"]), np.asarray(fd["jacobian"])
+    scale = np.max(np.abs(F), axis=1, keepdims=True)  # per metric
+    bad = np.abs(J - F) > 1e-4 * np.abs(F) + 1e-6 * scale
+    where = [(ad["metrics"][i], ad["params"][j], J[i, j], F[i, j]) for i, j in np.argwhere(bad)]
+    assert not where, where
+    # The scenario exercises every threshold the study tunes (their columns are not 0).
+    for name in ("m_th", "d_th", "eps", "dtheta_th", "B[0]"):
+        j = ad["params"].index(name)
+        assert np.any(np.abs(F[:, j]) > 1e-6 * scale[:, 0]), name
+    assert "t_activation" not in ad["metrics"]  # piecewise constant: no row
+    text = analysis.table(ad)
+    assert text.splitlines()[0].split()[:2] == ["metric", "value"] and "m_th" in text

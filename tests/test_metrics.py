@@ -8,7 +8,7 @@ import pytest
 
 import jaxcollab as jc
 from jaxcollab import sim
-from jaxcollab.sim import operators
+from jaxcollab.sim import operators, scenario_generator
 from jaxcollab.studies import metrics
 
 from helpers import DTYPE, MODELS, X64, tol
@@ -69,6 +69,23 @@ def test_smoothness_of_a_constant_acceleration():
     assert base_jerk < (1e-2 if X64 else 0.5) and arm_jerk < 1e-6
 
 
+def test_transport_figures_read_only_the_samples_outside_local_work():
+    """Jerk and tracking while the base carries the tool: RMS over the transport
+    samples alone (local work weighs nothing), 0 where there is none."""
+    n, half = 1000, 500
+    t = np.arange(n) * TS
+    vx = np.where(t >= half * TS, 0.5 * 3.0 * (t - half * TS) ** 2, 0.0)  # jerk 3 m/s^3 from 0.5 s
+    traj = synthetic(n, xdot_base=np.stack([vx, 0 * t, 0 * t], 1))
+    local = scenario_generator.local_work(n, TS, half * TS, DTYPE)
+    np.testing.assert_array_equal(np.flatnonzero(np.asarray(local) == 0)[[0, -1]], [half, n - 1])
+    _, _, _, jerk_transport = metrics.smoothness(traj, TS, 1 - local)
+    _, jerk_all, _ = metrics.smoothness(traj, TS)
+    np.testing.assert_allclose(jerk_transport, 3.0, rtol=2e-2 if X64 else 5e-2)
+    assert jerk_all < 0.8 * jerk_transport  # the still half dilutes the plain RMS
+    _, _, _, none = metrics.smoothness(traj, TS, jnp.zeros(n, DTYPE))
+    assert float(none) < 1e-10
+
+
 def test_joint_margin_is_the_closest_limit_as_a_fraction(lwr):
     lo, hi = np.asarray(lwr.q_lo), np.asarray(lwr.q_hi)
     q = (lo + hi) / 2 + np.zeros((3, lwr.nj))
@@ -100,7 +117,7 @@ def reach(lwr):
     p_start = p_wb + R_wb @ p_bt
     scenario = operators.reach_scenario(jax.random.key(0), n, TS, p_start, False)
     scenario = jax.tree.map(lambda x: jnp.asarray(x, DTYPE), scenario)
-    local = operators.local_work(scenario, p_start)
+    local = scenario_generator.local_work(n, TS, 0.33 * n * TS, DTYPE)  # its far move then
     return lwr, config, params, scenario, local
 
 
@@ -118,6 +135,9 @@ def test_record_keeps_what_the_metrics_read(reach):
     assert 0.3 * n_seconds(scenario) < m_full.t_activation
     assert m_full.base_travel_local < 0.1 * m_full.base_travel
     assert bool(m_full.ok) and float(m_full.target_gap_rms) == 0  # no target given
+    # The operator feels the base's take-over: tracking and jerk while it carries the tool.
+    assert m_full.tracking_transport > m_full.tracking_rms > 0
+    assert m_full.base_jerk_transport > m_full.base_jerk_rms > 0
 
 
 def test_a_stiff_damping_that_barely_moves_shows_in_the_target_gap(reach):

@@ -95,3 +95,40 @@ def test_compiled_step_runs_at_full_precision(setup, monkeypatch):
     assert DOT.search(texts[0]), "the tick has no matmul: the check would pass vacuously"
     for text in texts:
         assert not DOT.search(text) or reduced_dots(text) == []
+
+
+@pytest.fixture(scope="module")
+def study():
+    from jaxcollab.studies import tuning
+
+    return tuning.reach_problem(
+        dict(tracking_transport=20.0, base_jerk_transport=1e-3, tracking_rms=1.0),
+        scenarios=2,
+        duration=0.005,
+        dtype=DTYPE,
+        constraints=dict(base_travel_local={"max": 1e-3}, manipulability_min={"min": 0.02}),
+    )
+
+
+def test_study_loss_runs_at_full_precision(study):
+    """The metrics (the base's pose, the world twist's einsum) too, not only the rollout."""
+    with jax.default_matmul_precision("tensorfloat32"):
+        text = jax.jit(study.loss).lower(study.params, study.data).as_text()
+    assert reduced_dots(text) == []
+
+
+def test_tuning_step_runs_at_full_precision(study):
+    """The whole tuning step: the augmented Lagrangian, its gradient and Adam's update."""
+    import numpy as np
+    import optax
+
+    from jaxcollab.studies import tuning
+
+    reparam = tuning.Reparam.create(("m_th", "d_th"), study.params)
+    u = jax.tree.map(lambda x: x[None], reparam.from_params(study.params))
+    optimizer = optax.adam(0.1)
+    lam = np.zeros((1, study.n_scenarios, study.n_constraints), DTYPE)
+    with jax.default_matmul_precision("tensorfloat32"):
+        step = tuning.make_tuning_step(study, reparam, optimizer)
+        text = step.lower(u, optimizer.init(u), lam).as_text()
+    assert reduced_dots(text) == []

@@ -117,3 +117,62 @@ def test_sweep_is_identical_on_one_and_four_devices_and_tuning_shards():
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600
     )
     assert r.returncode == 0 and "IDENTICAL 9" in r.stdout, r.stderr[-3000:]
+
+
+def test_near_best_reports_the_flat_set_and_what_does_not_matter():
+    """A bowl in x, flat in y (within 1 %): x has a 1 % range, y does not matter."""
+    g = sweep.grid(x=np.linspace(-1, 1, 21), y=np.linspace(0, 1, 5))
+    loss = 1 + 0.5 * g["x"] ** 2 + 1e-3 * g["y"]
+    flat = sweep.near_best(g, loss)
+    assert flat["loss"] == 1 and flat["params"]["x"]["best"] == 0
+    assert flat["params"]["x"]["matters"] and not flat["params"]["y"]["matters"]
+    assert (flat["params"]["x"]["low"], flat["params"]["x"]["high"]) == pytest.approx((-0.1, 0.1))
+    assert flat["within"] == 3 * 5  # x in {-0.1, 0, 0.1}, any y
+    lines = sweep.describe(flat)
+    assert lines[0].startswith("x: -0.1-0.1 within 1 %") and "y: does not matter" in lines[1]
+    # Infeasible points are never the best, whatever their loss.
+    feasible = g["x"] >= 0.5
+    assert sweep.near_best(g, loss, feasible)["params"]["x"]["best"] == 0.5
+    assert not sweep.near_best(g, loss, np.zeros_like(feasible))["feasible"]
+
+
+def test_lines_scan_one_parameter_at_a_time():
+    points, line = sweep.lines({"a": 1.0, "b": 2.0}, {"a": [0.5, 1.5], "b": [1.0, 2.0, 3.0]})
+    np.testing.assert_array_equal(points["a"], [0.5, 1.5, 1.0, 1.0, 1.0])
+    np.testing.assert_array_equal(points["b"], [2.0, 2.0, 1.0, 2.0, 3.0])
+    assert list(line) == ["a", "a", "b", "b", "b"]
+    loss = 1 + (points["a"] - 1) ** 2 + 1e-4 * points["b"]  # a matters; b does not
+    flat = sweep.near_best(points, loss, line=line, best=1.0)
+    assert flat["loss"] == 1.0  # the tuner's best, below every scan point
+    assert flat["params"]["a"]["matters"] and not flat["params"]["b"]["matters"]
+
+
+@pytest.mark.skipif(not X64, reason="float64 is the reference; the float64 pass runs both")
+def test_a_sweep_in_float32_finds_what_float64_finds():
+    """float32 and float64 sweeps of the study's objective agree to 1 % in the best
+    loss, and their 1 % sets to one grid spacing in each parameter that matters."""
+    from jaxcollab.studies import study_file, tuning
+
+    flats = []
+    for dtype in ("float32", "float64"):
+        prob = tuning.reach_problem(
+            dict(tracking_transport=20.0, base_jerk_transport=1e-3),
+            scenarios=2,
+            duration=0.6,
+            seed=1,
+            dtype=dtype,
+            generator=dict(p_local_only=0.0),
+            constraints=dict(base_travel_local={"max": 1e-3}),
+        )
+        points = sweep.grid(m_th=np.linspace(0.05, 0.1, 6), d_th=np.linspace(0.1, 0.3, 5))
+        res = sweep.run(study_file.evaluator(prob), points, data=prob.data, progress=False)
+        flats.append(sweep.near_best(points, res["loss"], res["violation"] <= 0))
+    f32, f64 = flats
+    assert f32["loss"] == pytest.approx(f64["loss"], rel=1e-2)
+    spacing = {"m_th": 0.01, "d_th": 0.05}
+    assert any(p["matters"] for p in f64["params"].values()), f64
+    for name, p in f64["params"].items():
+        if p["matters"]:
+            q = f32["params"][name]
+            assert abs(q["low"] - p["low"]) <= spacing[name] + 1e-9, (name, p, q)
+            assert abs(q["high"] - p["high"]) <= spacing[name] + 1e-9, (name, p, q)

@@ -1,7 +1,10 @@
 """Gradient tuning: the reparametrization keeps the paper's orderings, the rollout
-gradient equals central finite differences (float64) and is finite (float32), optax
-lowers the loss, and the TOML studies run end to end through the CLI."""
+gradient of the objective and of the augmented Lagrangian equals central finite
+differences (float64), float32 autodiff agrees with float64's, the tuner reaches the
+feasible set and lowers the objective, held-out seeds differ from training ones, the
+paper's rules are applied, and the TOML studies run end to end through the CLI."""
 
+import dataclasses
 import json
 
 import jax
@@ -15,102 +18,157 @@ from jaxcollab.studies import study_file, tuning
 
 from helpers import DTYPE, X64
 
-WEIGHTS = dict(base_travel_local=20.0, tracking_rms=10.0, base_jerk_rms=2e-4)
+WEIGHTS = dict(tracking_transport=20.0, base_jerk_transport=1e-3)
+CONSTRAINTS = dict(
+    base_travel_local={"max": 0.001},
+    manipulability_min={"min": 0.02},
+    distance_min={"min": 0.001},
+)
 
 
-@pytest.fixture(scope="module")
-def problem():
+def small_problem(dtype=DTYPE, **kw):
     # 0.6 s: local work, then a fast reach (seed 1: one out, one toward the base);
-    # thresholds high enough that manipulability and distance act (both gradients > 0).
+    # thresholds above the home pose's m (0.085) and distance (0.217 m), so both
+    # constraints act from the start (both gradients > 0) and the base moves during
+    # the local work (the travel constraint is violated).
     return tuning.reach_problem(
         WEIGHTS,
         scenarios=2,
         duration=0.6,
         seed=1,
-        dtype=DTYPE,
-        params=dict(m_th=0.09, d_th=0.2),
+        dtype=dtype,
+        params=dict(m_th=0.09, d_th=0.25),
         generator=dict(p_local_only=0.0),
+        constraints=CONSTRAINTS,
+        **kw,
     )
 
 
-def test_reparam_round_trip_and_orderings():
-    p = jc.ControllerParams.paper(dtype=DTYPE)
-    names = ("m_min", "m_th", "d_th", "alpha", "dtheta_th", "dtheta_max", "B")
-    r = tuning.Reparam.create(names, p)
-    back = r.to_params(r.from_params(p))
-    for k, v in p.flat().items():
-        np.testing.assert_allclose(back.flat()[k], v, rtol=1e-5)
-    for seed in range(20):  # any u gives admissible parameters
-        keys = jax.random.split(jax.random.key(seed), len(names))
-        u = {
-            n: 4 * jax.random.normal(k, jnp.shape(p.flat()[n]), DTYPE) for n, k in zip(names, keys)
-        }
-        assert bool(jc.params.admissible(r.to_params(u))), u
-    with pytest.raises(jc.InvalidParams, match="tune some of"):
-        tuning.Reparam.create(("m_thr",), p)
+@pytest.fixture(scope="module")
+def problem():
+    return small_problem()
 
 
-@pytest.mark.parametrize("name", ["m_min", "d_min", "dtheta_th"])
-def test_a_lower_leaf_tuned_alone_stays_below_its_frozen_upper(name):
-    p = jc.ControllerParams.paper(dtype=DTYPE)
-    r = tuning.Reparam.create((name,), p)
-    np.testing.assert_allclose(
-        r.to_params(r.from_params(p)).flat()[name], p.flat()[name], rtol=1e-5
+def merit_fn(prob):
+    """The augmented Lagrangian as a function of ``x = (m_th, d_th)`` and the multipliers."""
+    return lambda x, lam: prob.merit(prob.params.replace(m_th=x[0], d_th=x[1]), lam, tuning.RHO)[0]
+
+
+@pytest.fixture(scope="module")
+def compiled(problem):
+    """The problem's jitted loss, merit and merit gradient (compiled once, shared)."""
+    f = merit_fn(problem)
+    return dict(loss=jax.jit(problem.loss), merit=jax.jit(f), grad=jax.jit(jax.grad(f)))
+
+
+def multipliers(prob, value, dtype=DTYPE):
+    return jnp.full((prob.n_scenarios, prob.n_constraints), value, dtype)
+
+
+X0 = (0.09, 0.25)
+
+
+@pytest.mark.skipif(
+    not X64,
+    reason="finite differences need float64 (the float32 gradient is checked against float64's below)",
+)
+def test_rollout_gradient_matches_finite_differences(problem, compiled):
+    """The objective with the constraints' penalty, without and with multipliers."""
+    x0 = jnp.asarray(X0)
+    for value in (0.0, 0.5):
+        lam = multipliers(problem, value)
+        g = compiled["grad"](x0, lam)
+        h = 1e-6
+        f = lambda x: compiled["merit"](x, lam)
+        fd = np.array([(f(x0.at[i].add(h)) - f(x0.at[i].add(-h))) / (2 * h) for i in range(2)])
+        assert np.all(np.abs(fd) > 1e-3), fd  # both thresholds act in these rollouts
+        np.testing.assert_allclose(g, fd, rtol=1e-4, err_msg=f"multipliers {value}")
+
+
+@pytest.mark.skipif(not X64, reason="float64 is the reference; the float64 pass runs both")
+def test_float32_gradient_agrees_with_float64(problem, compiled):
+    """What a GPU tunes in: float32 autodiff through the closed loop within 1e-2
+    (relative, each component) of float64's, on the study's objective and penalty."""
+    p32 = small_problem(jnp.float32)
+    g32 = jax.jit(jax.grad(merit_fn(p32)))(
+        jnp.asarray(X0, jnp.float32), multipliers(p32, 0.5, jnp.float32)
     )
-    for u in (-8.0, 0.0, 3.0, 8.0):
-        assert bool(jc.params.admissible(r.to_params({name: jnp.asarray(u, DTYPE)}))), (name, u)
+    g64 = compiled["grad"](jnp.asarray(X0), multipliers(problem, 0.5))
+    assert g32.dtype == jnp.float32 and g64.dtype == jnp.float64
+    np.testing.assert_allclose(np.asarray(g32, float), g64, rtol=1e-2)
 
 
-def test_a_leaf_on_its_lower_bound_cannot_be_tuned():
-    p = jc.ControllerParams.paper(dtype=DTYPE, dtheta_th=0.0)
-    with pytest.raises(jc.InvalidParams, match="cannot tune dtheta_th .* sits on its lower bound"):
-        tuning.Reparam.create(("dtheta_th", "dtheta_max"), p)
-
-
-def test_rollout_gradient_matches_finite_differences(problem):
-    if not X64:
-        pytest.skip("finite differences need float64 (the float32 check is the next test)")
-    x0 = jnp.asarray([0.09, 0.2])
-    f = jax.jit(lambda x: problem.loss(problem.params.replace(m_th=x[0], d_th=x[1]))[0])
-    g = jax.jit(jax.grad(lambda x: problem.loss(problem.params.replace(m_th=x[0], d_th=x[1]))[0]))(
-        x0
-    )
-    h = 1e-6
-    fd = np.array([(f(x0.at[i].add(h)) - f(x0.at[i].add(-h))) / (2 * h) for i in range(2)])
-    assert np.all(np.abs(fd) > 1e-3), fd  # both thresholds act in these rollouts
-    np.testing.assert_allclose(g, fd, rtol=1e-4)
-
-
-def test_checkpointed_gradient_is_the_same_and_finite(problem):
+def test_checkpointed_gradient_is_the_same_and_finite(problem, compiled):
     """jax.checkpoint changes memory, not values; float32 gradients are finite."""
-    x0 = jnp.asarray([0.09, 0.2], DTYPE)
-    loss = lambda prob: lambda x: prob.loss(prob.params.replace(m_th=x[0], d_th=x[1]))[0]
-    g = jax.jit(jax.grad(loss(problem)))(x0)
-    g_ckpt = jax.jit(jax.grad(loss(problem.replace(checkpoint=64))))(x0)
+    x0, lam = jnp.asarray(X0, DTYPE), multipliers(problem, 0.5)
+    g = compiled["grad"](x0, lam)
+    g_ckpt = jax.jit(jax.grad(merit_fn(problem.replace(checkpoint=64))))(x0, lam)
     assert np.all(np.isfinite(g)) and np.all(np.abs(g) > 0), g
     np.testing.assert_allclose(g_ckpt, g, rtol=1e-9 if X64 else 1e-4)
 
 
-def test_tune_lowers_the_loss_and_keeps_orderings(problem):
+def test_tune_reaches_the_feasible_set_and_keeps_orderings(problem):
+    """Both starts move the base during local work (infeasible); the augmented
+    Lagrangian brings them inside the constraints and the best point is feasible."""
     res = tuning.tune(
         problem,
         ("m_th", "d_th"),
-        {"m_th": [0.09, 0.07], "d_th": [0.2, 0.25]},
-        steps=4,
+        {"m_th": [0.09, 0.1], "d_th": [0.25, 0.3]},
+        steps=6,
         learning_rate=0.2,
         progress=None,
     )
-    assert res["loss"].shape == (4, 2) and res["rollouts"] == 4 * 2 * 2
-    assert res["best_loss"] < res["loss"][0].min()
+    assert res["loss"].shape == (6, 2) and res["rollouts"] == 6 * 2 * 2
+    assert np.all(res["violation"][0] > 0), res["violation"]  # both starts infeasible
+    assert res["best_feasible"] and res["best_violation"] <= 0, res["violation"]
+    i = np.argmax(res["violation"] <= 0, axis=0)
     assert np.all(res["params"]["m_th"] > float(problem.params.manipulability.m_min))
     assert np.all(res["params"]["d_th"] > float(problem.params.distance.d_min))
+    # Feasible means every scenario's base moved at most 1 mm during local work.
+    best = problem.params.replace(**res["best_params"])
+    m = jax.jit(problem.loss)(best)[1]
+    assert float(jnp.max(m.base_travel_local)) <= 1e-3, (i, m.base_travel_local)
     with pytest.raises(jc.InvalidParams, match="starts must give exactly"):
         tuning.tune(problem, ("m_th", "d_th"), {"m_th": [0.05]}, steps=1, progress=None)
 
 
-def test_inadmissible_params_give_a_nan_loss_not_a_small_one(problem):
+def test_inadmissible_params_give_a_nan_loss_not_a_small_one(problem, compiled):
     bad = problem.params.replace(d_th=0.0005)  # below d_min: the controller commands zero
-    assert np.isnan(float(problem.loss(bad)[0]))
+    assert np.isnan(float(compiled["loss"](bad)[0]))
+
+
+def test_held_out_scenarios_never_come_from_the_training_seed(problem, tmp_path):
+    with pytest.raises(ValueError, match="held-out seed 1 is the training seed"):
+        problem.resample(1, 2)
+    other = problem.resample(2, 2)
+    assert not np.allclose(other.scenarios.target_pos, problem.scenarios.target_pos)
+    path = tmp_path / "s.toml"
+    path.write_text(
+        CONFIG.format(dtype="float64").replace("held_out = 2", "held_out = 2\nheld_out_seed = 0")
+    )
+    with pytest.raises(study_file.InvalidStudy, match="held_out_seed 0 equals"):
+        study_file.load(path)
+
+
+def test_the_paper_rules_are_the_papers_and_change_the_result(problem, compiled):
+    """Every ControllerConfig field is either a rule the paper fixes or structure;
+    under the paper's rules (Algorithm 1's |dp_i|, no limits) the same values give
+    another result where the rules act: here a light damping (B / 20) asks for more
+    than the joints' velocity limits, which only the study's rules enforce."""
+    from jaxcollab.studies import problem as problem_module
+
+    fields = {f.name for f in dataclasses.fields(jc.ControllerConfig)}
+    rules, structure = set(problem_module.PAPER_RULES), set(problem_module.STRUCTURE)
+    assert fields == rules | structure and not rules & structure, fields ^ (rules | structure)
+    paper = problem.paper_rules()
+    for k, v in problem_module.PAPER_RULES.items():
+        assert getattr(paper.config, k) == v, k
+    assert paper.config != problem.config
+    light = problem.params.replace(B=problem.params.damping.B / 20)
+    a = float(compiled["loss"](light)[0])
+    b = float(jax.jit(paper.loss)(light)[0])
+    assert np.isfinite(a) and np.isfinite(b)
+    assert abs(a - b) > 1e-3 * abs(a), "the paper's rules gave the study's result: not applied"
 
 
 def test_params_save_load(tmp_path):
@@ -127,6 +185,7 @@ def test_params_save_load(tmp_path):
 
 CONFIG = """
 [problem]
+experiment = "manipulability"  # one constraint: the plumbing, quick to compile
 scenarios = 2
 duration = 0.3
 dtype = "{dtype}"
@@ -134,9 +193,11 @@ dtype = "{dtype}"
 m_th = 0.09
 d_th = 0.2
 [loss]
-base_travel_local = 20.0
-tracking_rms = 10.0
-base_jerk_rms = 2e-4
+tracking_transport = 20.0
+base_jerk_transport = 1e-3
+[constraints]
+base_travel_local = {{ max = 0.001 }}
+distance_min = {{ min = 0.001 }}
 [sweep]
 chunk = 4
 [sweep.grid]
@@ -159,16 +220,18 @@ def test_cli_sweep_and_tune(tmp_path, capsys):
     assert cli.main(["sweep", str(path), "--out", str(tmp_path / "sw")]) == 0
     points, results, meta = jc_sweep_load(tmp_path / "sw")
     assert results["loss"].shape == (6,) and meta["rollouts"] == 12
-    assert (tmp_path / "sw_loss.png").exists() and (tmp_path / "sw_t_activation.png").exists()
+    assert set(meta["flatness"]["params"]) == {"m_th", "d_th"}
+    assert meta["feasible_points"] == int(np.sum(results["violation"] <= 0))
+    assert (tmp_path / "sw_loss.png").exists() and (tmp_path / "sw_violation.png").exists()
     assert cli.main(["tune", str(path), "--out", str(tmp_path / "tu")]) == 0
-    tuned = jc.ControllerParams.load(tmp_path / "tu" / "params.json")
-    doc = json.loads((tmp_path / "tu" / "params.json").read_text())
+    tuned = jc.ControllerParams.load(tmp_path / "tu.params.json")
+    doc = json.loads((tmp_path / "tu.params.json").read_text())
     assert doc["rules"] == {  # the rules it was tuned under (the robot's, but the ray)
         "deactivation_start": "real",
         "axis_distance": "ray",
-        "constraints": ["singularity", "manipulability", "distance", "angular"],
+        "constraints": ["manipulability"],
     }
-    summary = json.loads((tmp_path / "tu" / "summary.json").read_text())
+    summary = json.loads((tmp_path / "tu.summary.json").read_text())
     ev = summary["evaluation"]
     assert set(ev) == {"training", "held_out"} and summary["scenarios"]["held_out"] == 2
     # The tuner's loss and the evaluation's come from two programs (the tuning step, a
@@ -179,10 +242,14 @@ def test_cli_sweep_and_tune(tmp_path, capsys):
     )
     tuned_train = ev["training"]["study"]["tuned"]
     assert sum(tuned_train["terms"].values()) == pytest.approx(tuned_train["loss"], rel=1e-5)
+    assert tuned_train["feasible"] == summary["best_feasible"]
+    assert set(tuned_train["constraints"]) == {"base_travel_local", "distance_min"}
     assert ev["held_out"]["paper_rules"]["paper"]["loss"] > 0
+    assert set(summary["flatness"]["params"]) == {"m_th", "d_th"}
     assert float(tuned.manipulability.m_th) == pytest.approx(
         summary["best_params"]["m_th"], rel=1e-6
     )
+    assert (tmp_path / "tu.history.npz").exists() and (tmp_path / "tu.png").exists()
     assert "tune: best loss" in capsys.readouterr().out
 
 
@@ -213,6 +280,22 @@ def test_study_config_errors(tmp_path):
     path.write_text("[problem]\n[loss]\ntracking_rms = 1.0\n[tune]\nsteps = 5\n")
     with pytest.raises(study_file.InvalidStudy, match=r"\[tune\] needs \['params', 'starts'\]"):
         study_file.load(path)
+    path.write_text(
+        "[problem]\n[loss]\ntracking_rms = 1.0\n[constraints]\nbase_travel = {max = 1}\n"
+    )
+    path.write_text(path.read_text().replace("base_travel =", "base_travle ="))
+    with pytest.raises(
+        study_file.InvalidStudy, match=r"\[constraints\] unknown metric 'base_travle'"
+    ):
+        study_file.load(path)
+    path.write_text(
+        "[problem]\n[loss]\ntracking_rms = 1.0\n[constraints]\nbase_travel = {max = 1, min = 0}\n"
+    )
+    with pytest.raises(study_file.InvalidStudy, match="exactly one of max or min"):
+        study_file.load(path)
+    path.write_text("[problem]\n[loss]\ntracking_rms = 1.0\n[objective]\n")
+    with pytest.raises(study_file.InvalidStudy, match=r"unknown section\(s\) \['objective'\]"):
+        study_file.load(path)
 
 
 def test_inadmissible_sweep_points_are_refused_on_the_host(problem):
@@ -222,3 +305,21 @@ def test_inadmissible_sweep_points_are_refused_on_the_host(problem):
     with pytest.raises(jc.InvalidParams, match="m_min .* must be < m_th"):
         study_file.check_points(problem, points)
     study_file.check_points(problem, sweep.grid(m_th=[0.03, 0.05], d_th=[0.2]))
+
+
+def test_one_definition_of_local_work(problem):
+    """The generator, the metrics and Sec. IV-C mark local work the same way: the
+    samples before the local work ends (IV-C: the paper's 12 s)."""
+    from jaxcollab.sim import scenario_generator
+    from jaxcollab.studies import problem as problem_module
+
+    op = tuning.operator_problem(problem)
+    ts = problem.config.ts
+    n = op.local.shape[1]
+    np.testing.assert_array_equal(
+        op.local[0], scenario_generator.local_work(n, ts, 12.0, op.local.dtype)
+    )
+    assert problem_module.OPERATOR_LOCAL_WORK_END == 12.0 and float(op.local.sum()) == 12000
+    for local in np.asarray(problem.local):  # a prefix of each generated scenario
+        k = int(local.sum())
+        assert k > 0 and np.all(local[:k] == 1) and np.all(local[k:] == 0)

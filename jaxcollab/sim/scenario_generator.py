@@ -5,22 +5,30 @@ A scenario is a simulated hand (``operators.HAND``) pulling the TCP through targ
 relative to its start, in the world frame, each reached by a quintic move:
 
 1. Local work (Sec. IV-C), for a fraction ``local_fraction`` of the horizon: the
-   hand moves through ``local_targets`` targets in a box of half-widths
-   ``local_box * s`` [m] (s uniform in [``local_scale_min``, 1], one per scenario),
-   so the smallest manipulability and distance to the base body reached while
-   working locally spread over what the Sec. IV-C operator's local work reaches
-   (m down to 0.071 and 0.161 m on the bundled LWR4, where the arm starts at 0.085
-   and 0.217 m) and beyond. Each move takes the whole gap to the next target, as the
-   Sec. IV-C operator's slow hand does.
+   hand moves through ``local_targets`` targets at corners of the box ``local_box``
+   (per axis ``[low, high]`` [m] from the TCP's start; each corner drawn uniformly),
+   the tool turned by ``local_yaw`` [rad] either way. The first target is the corner
+   itself, reached in ``corner_time`` of the horizon and held as long again, in every
+   scenario alike; the others are scaled toward the start by a fraction uniform in
+   [``local_scale_min``, 1], each reached in half its share of the rest. Every
+   scenario reaches the edge of the box once, the same way, so a few training
+   scenarios already hold the extremes that held-out ones reach. The
+   box reaches where the Sec. IV-C operator's local work does and a little beyond:
+   forward (the manipulability falls to m = 0.038 and sigma_m to 0.12 at the far
+   low corners; IV-C's local work reaches 0.040 and 0.13) and back toward the base
+   body (0.12 m from it; IV-C's 0.22 m).
 2. Then, unless the scenario is local work only (probability ``p_local_only``), a far
    target out of the arm's reach, so the base must move: forward or sideways
-   (distance ``reach``, angle within ``reach_angle`` of the world x) or, with
-   probability ``p_back``, toward the base body (distance ``back``: the distance
-   constraint), reached in ``move_time`` of the horizon; from ``return_at`` of the
-   horizon the hand steps back to ``return_to`` of the way (Eq. 21's deactivation).
+   (distance ``reach``, angle within ``reach_angle`` of the world x, the tool turned
+   by up to ``far_yaw``) or, with probability ``p_back``, toward the base body
+   (distance ``back``: the distance constraint), reached in ``move_time`` of the
+   horizon; from ``return_at`` of the horizon the hand steps back to ``return_to`` of
+   the way (Eq. 21's deactivation).
 
-``local`` is 1 over the local-work phase (the whole horizon for local-only scenarios):
-the samples where the base should stay still.
+Local work has one definition, :func:`local_work`: the samples before the scenario's
+local work ends (here when the far move starts; the whole horizon for local-only
+scenarios; Sec. IV-C's first 12 s, ``jaxcollab.studies.problem.operator_problem``).
+The base must stay still there; the metrics weigh the samples by it.
 """
 
 import dataclasses
@@ -32,17 +40,27 @@ from jaxcollab.sim import operators
 from jaxcollab.sim.rollout import Scenario
 
 
+def local_work(n, ts, t_end, dtype=None):
+    """(n,) 1.0 on the samples ``t = k ts < t_end`` [s] (the operator works locally:
+    the base must stay still), else 0.0. The one definition of local work."""
+    t = jnp.arange(n) * ts
+    return (t < t_end).astype(dtype or jnp.result_type(float))
+
+
 @dataclasses.dataclass(frozen=True)
 class ScenarioSpec:
     """The distribution :func:`generate` draws from (every draw uniform)."""
 
-    local_box: tuple = (0.18, 0.16, 0.1)  # largest half-widths of the local work [m]
-    local_scale_min: float = 0.35  # smallest box, as a fraction of local_box
-    local_targets: int = 3  # targets of the local work
-    local_fraction: tuple = (0.3, 0.45)  # of the horizon spent on local work first
+    local_box: tuple = ((-0.1, 0.31), (-0.1, 0.1), (-0.06, 0.06))  # [low, high] per axis [m]
+    local_scale_min: float = 0.5  # smallest scale of the targets after the first
+    local_yaw: float = 0.06  # turn of the tool at a corner during local work [rad]
+    local_targets: int = 2  # targets of the local work
+    corner_time: float = 0.15  # the first (corner) move's duration and hold, of the horizon
+    local_fraction: tuple = (0.35, 0.5)  # of the horizon spent on local work first
     p_local_only: float = 0.25  # probability that a scenario is local work only
     reach: tuple = (0.45, 0.8)  # far target, forward or sideways [m]
     reach_angle: float = 1.0  # far target's angle either side of world x [rad]
+    far_yaw: float = 0.6  # largest turn of the tool toward the far target [rad]
     p_back: float = 0.35  # probability that the far target is toward the base body
     back: tuple = (0.3, 0.45)  # how far toward the base body [m]
     move_time: tuple = (0.1, 0.2)  # the far move's duration, fraction of the horizon
@@ -50,11 +68,15 @@ class ScenarioSpec:
     return_to: float = 0.6  # how far it steps back to, fraction of the far target
 
     def __post_init__(self):
+        box = self.local_box
         checks = {
-            "local_box": len(self.local_box) == 3 and all(b >= 0 for b in self.local_box),
+            "local_box": len(box) == 3 and all(len(b) == 2 and b[0] <= 0 <= b[1] for b in box),
             "local_scale_min": 0 <= self.local_scale_min <= 1,
+            "local_yaw": self.local_yaw >= 0,
+            "far_yaw": self.far_yaw >= 0,
             "local_targets": isinstance(self.local_targets, int) and self.local_targets >= 1,
             "local_fraction": 0 < self.local_fraction[0] <= self.local_fraction[1] < 1,
+            "corner_time": 0 < 2 * self.corner_time < self.local_fraction[0],
             "p_local_only": 0 <= self.p_local_only <= 1,
             "p_back": 0 <= self.p_back <= 1,
             "reach": 0 <= self.reach[0] <= self.reach[1],
@@ -75,7 +97,8 @@ class ScenarioSpec:
             raise ValueError(
                 f"unknown scenario key(s) {sorted(unknown)}; expected some of {sorted(names)}"
             )
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()})
+        tup = lambda v: tuple(tup(x) for x in v) if isinstance(v, list | tuple) else v
+        return cls(**{k: tup(v) for k, v in fields.items()})
 
 
 def _path(t, switch, durations, targets):
@@ -92,33 +115,40 @@ def generate(key, n, ts, p_start, spec: ScenarioSpec = ScenarioSpec()):
     """One scenario of ``n`` samples (a pure function of ``key``; ``vmap`` it).
 
     Returns ``(scenario, local)``: a :class:`jaxcollab.sim.Scenario` pulling the TCP
-    from ``p_start`` (world, [m]) and the (n,) local-work weights of the metrics.
+    from ``p_start`` (world, [m]) and the (n,) local-work weights (:func:`local_work`).
     """
-    k = jax.random.split(key, 8)
+    k = jax.random.split(key, 10)
     T = n * ts
     L = spec.local_targets
-    box = jnp.asarray(spec.local_box) * jax.random.uniform(k[0], (), minval=spec.local_scale_min)
-    local = jax.random.uniform(k[1], (L, 3), minval=-1.0, maxval=1.0) * box[None]
+    lo, hi = (jnp.asarray([b[i] for b in spec.local_box] + [-spec.local_yaw]) for i in (0, 1))
+    hi = hi.at[3].set(spec.local_yaw)
+    corners = jnp.where(jax.random.bernoulli(k[1], shape=(L, 4)), hi, lo)
+    scale = jax.random.uniform(k[0], (L, 1), minval=spec.local_scale_min).at[0].set(1.0)
+    local = scale * corners
     f_local = jax.random.uniform(
         k[2], (), minval=spec.local_fraction[0], maxval=spec.local_fraction[1]
     )
     local_only = jax.random.uniform(k[3], ()) < spec.p_local_only
     angle = jax.random.uniform(k[4], (), minval=-spec.reach_angle, maxval=spec.reach_angle)
     dist = jax.random.uniform(k[5], (), minval=spec.reach[0], maxval=spec.reach[1])
-    out = dist * jnp.stack([jnp.cos(angle), jnp.sin(angle), 0.0])
+    yaw = jax.random.uniform(k[9], (), minval=-spec.far_yaw, maxval=spec.far_yaw)
+    out = jnp.stack([dist * jnp.cos(angle), dist * jnp.sin(angle), 0.0, yaw])
     back = jnp.stack(
-        [-jax.random.uniform(k[6], (), minval=spec.back[0], maxval=spec.back[1]), 0.0, 0.0]
+        [-jax.random.uniform(k[6], (), minval=spec.back[0], maxval=spec.back[1]), 0.0, 0.0, 0.0]
     )
     kb, km = jax.random.split(k[7])
     far = jnp.where(jax.random.uniform(kb, ()) < spec.p_back, back, out)
     move = jax.random.uniform(km, (), minval=spec.move_time[0], maxval=spec.move_time[1]) * T
     # Local-only scenarios spread their targets over the whole horizon and stay there.
     t_local = jnp.where(local_only, T, f_local * T)
-    gap = t_local / L
+    # The corner first (reached in corner_time, held as long), then the other targets,
+    # each reached in half its gap.
+    t_corner = spec.corner_time * T
+    gap = (t_local - 2 * t_corner) / max(L - 1, 1)
     last = local[-1]
     targets = jnp.concatenate(
         [
-            jnp.zeros((1, 3)),
+            jnp.zeros((1, 4)),
             local,
             jnp.where(local_only, last, far)[None],
             jnp.where(local_only, last, spec.return_to * far)[None],
@@ -127,22 +157,25 @@ def generate(key, n, ts, p_start, spec: ScenarioSpec = ScenarioSpec()):
     switch = jnp.concatenate(
         [
             jnp.zeros(1),
-            jnp.arange(L) * gap,
+            jnp.zeros(1),
+            2 * t_corner + jnp.arange(L - 1) * gap,
             jnp.stack([t_local, jnp.where(local_only, T, spec.return_at * T)]),
         ]
     )
-    durations = jnp.concatenate([jnp.ones(1), jnp.full(L, gap), jnp.stack([move, 0.15 * T])])
+    durations = jnp.concatenate(
+        [jnp.ones(1), jnp.full(1, t_corner), jnp.full(L - 1, gap / 2), jnp.stack([move, 0.15 * T])]
+    )
     t = jnp.arange(n) * ts
     path = _path(t, switch, durations, targets)
     dtype = jnp.result_type(float)
     scenario = Scenario(
         jnp.zeros((n, 6), dtype),
         jnp.zeros((n, 6), dtype),
-        jnp.asarray(p_start, dtype)[None, :] + path,
-        jnp.zeros(n, dtype),
+        jnp.asarray(p_start, dtype)[None, :] + path[:, :3],
+        path[:, 3].astype(dtype),
         jax.tree.map(lambda g: jnp.asarray(g, dtype), operators.HAND),
     )
-    return scenario, (t < t_local).astype(dtype)
+    return scenario, local_work(n, ts, t_local, dtype)
 
 
 def batch(seed, count, n, ts, p_start, spec: ScenarioSpec = ScenarioSpec()):

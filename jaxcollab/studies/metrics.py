@@ -36,6 +36,8 @@ class Metrics(NamedTuple):
     base_switches: jax.Array  # starts + stops of the base (smooth count) [-]
     tracking_rms: jax.Array  # RMS |v_tcp - v_asked| in the world [m/s]
     tracking_rms_angular: jax.Array  # RMS |w_tcp - w_asked| in the world [rad/s]
+    tracking_transport: jax.Array  # RMS |v_tcp - v_asked| outside local work [m/s] (0: none)
+    base_jerk_transport: jax.Array  # RMS base jerk outside local work [m/s^3, rad/s^3] (0: none)
     target_gap_rms: jax.Array  # RMS |p_tcp - p_target| to the hand's target [m] (0: none)
     sigma_min: jax.Array  # smallest sigma_m, Eq. (9)
     manipulability_min: jax.Array  # smallest m, Eq. (14)
@@ -61,8 +63,13 @@ def record(traj: Trajectory) -> Trajectory:
     return traj._replace(out=out, h_ext=None)
 
 
-def _rms(x):
-    return jnp.sqrt(jnp.mean(jnp.sum(x * x, axis=-1)) + 1e-30)
+def _rms(x, weight=None):
+    """RMS of the rows of ``x`` (n, d), weighted per row by ``weight`` (n,) in [0, 1]
+    if given (0 where every weight is 0)."""
+    sq = jnp.sum(x * x, axis=-1)
+    if weight is None:
+        return jnp.sqrt(jnp.mean(sq) + 1e-30)
+    return jnp.sqrt(jnp.sum(weight * sq) / jnp.maximum(jnp.sum(weight), 1) + 1e-30)
 
 
 def base_travel(traj: Trajectory, ts, weight=None):
@@ -103,14 +110,16 @@ def joint_margin(robot: Robot, q):
     return jnp.min(jnp.where(limited, margin, 0.5))
 
 
-def smoothness(traj: Trajectory, ts):
+def smoothness(traj: Trajectory, ts, transport=None):
     """RMS base acceleration and jerk (of the controller's base command, before any
-    hold) and RMS joint jerk, by finite differences."""
+    hold) and RMS joint jerk, by finite differences; with ``transport`` (n,) weights,
+    also the base jerk's RMS over those samples."""
     vb, qdot = traj.out.xdot_base, traj.out.qdot
     acc = jnp.diff(vb, axis=0) / ts
     jerk = jnp.diff(vb, 2, axis=0) / ts**2
     arm_jerk = jnp.diff(qdot, 2, axis=0) / ts**2
-    return _rms(acc), _rms(jerk), _rms(arm_jerk)
+    out = _rms(acc), _rms(jerk), _rms(arm_jerk)
+    return out if transport is None else (*out, _rms(jerk, transport[1:-1]))
 
 
 def events(traj: Trajectory, ts):
@@ -132,8 +141,10 @@ def evaluate(robot: Robot, traj: Trajectory, ts, local=None, target=None) -> Met
         robot: the robot the rollout ran.
         traj: its trajectory (full, or trimmed by :func:`record`).
         ts: sample time [s].
-        local: (n,) weights in [0, 1]: 1 where the operator works locally (e.g.
-            :func:`jaxcollab.sim.operators.local_work`); ``None`` counts no sample as local.
+        local: (n,) weights in [0, 1]: 1 where the operator works locally
+            (:func:`jaxcollab.sim.scenario_generator.local_work`, the one definition);
+            ``None`` counts no sample as local. The other samples are transport: the
+            base may carry the tool (``*_transport``).
         target: (n, 3) where the operator wants the TCP (the hand's target, world
             frame) for ``target_gap_rms``. Tracking alone is relative to what the
             controller asks (Eq. 2), so a stiffer damping ``B`` that barely moves scores
@@ -141,10 +152,11 @@ def evaluate(robot: Robot, traj: Trajectory, ts, local=None, target=None) -> Met
     """
     n = traj.q.shape[0]
     local = jnp.zeros(n, traj.q.dtype) if local is None else local
+    transport = 1 - local
     travel, turn = base_travel(traj, ts)
     travel_local, _ = base_travel(traj, ts, local)
     dv, dw = tcp_twist_error(robot, traj)
-    acc, jerk, arm_jerk = smoothness(traj, ts)
+    acc, jerk, arm_jerk, jerk_transport = smoothness(traj, ts, transport)
     t_act, n_act, n_deact = events(traj, ts)
     d = traj.out.diag
     return Metrics(
@@ -154,6 +166,8 @@ def evaluate(robot: Robot, traj: Trajectory, ts, local=None, target=None) -> Met
         base_switches=base_switches(traj),
         tracking_rms=_rms(dv),
         tracking_rms_angular=_rms(dw),
+        tracking_transport=_rms(dv, transport[:-1]),
+        base_jerk_transport=jerk_transport,
         target_gap_rms=jnp.zeros((), traj.q.dtype)
         if target is None
         else _rms(traj.p_tcp_world - target),

@@ -1,25 +1,72 @@
-"""A tuning problem: a batch of scenarios, the robot and rules they run under, and a
-loss over their metrics, differentiable in every parameter leaf
-(:mod:`jaxcollab.studies.tuning` descends it, :mod:`jaxcollab.studies.sweep` maps it).
+"""A tuning problem: a batch of scenarios, the robot and rules they run under, an
+objective over their metrics and constraints on each scenario's metrics, all
+differentiable in every parameter leaf (:mod:`jaxcollab.studies.tuning` descends the
+augmented Lagrangian :meth:`Problem.merit`, :mod:`jaxcollab.studies.sweep` maps it).
 
 Training and held-out scenarios are draws of one generator
-(:mod:`jaxcollab.sim.scenario_generator`, :meth:`Problem.resample`);
-:func:`operator_problem` puts the same loss on the Sec. IV-C experiment.
+(:mod:`jaxcollab.sim.scenario_generator`, :meth:`Problem.resample`, never from the
+training seed); :func:`operator_problem` puts the same objective and constraints on the
+Sec. IV-C experiment; :meth:`Problem.paper_rules` runs the paper's controller rules.
 """
 
 import dataclasses
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from jaxcollab import kinematics, models, sim
+from jaxcollab import kinematics, linalg, models, presets, sim
 from jaxcollab.config import ControllerConfig
 from jaxcollab.params import ControllerParams
 from jaxcollab.robot import Robot, load_robot
 from jaxcollab.sim import operators, scenario_generator
 from jaxcollab.studies import metrics
+
+#: The paper's reading of every ``ControllerConfig`` rule (docs/method.md): Algorithm
+#: 1's per-axis ``|dp_i|``, Eq. (21)'s ramp from ``a_r``, Eq. (22)'s product, and none
+#: of our extensions (limits, the base-rotation compensation).
+PAPER_RULES = dict(
+    axis_distance="paper",
+    deactivation_start="real",
+    merge="product",
+    deactivation=True,
+    compensate_base_rotation=False,
+    limit_velocities=False,
+    joint_limits=False,
+    object_limits=False,
+)
+#: The fields that are the experiment's structure, not a rule (kept as the study sets them).
+STRUCTURE = ("constraints", "ts", "singular_values", "joint_limit_decel", "object_decel")
+
+
+class Constraint(NamedTuple):
+    """``metric <= bound`` (``kind="max"``) or ``>= bound`` (``"min"``) in every
+    scenario; its violation ``g = (metric - bound) / scale`` (``max``), ``(bound -
+    metric) / scale`` (``min``) is feasible where ``<= 0``, so ``scale`` is what one
+    unit of violation means (the bound itself by default)."""
+
+    metric: str
+    kind: str
+    bound: float
+    scale: float
+
+    @classmethod
+    def parse(cls, metric, spec):
+        """From a study file's ``metric = {max = B}`` or ``{min = B, scale = S}``."""
+        if metric not in metrics.Metrics._fields:
+            raise KeyError(f"unknown metric {metric!r}; expected one of {metrics.Metrics._fields}")
+        kinds = {"max", "min"} & set(spec)
+        if len(kinds) != 1 or set(spec) - {"max", "min", "scale"}:
+            raise ValueError(f"constraint {metric}: give exactly one of max or min (and scale)")
+        (kind,) = kinds
+        bound = float(spec[kind])
+        scale = float(spec.get("scale", abs(bound)))
+        if not scale > 0:
+            raise ValueError(f"constraint {metric}: scale must be > 0 (bound 0 needs a scale)")
+        return cls(metric, kind, bound, scale)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,7 +86,9 @@ class Problem:
             passes run one after another (``lax.map``) and each pass's backward
             recomputes its forward, so memory is one pass's (:meth:`with_chunk`).
         devices: the devices the scenarios are split over (:meth:`shard`), or ``None``.
-        spec: the generator the scenarios were drawn from (:meth:`resample`).
+        spec: the generator the scenarios were drawn from (:meth:`resample`), and
+            seed the seed they were drawn from (held-out sets must use another).
+        constraints: :class:`Constraint` s every scenario must meet (``violations``).
     """
 
     robot: Robot
@@ -54,6 +103,8 @@ class Problem:
     chunk: int | None = None
     devices: tuple | None = None
     spec: scenario_generator.ScenarioSpec | None = None
+    seed: int | None = None
+    constraints: tuple = ()
 
     @property
     def n_scenarios(self):
@@ -62,6 +113,14 @@ class Problem:
     @property
     def n_shards(self):
         return 1 if self.devices is None else len(self.devices)
+
+    @property
+    def n_constraints(self):
+        """C, the columns of :meth:`violations` (a per-object metric gives one each)."""
+        if not self.constraints:
+            return 0
+        shape = jax.eval_shape(lambda: self.violations(self.metrics(self.params)))
+        return shape.shape[1]
 
     @property
     def data(self):
@@ -113,14 +172,27 @@ class Problem:
         sets); not sharded, not chunked."""
         if self.spec is None:
             raise ValueError("these scenarios come from no generator (spec is None)")
+        if seed == self.seed:
+            raise ValueError(
+                f"held-out seed {seed} is the training seed: the held-out scenarios would be "
+                "the first training ones; use another seed"
+            )
         n = self.local.shape[1]
         scenarios, local = scenario_generator.batch(
             seed, count, n, self.config.ts, _p_start(self.robot, self.local.dtype), self.spec
         )
         cast = lambda x: jnp.asarray(x, self.local.dtype)
         return self.replace(
-            scenarios=jax.tree.map(cast, scenarios), local=cast(local), devices=None, chunk=None
+            scenarios=jax.tree.map(cast, scenarios),
+            local=cast(local),
+            devices=None,
+            chunk=None,
+            seed=seed,
         )
+
+    def paper_rules(self):
+        """The same problem under the paper's rules (:data:`PAPER_RULES`)."""
+        return self.replace(config=PAPER_RULES)
 
     def metrics(self, params, data=None) -> metrics.Metrics:
         """Metrics of every scenario (leading axis S) under ``params``; ``data``
@@ -159,13 +231,43 @@ class Problem:
         out = jax.lax.map(body, jax.tree.map(split, (scenarios, local)))
         return jax.tree.map(merge, out)
 
-    def loss(self, params, data=None):
-        """Mean over scenarios of the weighted metrics; returns ``(loss, metrics)``.
-        NaN where ``params`` are inadmissible (the controller then commands zero, which
-        must not pass for a good result)."""
-        m = self.metrics(params, data)
+    def objective(self, m):
+        """Mean over scenarios of the weighted metrics (NaN if any sample was not ok:
+        inadmissible parameters command zero, which must not pass for a good result)."""
         loss = jnp.mean(jax.vmap(lambda mi: metrics.weighted(mi, self.weights))(m))
-        return jnp.where(jnp.all(m.ok), loss, jnp.nan), m
+        return jnp.where(jnp.all(m.ok), loss, jnp.nan)
+
+    def violations(self, m):
+        """(S, C) violations of :attr:`constraints` per scenario (a metric with one
+        value per object gives one column each); feasible where ``<= 0``."""
+        cols = [jnp.zeros((m.ok.shape[0], 0), self.local.dtype)]
+        for c in self.constraints:
+            x = getattr(m, c.metric).reshape(m.ok.shape[0], -1)
+            g = (x - c.bound) if c.kind == "max" else (c.bound - x)
+            cols.append(g / c.scale)
+        return jnp.concatenate(cols, axis=1)
+
+    @linalg.full_precision
+    def loss(self, params, data=None):
+        """The objective (:meth:`objective`) of ``params``; returns ``(loss, metrics)``."""
+        m = self.metrics(params, data)
+        return self.objective(m), m
+
+    @linalg.full_precision
+    def merit(self, params, multipliers, rho, data=None):
+        """The augmented Lagrangian of the objective and the constraints,
+        ``f + mean_s sum_c psi(g_sc, lambda_sc, rho)`` with ``psi = lambda g + rho g^2 / 2``
+        where ``lambda + rho g > 0``, else ``-lambda^2 / (2 rho)`` (smooth, equal to
+        ``f`` where every constraint holds with ``lambda = 0``). ``multipliers``: (S, C).
+        Returns ``(merit, (objective, violations, metrics))``."""
+        m = self.metrics(params, data)
+        f, g = self.objective(m), self.violations(m)
+        psi = jnp.where(
+            multipliers + rho * g > 0,
+            multipliers * g + 0.5 * rho * g * g,
+            -0.5 * multipliers**2 / rho,
+        )
+        return f + jnp.mean(jnp.sum(psi, axis=1)), (f, g, m)
 
 
 def _put(x, sharding):
@@ -191,6 +293,8 @@ def reach_problem(
     params=None,
     checkpoint=None,
     generator=None,
+    constraints=None,
+    plant="kinematic",
 ):
     """A :class:`Problem` on S scenarios of :mod:`jaxcollab.sim.scenario_generator`.
 
@@ -206,9 +310,20 @@ def reach_problem(
         checkpoint: ``jax.checkpoint`` segment [samples] for gradients (``None``: none).
         generator: a :class:`ScenarioSpec` or a dict of its fields (default: the spec's
             defaults).
+        constraints: ``{metric: {"max" or "min": bound[, "scale": s]}}`` (:class:`Constraint`).
+        plant: ``"kinematic"`` or ``"mjx"`` (MJX physics of the model, without joint
+            limits as in the experiments; forward only: reverse mode through MJX's
+            solver fails).
     """
     robot = load_robot(model)
     dtype = jnp.dtype(dtype) if dtype is not None else jnp.result_type(float)
+    if plant == "mjx":
+        mj = mujoco.MjModel.from_xml_path(str(models.resolve(model)))
+        plant = sim.MjxPlant(mj, robot, joint_limits=False, dtype=dtype)
+    elif plant == "kinematic":
+        plant = sim.KinematicPlant()
+    else:
+        raise ValueError(f"plant must be 'kinematic' or 'mjx', got {plant!r}")
     robot = robot.astype(dtype)
     options = {"axis_distance": "ray", **(controller or {})}
     config = ControllerConfig.paper(experiment, **options)
@@ -229,22 +344,34 @@ def reach_problem(
         jax.tree.map(cast, batch),
         cast(local),
         weights,
+        plant=plant,
         checkpoint=checkpoint,
         spec=spec,
+        seed=seed,
+        constraints=tuple(Constraint.parse(k, v) for k, v in (constraints or {}).items()),
     )
 
 
+#: Sec. IV-C's local work: the first 12 s, until the paper's base starts.
+OPERATOR_LOCAL_WORK_END = presets.get("operator").paper_instants["t_local_work_end"]
+
+
 def operator_problem(problem: Problem, duration=45.0):
-    """``problem``'s robot, rules, parameters and loss on the Sec. IV-C operator
-    (:func:`jaxcollab.sim.operators.hand_scenario`, one scenario of ``duration`` [s];
-    local work where the hand's target is within 0.15 m of the start)."""
+    """``problem``'s robot, rules, parameters, objective and constraints on the Sec.
+    IV-C operator (:func:`jaxcollab.sim.operators.hand_scenario`, one scenario of
+    ``duration`` [s]; local work :data:`OPERATOR_LOCAL_WORK_END`, the paper's 12 s)."""
     dtype = problem.local.dtype
     p_start = _p_start(problem.robot, dtype)
     n = int(round(duration / problem.config.ts))
     scenario = operators.hand_scenario(n, problem.config.ts, np.asarray(p_start))
     scenario = jax.tree.map(lambda x: jnp.asarray(x, dtype), scenario)
-    local = operators.local_work(scenario, p_start)
+    local = scenario_generator.local_work(n, problem.config.ts, OPERATOR_LOCAL_WORK_END, dtype)
     one = lambda x: x[None]
     return problem.replace(
-        scenarios=jax.tree.map(one, scenario), local=one(local), devices=None, chunk=None, spec=None
+        scenarios=jax.tree.map(one, scenario),
+        local=one(local),
+        devices=None,
+        chunk=None,
+        spec=None,
+        seed=None,
     )

@@ -2,7 +2,8 @@
 
 A config has a ``[problem]`` (what is simulated: :func:`jaxcollab.studies.tuning.reach_problem`'s
 arguments, with ``[problem.controller]`` options and ``[problem.params]`` overrides),
-a ``[loss]`` table of metric weights, and ``[sweep]`` and/or ``[tune]`` sections; see
+a ``[loss]`` table of metric weights (the objective), a ``[constraints]`` table (what
+every scenario must meet), and ``[sweep]`` and/or ``[tune]`` sections; see
 ``tuning/mth_dth.toml`` for every key. Errors in the file are reported by name.
 """
 
@@ -18,8 +19,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcollab.errors import InvalidStudy
-from jaxcollab.params import ControllerParams, validate
-from jaxcollab.studies import metrics, sweep, tuning
+from jaxcollab.params import ControllerParams, admissible, validate
+from jaxcollab.studies import evaluation, metrics, sweep, tuning
+from jaxcollab.studies.problem import OPERATOR_LOCAL_WORK_END, Constraint
 
 PROBLEM_KEYS = {
     "model",
@@ -32,6 +34,7 @@ PROBLEM_KEYS = {
     "params",
     "checkpoint",
     "generator",
+    "plant",
 }
 SECTION_KEYS = {
     "sweep": {"chunk", "out", "grid", "samples", "ranges", "seed"},
@@ -45,8 +48,11 @@ SECTION_KEYS = {
         "held_out",
         "held_out_seed",
         "operator",
+        "rho",
+        "scan",
     },
 }
+TOP_SECTIONS = {"problem", "loss", "constraints", "sweep", "tune"}
 
 
 def load(path):
@@ -63,6 +69,11 @@ def check(cfg, path="the study"):
     for section in ("problem", "loss"):
         if section not in cfg:
             raise InvalidStudy(f"{path}: missing the [{section}] section")
+    unknown = set(cfg) - TOP_SECTIONS
+    if unknown:
+        raise InvalidStudy(
+            f"{path}: unknown section(s) {sorted(unknown)}; expected some of {sorted(TOP_SECTIONS)}"
+        )
     unknown = set(cfg["problem"]) - PROBLEM_KEYS
     if unknown:
         raise InvalidStudy(
@@ -81,6 +92,19 @@ def check(cfg, path="the study"):
         metrics.check_weights(cfg["loss"])
     except KeyError as e:
         raise InvalidStudy(f"{path}: [loss] {e.args[0]}") from None
+    for name, spec in cfg.get("constraints", {}).items():
+        try:
+            Constraint.parse(name, spec if isinstance(spec, dict) else {})
+        except (KeyError, ValueError) as e:
+            raise InvalidStudy(f"{path}: [constraints] {e.args[0]}") from None
+    if "tune" in cfg:
+        seed = int(cfg["problem"].get("seed", 0))
+        held = int(cfg["tune"].get("held_out_seed", seed + 1000))
+        if int(cfg["tune"].get("held_out", 16)) and held == seed:
+            raise InvalidStudy(
+                f"{path}: [tune] held_out_seed {held} equals [problem] seed: the held-out "
+                "scenarios would be the first training ones"
+            )
     return cfg
 
 
@@ -127,18 +151,25 @@ def distributed(coordinator=None, num_processes=None, process_id=None):
 def check_points(prob, points):
     """Validate every sweep point on the host (:func:`jaxcollab.validate`), before
     anything compiles, so no point is silently evaluated with zero commands."""
+    validate(_broadcast(prob, points))
+
+
+def _broadcast(prob, points):
+    """``prob.params`` with a leading axis of the N points (the points' values set)."""
     n = len(next(iter(points.values())))
     flat = {
         k: np.broadcast_to(np.asarray(v), (n, *np.shape(v))) for k, v in prob.params.flat().items()
     }
     flat |= {k: np.asarray(v) for k, v in points.items()}
-    validate(prob.params.replace(**flat))
+    return prob.params.replace(**flat)
 
 
 def problem(cfg) -> tuning.Problem:
     """The :class:`jaxcollab.studies.tuning.Problem` of a config's ``[problem]`` and ``[loss]``."""
     try:
-        return tuning.reach_problem(cfg["loss"], **cfg["problem"])
+        return tuning.reach_problem(
+            cfg["loss"], **cfg["problem"], constraints=cfg.get("constraints")
+        )
     except ValueError as e:
         raise InvalidStudy(f"[problem]: {e}") from None
 
@@ -150,18 +181,33 @@ def _chunk(value):
 
 
 def evaluator(prob: tuning.Problem):
-    """``(values, data=None) -> {loss, metric: mean over scenarios}`` for
-    :func:`jaxcollab.studies.sweep.run` (pass ``data=prob.data``)."""
+    """``(values, data=None) -> {loss, violation, infeasible, metric: mean over
+    scenarios}`` for :func:`jaxcollab.studies.sweep.run` (pass ``data=prob.data``):
+    ``violation`` the largest constraint violation over scenarios (feasible where
+    ``<= 0``), ``infeasible`` how many scenarios violate a constraint."""
 
     def evaluate(values, data=None):
         loss, m = prob.loss(prob.params.replace(**values), data)
-        return {"loss": loss, **{k: jnp.mean(v, axis=0) for k, v in m._asdict().items()}}
+        g = prob.violations(m)
+        worst = jnp.max(g, axis=1) if g.shape[1] else jnp.full(g.shape[0], -jnp.inf, g.dtype)
+        means = {k: jnp.mean(v, axis=0) for k, v in m._asdict().items()}
+        return {
+            "loss": loss,
+            "violation": jnp.max(worst),
+            "infeasible": jnp.sum(worst > 0),
+            **means,
+        }
 
     return evaluate
 
 
 def grid_points(section):
     """A grid from ``name = {start, stop, num}`` (linspace) or ``name = [values]``."""
+    return sweep.grid(**grid_axes(section))
+
+
+def grid_axes(section):
+    """``{name: 1-D values}`` from ``name = {start, stop, num}`` or ``name = [values]``."""
     axes = {}
     for name, spec in section.items():
         if isinstance(spec, dict):
@@ -173,7 +219,7 @@ def grid_points(section):
                 ) from None
         else:
             axes[name] = np.asarray(spec, float)
-    return sweep.grid(**axes)
+    return axes
 
 
 def run_sweep(cfg, out=None, *, devices=None, progress=True):
@@ -204,16 +250,16 @@ def run_sweep(cfg, out=None, *, devices=None, progress=True):
         progress=progress,
     )
     seconds = time.perf_counter() - start
-    best = int(np.nanargmin(results["loss"]))
+    feasible = results["violation"] <= 0
+    flat = sweep.near_best(points, results["loss"], feasible)
     meta = {
         "config": cfg,
         "points": len(results["loss"]),
         "rollouts": len(results["loss"]) * prob.n_scenarios,
         "seconds": seconds,
-        "best": {
-            "loss": float(results["loss"][best]),
-            **{k: float(v[best]) for k, v in points.items()},
-        },
+        "feasible_points": int(feasible.sum()),
+        "best": {"loss": flat["loss"], **{k: v["best"] for k, v in flat["params"].items()}},
+        "flatness": flat,
     }
     if jax.process_index() != 0:  # every process has the results; one writes them
         return out.with_suffix(".npz"), meta, []
@@ -221,7 +267,8 @@ def run_sweep(cfg, out=None, *, devices=None, progress=True):
     plots = []
     if "grid" in s and len(points) == 2:
         x, y = list(points)
-        for name in ("loss", "base_travel_local", "tracking_rms", "base_jerk_rms", "t_activation"):
+        shown = ("loss", "violation", "base_travel_local", *prob.weights, "t_activation")
+        for name in dict.fromkeys(shown):
             plots.append(
                 sweep.heatmap(
                     out.parent / f"{out.name}_{name}.png",
@@ -231,23 +278,57 @@ def run_sweep(cfg, out=None, *, devices=None, progress=True):
                     y=y,
                     title=name,
                     label=name,
+                    feasible=feasible,
                 )
             )
     return path, meta, plots
 
 
+def scan_axes(cfg, prob, names):
+    """The one-parameter scans of the tuner's flatness report: ``[tune.scan]``
+    (``name = {start, stop, num}`` or a list), else the sweep's grid axis of that name,
+    else 9 values over [0.5, 1.5] x the preset's."""
+    own = grid_axes(cfg["tune"].get("scan", {}))
+    grid = grid_axes(cfg.get("sweep", {}).get("grid", {}))
+    flat = prob.params.flat()
+    axes = {}
+    for n in names:
+        v = float(np.asarray(flat[n]).reshape(-1)[0])
+        axes[n] = own.get(n, grid.get(n, np.linspace(0.5 * v, 1.5 * v, 9)))
+    return axes
+
+
+def flatness(prob, best: dict, axes, best_loss=None, *, progress=False):
+    """How flat the objective is at ``best``: one-parameter scans (``axes``) through
+    it, points inadmissible under the orderings left out, and the feasible points
+    within 1 % of the best (:func:`jaxcollab.studies.sweep.near_best`)."""
+    points, line = sweep.lines(best, axes)
+    ok = np.asarray(jax.vmap(admissible)(_broadcast(prob, points)))
+    points = {k: v[ok] for k, v in points.items()}
+    results = sweep.run(evaluator(prob), points, data=prob.data, progress=progress)
+    flat = sweep.near_best(
+        points, results["loss"], results["violation"] <= 0, line=line[ok], best=best_loss
+    )
+    for n, p in flat["params"].items():
+        p["best"] = best[n]
+    return flat
+
+
 def run_tune(cfg, out=None, *, progress=print):
     """Run a config's ``[tune]``: ``params`` (names), ``starts`` (``{name: [K values]}``),
-    ``steps``, ``learning_rate``, ``chunk``. Writes ``out/``: ``params.json`` (the best
-    parameters and the controller rules they were tuned under; :meth:`ControllerParams.load`
-    reads it), ``history.npz`` (loss and parameter values per step and start),
-    ``loss.png`` and ``summary.json``, whose ``evaluation`` gives the loss and its terms
-    for the paper's values and the tuned ones on the training scenarios, on
-    ``held_out`` other scenarios of the same generator (seed ``held_out_seed``) and on
-    the Sec. IV-C experiment (``operator``), under the study's rules and the paper's
-    Algorithm 1. With several devices and S a multiple of their number, the scenarios
-    are split over them (every process of a ``jax.distributed`` run takes part;
-    process 0 writes)."""
+    ``steps``, ``learning_rate``, ``rho`` (the augmented Lagrangian's penalty),
+    ``chunk``. Writes, for ``out = PATH``: ``PATH.params.json`` (the best feasible
+    parameters and the controller rules they were tuned under;
+    :meth:`ControllerParams.load` reads it), ``PATH.history.npz`` (objective, worst
+    violation and parameter values per step and start), ``PATH.png`` and
+    ``PATH.summary.json``: the best point with how flat the objective is there
+    (:func:`flatness`), and an ``evaluation`` of the paper's values and the tuned ones
+    on the training scenarios, on ``held_out`` other scenarios of the same generator
+    (seed ``held_out_seed``, never the training seed) and on the Sec. IV-C experiment
+    (``operator``), under the study's rules and the paper's
+    (:func:`jaxcollab.studies.evaluation.compare`). With several devices and S a
+    multiple of their number, the scenarios are split over them (every process of a
+    ``jax.distributed`` run takes part; process 0 writes)."""
     if "tune" not in cfg:
         raise InvalidStudy("the config has no [tune] section")
     t = cfg["tune"]
@@ -263,12 +344,14 @@ def run_tune(cfg, out=None, *, progress=print):
         t["starts"],
         steps=int(t.get("steps", 25)),
         learning_rate=float(t.get("learning_rate", 0.1)),
+        rho=float(t.get("rho", tuning.RHO)),
         progress=progress if jax.process_index() == 0 else None,
         chunk=_chunk(t.get("chunk", "auto")),
     )
     best = prob.params.replace(**result["best_params"])
     paper = ControllerParams.paper(cfg["problem"].get("experiment", "operator"))
     paper = prob.params.replace(**{n: paper.flat()[n] for n in names})
+    flat = flatness(train, result["best_params"], scan_axes(cfg, train, names), result["best_loss"])
     sets = {"training": train}
     held_out = int(t.get("held_out", 16))
     if held_out:
@@ -276,21 +359,16 @@ def run_tune(cfg, out=None, *, progress=print):
         sets["held_out"] = train.resample(seed, held_out)
     if t.get("operator", True):
         sets["operator"] = tuning.operator_problem(train)
-    evaluation = {
-        name: {
-            rules: {"paper": report(p, paper), "tuned": report(p, best)}
-            for rules, p in (
-                ("study", s),
-                ("paper_rules", s.replace(config=dict(axis_distance="paper"))),
-            )
-        }
-        for name, s in sets.items()
-    }
-    summary = {k: result[k] for k in ("best_loss", "best_params", "rollouts", "seconds", "chunk")}
+    ev = evaluation.compare(sets, {"paper": paper, "tuned": best})
+    keys = ("best_loss", "best_params", "best_feasible", "best_violation", "rollouts")
+    summary = {k: result[k] for k in (*keys, "seconds", "chunk")}
     summary |= {
+        "flatness": flat,
         "paper_params": {n: float(paper.flat()[n]) for n in names},
         "scenarios": {k: v.n_scenarios for k, v in sets.items()},
-        "evaluation": evaluation,
+        "evaluation": ev,
+        "tuned_better": evaluation.verdict(ev, t_local_end=OPERATOR_LOCAL_WORK_END),
+        "operator_local_work_end": OPERATOR_LOCAL_WORK_END,
         "device": f"{jax.devices()[0].platform}:{jax.devices()[0].device_kind}",
         "devices": jax.device_count(),
         "processes": jax.process_count(),
@@ -298,30 +376,22 @@ def run_tune(cfg, out=None, *, progress=print):
     }
     if jax.process_index() != 0:
         return out, summary
-    out.mkdir(parents=True, exist_ok=True)
-    best.save(out / "params.json", config=prob.config)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    best.save(_beside(out, ".params.json"), config=prob.config)
     np.savez(
-        out / "history.npz",
+        _beside(out, ".history.npz"),
         loss=result["loss"],
+        violation=result["violation"],
         **{f"param/{k}": v for k, v in result["params"].items()},
     )
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
-    _plot_tuning(out / "loss.png", result)
+    _beside(out, ".summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    _plot_tuning(_beside(out, ".png"), result)
     return out, summary
 
 
-def report(prob: tuning.Problem, params):
-    """The loss of ``params`` on ``prob``, its terms (weight x mean metric) and the
-    figures that say whether the base stayed still while the operator worked locally."""
-    loss, m = jax.jit(prob.loss)(params, prob.data)
-    mean = {k: float(np.mean(v)) for k, v in m._asdict().items() if np.ndim(v) <= 1}
-    return {
-        "loss": float(loss),
-        "terms": {k: w * mean[k] for k, w in prob.weights.items()},
-        "base_travel_local": mean["base_travel_local"],
-        "t_activation": mean["t_activation"],
-        "n_deactivations": mean["n_deactivations"],
-    }
+def _beside(out, suffix):
+    """``out`` with ``suffix`` appended to its name (``tuning/mth_dth.params.json``)."""
+    return out.with_name(out.name + suffix)
 
 
 def _plot_tuning(path, result):
@@ -331,10 +401,13 @@ def _plot_tuning(path, result):
     import matplotlib.pyplot as plt
 
     names = list(result["params"])
-    fig, ax = plt.subplots(1, 1 + len(names), figsize=(4 * (1 + len(names)), 3.4))
+    fig, ax = plt.subplots(1, 2 + len(names), figsize=(3.6 * (2 + len(names)), 3.2))
     ax[0].plot(result["loss"])
-    ax[0].set(xlabel="step", ylabel="loss", title="loss per start")
-    for a, n in zip(ax[1:], names):
+    ax[0].set(xlabel="step", ylabel="objective", title="objective per start")
+    ax[1].plot(result["violation"])
+    ax[1].axhline(0.0, color="k", lw=0.8)
+    ax[1].set(xlabel="step", title="worst violation (feasible <= 0)")
+    for a, n in zip(ax[2:], names):
         a.plot(result["params"][n])
         a.set(xlabel="step", title=n)
     fig.tight_layout()
@@ -344,14 +417,4 @@ def _plot_tuning(path, result):
 
 def evaluation_table(summary):
     """The ``evaluation`` of :func:`run_tune`'s summary as a text table."""
-    lines = [
-        f"{'set':>10} {'rules':>12} {'loss paper':>11} {'loss tuned':>11} "
-        f"{'base local paper':>16} {'base local tuned':>16}"
-    ]
-    for name, by_rules in summary["evaluation"].items():
-        for rules, r in by_rules.items():
-            lines.append(
-                f"{name:>10} {rules:>12} {r['paper']['loss']:11.5g} {r['tuned']['loss']:11.5g} "
-                f"{r['paper']['base_travel_local']:15.4f}m {r['tuned']['base_travel_local']:15.4f}m"
-            )
-    return "\n".join(lines)
+    return evaluation.table(summary["evaluation"])

@@ -39,6 +39,65 @@ def sample(seed, n, *, log=(), **ranges):
     return points
 
 
+def lines(center: dict, axes: dict):
+    """Points of one-parameter scans through ``center`` (``{name: value}``): for each
+    name of ``axes`` (``{name: 1-D values}``) its values with every other name at the
+    center. Returns ``(points, line)``, ``line`` (N,) the scanned name of each point."""
+    names = list(center)
+    points, line = {n: [] for n in names}, []
+    for name, values in axes.items():
+        for v in np.asarray(values, float):
+            for n in names:
+                points[n].append(v if n == name else center[n])
+            line.append(name)
+    return {n: np.asarray(v) for n, v in points.items()}, np.asarray(line)
+
+
+def near_best(points, loss, feasible=None, *, rel=0.01, line=None, best=None):
+    """The best feasible point and how flat the loss is there: the points within
+    ``rel`` of the best loss (feasible ones), and per parameter the range of values
+    they span; a parameter whose range spans its whole axis does not matter (within
+    ``rel``) and is reported as such rather than by a value. With ``line`` (from
+    :func:`lines`), each parameter's range is read on its own scan only, and ``best``
+    (a loss, e.g. the tuner's) may set the reference.
+
+    Returns ``{"loss", "feasible", "within": N, "params": {name: {"best", "low",
+    "high", "matters"}}}`` (``feasible`` False: no feasible point; then nothing else)."""
+    loss = np.asarray(loss, float)
+    ok = np.isfinite(loss) if feasible is None else np.isfinite(loss) & np.asarray(feasible)
+    if not ok.any():
+        return {"loss": None, "feasible": False, "within": 0, "params": {}}
+    i = int(np.argmin(np.where(ok, loss, np.inf)))
+    ref = loss[i] if best is None else min(loss[i], best)
+    near = ok & (loss <= ref + rel * abs(ref))
+    params = {}
+    for name, v in points.items():
+        on = np.ones(len(loss), bool) if line is None else np.asarray(line) == name
+        axis, span = np.unique(v[on]), np.unique(v[on & near])
+        if span.size == 0:  # no point of this scan within rel: only the best matters
+            span = np.asarray([v[i]])
+        params[name] = {
+            "best": float(v[i]) if line is None else None,
+            "low": float(span.min()),
+            "high": float(span.max()),
+            "matters": bool(span.min() > axis.min() or span.max() < axis.max()),
+        }
+    return {"loss": float(ref), "feasible": True, "within": int(near.sum()), "params": params}
+
+
+def describe(flat, digits=3):
+    """One line per parameter of :func:`near_best`: its 1 % range, or that it does
+    not matter over the range scanned."""
+    out = []
+    for name, p in flat["params"].items():
+        lo, hi = f"{p['low']:.{digits}g}", f"{p['high']:.{digits}g}"
+        if not p["matters"]:
+            out.append(f"{name}: does not matter (within 1 % over {lo}-{hi})")
+        else:
+            out.append(f"{name}: {lo}-{hi} within 1 % of the best")
+    return out
+
+
 CPU_CHUNK = 64  # points per device per call where device memory is not reported (CPU)
 PROBE = 8  # points per device of the program compiled to measure bytes per point
 
@@ -193,9 +252,10 @@ def load(path):
     return points, results, meta
 
 
-def heatmap(path, points, values, *, x, y, title="", label=""):
+def heatmap(path, points, values, *, x, y, title="", label="", feasible=None):
     """Heat map of ``values`` (N,) over a two-parameter :func:`grid` of ``x`` by ``y``;
-    the best (smallest) point is marked. Writes ``path`` (png)."""
+    the best (smallest) feasible point is marked, infeasible points are hatched
+    (``feasible`` (N,) bool). Writes ``path`` (png)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -209,10 +269,16 @@ def heatmap(path, points, values, *, x, y, title="", label=""):
     fig, ax = plt.subplots(figsize=(5.5, 4.5))
     mesh = ax.pcolormesh(xs, ys, Z, shading="nearest", cmap="viridis")
     fig.colorbar(mesh, ax=ax, label=label)
-    best = int(np.nanargmin(values))
-    ax.plot(points[x][best], points[y][best], "r*", ms=12, label="best")
+    ok = np.ones(Z.size, bool) if feasible is None else np.asarray(feasible, bool)
+    if not ok.all():
+        F = np.zeros((ys.size, xs.size))
+        F[np.searchsorted(ys, points[y]), np.searchsorted(xs, points[x])] = ~ok
+        ax.contourf(xs, ys, F, levels=[0.5, 1.5], colors="none", hatches=["//"])
+    if ok.any():
+        best = int(np.nanargmin(np.where(ok, values, np.nan)))
+        ax.plot(points[x][best], points[y][best], "r*", ms=12, label="best feasible")
+        ax.legend(loc="upper right")
     ax.set(xlabel=x, ylabel=y, title=title)
-    ax.legend(loc="upper right")
     fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)

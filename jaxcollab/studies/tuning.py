@@ -1,10 +1,14 @@
-"""Tuning the thresholds by measurement: a loss over a batch of simulated operators,
-its gradient through the closed-loop rollouts, and optax to descend it.
+"""Tuning the thresholds by measurement: an objective and per-scenario constraints
+over a batch of simulated operators, their gradient through the closed-loop rollouts,
+and optax to descend the augmented Lagrangian.
 
 A :class:`jaxcollab.studies.problem.Problem` (re-exported here) fixes the robot, the
-controller structure, a batch of scenarios and the metric weights;
-``problem.loss(params)`` is differentiable in every parameter leaf. :func:`tune` sizes
-its batch (starts x scenarios per pass) for the device's memory (:func:`auto_chunk`).
+controller structure, a batch of scenarios, the objective's metric weights and the
+constraints; ``problem.merit(params, multipliers, rho)`` is differentiable in every
+parameter leaf. :func:`tune` runs Adam on it with a multiplier update after every step
+(``lambda <- max(0, lambda + rho g)``, per scenario and constraint) and keeps the best
+feasible point; it sizes its batch (starts x scenarios per pass) for the device's
+memory (:func:`auto_chunk`).
 :class:`Reparam` keeps the paper's orderings while optimizing (``m_min < m_th``,
 ``d_min < d_th``, ``dtheta_th < dtheta_max``, positivity, ``alpha`` in [0, 1]) by
 optimizing unconstrained ``u``: ``value = lower + scale softplus(u)``.
@@ -27,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from jaxcollab import linalg
 from jaxcollab.params import BOUNDS, ControllerParams, InvalidParams, validate
 from jaxcollab.studies import sweep
 from jaxcollab.studies.problem import Problem, operator_problem, reach_problem  # noqa: F401
@@ -103,32 +108,43 @@ class Reparam:
 
 
 CPU_ROLLOUTS = 512  # starts x scenarios per device per pass where memory is not reported
+#: The augmented Lagrangian's penalty: a violation g (in units of its constraint's scale)
+#: costs rho g^2 / 2 per scenario before the multiplier grows; 10 makes one unit (1 mm of
+#: base travel during local work past the bound) cost several times a typical objective.
+RHO = 10.0
 
 
-def make_tuning_step(problem: Problem, reparam: Reparam, optimizer):
-    """A step ``(u, opt_state) -> (u, opt_state, loss, grad, metrics)``; ``u`` may
-    carry a leading axis of independent starts (Adam is elementwise). The scenarios
-    are passed to the jitted program as arguments (``step.jitted(u, opt_state,
-    problem.data)``; ``step.lower(u, opt_state)`` lowers it)."""
+def make_tuning_step(problem: Problem, reparam: Reparam, optimizer, rho=RHO):
+    """A step ``(u, opt_state, multipliers) -> (u, opt_state, multipliers, objective,
+    violations, grad, metrics)``: Adam on the augmented Lagrangian
+    (:meth:`Problem.merit`), then the multiplier update ``max(0, lambda + rho g)`` at
+    the point evaluated. ``u`` may carry a leading axis of K independent starts (Adam
+    is elementwise; multipliers (K, S, C)). The scenarios are passed to the jitted
+    program as arguments (``step.jitted(u, opt_state, multipliers, problem.data)``;
+    ``step.lower(u, opt_state, multipliers)`` lowers it)."""
 
-    def loss_u(u, data):
-        return problem.loss(reparam.to_params(u), data)
+    def merit_u(u, multipliers, data):
+        return problem.merit(reparam.to_params(u), multipliers, rho, data)
 
-    value_and_grad = jax.value_and_grad(loss_u, has_aux=True)
+    value_and_grad = jax.value_and_grad(merit_u, has_aux=True)
 
     @jax.jit
-    def jitted(u, opt_state, data):
+    @linalg.full_precision
+    def jitted(u, opt_state, multipliers, data):
         batched = jnp.ndim(u[reparam.names[0]]) > jnp.ndim(reparam.params.flat()[reparam.names[0]])
-        vg = jax.vmap(value_and_grad, in_axes=(0, None)) if batched else value_and_grad
-        (loss, m), grad = vg(u, data)
+        vg = jax.vmap(value_and_grad, in_axes=(0, 0, None)) if batched else value_and_grad
+        (_, (f, g, m)), grad = vg(u, multipliers, data)
         updates, opt_state = optimizer.update(grad, opt_state, u)
-        return optax.apply_updates(u, updates), opt_state, loss, grad, m
+        multipliers = jnp.maximum(0.0, multipliers + rho * g)
+        return optax.apply_updates(u, updates), opt_state, multipliers, f, g, grad, m
 
-    def step(u, opt_state):
-        return jitted(u, opt_state, problem.data)
+    def step(u, opt_state, multipliers):
+        return jitted(u, opt_state, multipliers, problem.data)
 
     step.jitted = jitted
-    step.lower = lambda u, opt_state: jitted.lower(u, opt_state, problem.data)
+    step.lower = lambda u, opt_state, multipliers: jitted.lower(
+        u, opt_state, multipliers, problem.data
+    )
     return step
 
 
@@ -137,7 +153,7 @@ def largest_divisor(n, at_most):
     return max(d for d in range(1, max(1, min(n, int(at_most))) + 1) if n % d == 0)
 
 
-def auto_chunk(problem, reparam, optimizer, u, opt_state, *, fraction=0.6):
+def auto_chunk(problem, reparam, optimizer, u, opt_state, multipliers, *, fraction=0.6, rho=RHO):
     """``(problem sized for the device, compiled step or None)``: all scenarios in one
     pass if the compiled step fits ``fraction`` of the device's free memory, else the
     most scenarios per pass that do (XLA's ``memory_analysis`` of the whole-batch
@@ -150,8 +166,8 @@ def auto_chunk(problem, reparam, optimizer, u, opt_state, *, fraction=0.6):
     whole = problem.with_chunk(None)
     if free is None:
         return whole.with_chunk(largest_divisor(per_device, CPU_ROLLOUTS // K)), None
-    step = make_tuning_step(whole, reparam, optimizer)
-    compiled = step.lower(u, opt_state).compile()
+    step = make_tuning_step(whole, reparam, optimizer, rho)
+    compiled = step.lower(u, opt_state, multipliers).compile()
     m = compiled.memory_analysis()
     per_scenario = (m.temp_size_in_bytes + m.output_size_in_bytes) / per_device
     fits = sweep.fit(
@@ -169,24 +185,30 @@ def tune(
     *,
     steps=25,
     learning_rate=0.1,
+    rho=RHO,
     progress=print,
     chunk="auto",
     memory_fraction=0.6,
 ):
-    """Adam on ``problem.loss`` over the leaves ``names`` from several starts at once.
+    """Adam on the augmented Lagrangian of ``problem`` over the leaves ``names`` from
+    several starts at once (see :func:`make_tuning_step`).
 
     Args:
         starts: ``{name: (K,)}`` initial values of K independent runs.
         steps: optimizer steps (each evaluates K x S rollouts and their gradient).
+        rho: the augmented Lagrangian's penalty (:data:`RHO`).
         progress: called with a line per step (``None``: silent).
         chunk: scenarios per device per pass (see :class:`Problem`); ``"auto"`` sizes
             it for the device (:func:`auto_chunk`), ``None`` keeps the problem's.
 
     Returns:
-        dict of NumPy arrays: ``loss`` (steps, K), ``params`` ``{name: (steps, K)}``
-        (the values the loss was evaluated at), ``best_loss``, ``best_params``
-        ``{name: value}``, ``rollouts`` (steps K S), ``seconds`` (the steps, the
-        first with its compilation), ``chunk`` (scenarios per device per pass).
+        dict of NumPy arrays: ``loss`` (steps, K) the objective, ``violation`` (steps,
+        K) the largest constraint violation over scenarios (feasible where ``<= 0``),
+        ``params`` ``{name: (steps, K)}`` (the values evaluated), ``best_loss``,
+        ``best_params`` ``{name: value}`` and ``best_feasible`` (the lowest objective
+        among feasible points; the least violation if none is), ``rollouts`` (steps K
+        S), ``seconds`` (the steps, the first with its compilation), ``chunk``
+        (scenarios per device per pass).
     """
     reparam = Reparam.create(names, problem.params)
     starts = {k: np.atleast_1d(np.asarray(v, float)) for k, v in starts.items()}
@@ -204,44 +226,79 @@ def tune(
     optimizer = optax.adam(learning_rate)
     u = problem.replicated(u)
     opt_state = problem.replicated(jax.tree.map(np.asarray, optimizer.init(u)))
+    multipliers = problem.replicated(
+        np.zeros((K, problem.n_scenarios, problem.n_constraints), dtype)
+    )
     compiled = None
     if chunk == "auto":
         problem, compiled = auto_chunk(
-            problem, reparam, optimizer, u, opt_state, fraction=memory_fraction
+            problem,
+            reparam,
+            optimizer,
+            u,
+            opt_state,
+            multipliers,
+            fraction=memory_fraction,
+            rho=rho,
         )
     elif chunk is not None:
         problem = problem.with_chunk(chunk)
-    step = make_tuning_step(problem, reparam, optimizer)
+    step = make_tuning_step(problem, reparam, optimizer, rho)
     run_step = compiled if compiled is not None else step.jitted
-    losses, values = [], {n: [] for n in names}
+    losses, worst, values = [], [], {n: [] for n in names}
     t0 = time.perf_counter()
     for i in range(steps):
         at = {n: _host(v) for n, v in jax.vmap(reparam.to_params)(u).flat().items()}
-        u, opt_state, loss, _, _ = run_step(u, opt_state, problem.data)
+        u, opt_state, multipliers, loss, g, _, _ = run_step(u, opt_state, multipliers, problem.data)
         loss = _host(loss)
+        g = _host(g).reshape(K, -1)
+        violation = g.max(axis=1) if g.shape[1] else np.full(K, -np.inf)
         if not np.all(np.isfinite(loss)):
             bad = {n: at[n][~np.isfinite(loss)].tolist() for n in names}
             raise FloatingPointError(f"the loss is not finite at step {i} for {bad}")
         losses.append(loss)
+        worst.append(violation)
         for n in names:
             values[n].append(at[n])
         if progress:
-            shown = ", ".join(f"{n}={at[n][np.argmin(loss)]:.4g}" for n in names)
+            k = (
+                int(np.argmin(np.where(violation <= 0, loss, np.inf)))
+                if np.any(violation <= 0)
+                else int(np.argmin(violation))
+            )
+            shown = ", ".join(f"{n}={at[n][k]:.4g}" for n in names)
             progress(
-                f"step {i + 1:3d}/{steps}: loss min {loss.min():.5g} mean {loss.mean():.5g} ({shown})"
+                f"step {i + 1:3d}/{steps}: loss {loss[k]:.5g} (mean {loss.mean():.5g}), "
+                f"feasible {int(np.sum(violation <= 0))}/{K}, worst violation "
+                f"{violation.max():.3g} ({shown})"
             )
     seconds = time.perf_counter() - t0
-    losses = np.stack(losses)
+    losses, worst = np.stack(losses), np.stack(worst)
     values = {n: np.stack(v) for n, v in values.items()}
-    i, k = np.unravel_index(np.argmin(losses), losses.shape)
     return dict(
         loss=losses,
+        violation=worst,
         params=values,
-        best_loss=float(losses[i, k]),
-        best_params={n: float(values[n][i, k]) for n in names},
+        **best_point(losses, worst, values),
         rollouts=steps * K * problem.n_scenarios,
         seconds=seconds,
         chunk=problem.chunk or problem.n_scenarios // problem.n_shards,
+    )
+
+
+def best_point(losses, worst, values):
+    """The lowest objective among feasible points (``worst <= 0``), else the least
+    violation: ``best_loss``, ``best_params``, ``best_feasible``, ``best_violation``."""
+    feasible = worst <= 0
+    if feasible.any():
+        i = np.unravel_index(np.argmin(np.where(feasible, losses, np.inf)), losses.shape)
+    else:
+        i = np.unravel_index(np.argmin(worst), worst.shape)
+    return dict(
+        best_loss=float(losses[i]),
+        best_params={n: float(v[i]) for n, v in values.items()},
+        best_feasible=bool(feasible[i]),
+        best_violation=float(worst[i]),
     )
 
 
