@@ -323,3 +323,25 @@ def test_one_definition_of_local_work(problem):
     for local in np.asarray(problem.local):  # a prefix of each generated scenario
         k = int(local.sum())
         assert k > 0 and np.all(local[:k] == 1) and np.all(local[k:] == 0)
+
+
+def test_cma_es_baseline_runs_on_the_same_problem_and_budget(problem):
+    """The gradient-free baseline: same merit and coordinates, K x S rollouts a
+    generation under one vmap; it starts infeasible, its best point is feasible."""
+    pytest.importorskip("evosax")
+    from jaxcollab.studies import cmaes
+
+    res = cmaes.cma_es(
+        problem,
+        ("m_th", "d_th"),
+        {"m_th": 0.09, "d_th": 0.25},
+        generations=4,
+        population=4,
+        progress=None,
+    )
+    assert res["loss"].shape == (4, 4) and res["rollouts"] == 4 * 4 * problem.n_scenarios
+    assert res["best_feasible"], res["violation"]
+    best = problem.params.replace(**res["best_params"])
+    m = jax.jit(problem.loss)(best)[1]
+    assert float(jnp.max(m.base_travel_local)) <= 1e-3
+    assert np.all(res["params"]["m_th"] > float(problem.params.manipulability.m_min))

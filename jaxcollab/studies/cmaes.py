@@ -67,19 +67,23 @@ def cma_es(
     def values(xs):
         return jax.vmap(lambda x: reparam.to_params(to_u(x)).flat())(xs)
 
+    allow = jax.numpy_rank_promotion("allow")  # evosax broadcasts ranks implicitly
     es = CMA_ES(population_size=population, solution=x0)
     params = es.default_params.replace(std_init=sigma)
     key = jax.random.key(seed)
     key, k0 = jax.random.split(key)
-    state = es.init(k0, x0, params)
+    with allow:
+        state = es.init(k0, x0, params)
     multipliers = jnp.zeros((problem.n_scenarios, problem.n_constraints), dtype)
     losses, worst, at = [], [], {n: [] for n in names}
     t0 = time.perf_counter()
     for i in range(generations):
         key, k_ask, k_tell = jax.random.split(key, 3)
-        xs, state = es.ask(k_ask, state, params)
+        with allow:
+            xs, state = es.ask(k_ask, state, params)
         merit, f, g = evaluate(xs, multipliers, problem.data)
-        state, _ = es.tell(k_tell, xs, merit, state, params)
+        with allow:
+            state, _ = es.tell(k_tell, xs, merit, state, params)
         b = int(jnp.argmin(merit))
         multipliers = jnp.maximum(0.0, multipliers + rho * g[b])
         g = np.asarray(g).reshape(population, -1)
