@@ -168,7 +168,7 @@ def _tune(args):
         f"rollouts in {summary['seconds']:.1f} s"
     )
     print(study_file.evaluation_table(summary))
-    print(f"wrote {out}/params.json, history.npz, loss.png, summary.json")
+    print(f"wrote {out}.params.json, .summary.json, .history.npz, .png")
     return 0
 
 

@@ -9,12 +9,13 @@ relative to its start, in the world frame, each reached by a quintic move:
    (per axis ``[low, high]`` [m] from the TCP's start; each corner drawn uniformly),
    the tool turned by ``local_yaw`` [rad] either way. The first target is the corner
    itself, reached in ``corner_time`` of the horizon and held as long again, in every
-   scenario alike; the others are scaled toward the start by a fraction uniform in
-   [``local_scale_min``, 1], each reached in half its share of the rest. Every
-   scenario reaches the edge of the box once, the same way, so a few training
-   scenarios already hold the extremes that held-out ones reach. The
+   scenario alike (:func:`batch` cycles it through the 8 corners); the others are
+   scaled toward the start by a fraction uniform in [``local_scale_min``, 1], each
+   reached in half its share of the rest. Every scenario reaches the edge of the box
+   once, the same way, so 8 training scenarios already hold the extremes that any
+   number of held-out ones reach. The
    box reaches where the Sec. IV-C operator's local work does and a little beyond:
-   forward (the manipulability falls to m = 0.038 and sigma_m to 0.12 at the far
+   forward (the manipulability falls to m = 0.035 and sigma_m to 0.11 at the far
    low corners; IV-C's local work reaches 0.040 and 0.13) and back toward the base
    body (0.12 m from it; IV-C's 0.22 m).
 2. Then, unless the scenario is local work only (probability ``p_local_only``), a far
@@ -51,7 +52,7 @@ def local_work(n, ts, t_end, dtype=None):
 class ScenarioSpec:
     """The distribution :func:`generate` draws from (every draw uniform)."""
 
-    local_box: tuple = ((-0.1, 0.31), (-0.1, 0.1), (-0.06, 0.06))  # [low, high] per axis [m]
+    local_box: tuple = ((-0.1, 0.32), (-0.1, 0.1), (-0.06, 0.06))  # [low, high] per axis [m]
     local_scale_min: float = 0.5  # smallest scale of the targets after the first
     local_yaw: float = 0.06  # turn of the tool at a corner during local work [rad]
     local_targets: int = 2  # targets of the local work
@@ -111,8 +112,10 @@ def _path(t, switch, durations, targets):
     return prev + (targets[i] - prev) * s
 
 
-def generate(key, n, ts, p_start, spec: ScenarioSpec = ScenarioSpec()):
+def generate(key, n, ts, p_start, spec: ScenarioSpec = ScenarioSpec(), corner=None):
     """One scenario of ``n`` samples (a pure function of ``key``; ``vmap`` it).
+    ``corner`` (0-7, bits x, y, z: high if set) fixes the first target's corner
+    (:func:`batch` cycles it); ``None`` draws it.
 
     Returns ``(scenario, local)``: a :class:`jaxcollab.sim.Scenario` pulling the TCP
     from ``p_start`` (world, [m]) and the (n,) local-work weights (:func:`local_work`).
@@ -122,7 +125,10 @@ def generate(key, n, ts, p_start, spec: ScenarioSpec = ScenarioSpec()):
     L = spec.local_targets
     lo, hi = (jnp.asarray([b[i] for b in spec.local_box] + [-spec.local_yaw]) for i in (0, 1))
     hi = hi.at[3].set(spec.local_yaw)
-    corners = jnp.where(jax.random.bernoulli(k[1], shape=(L, 4)), hi, lo)
+    bits = jax.random.bernoulli(k[1], shape=(L, 4))
+    if corner is not None:
+        bits = bits.at[0, :3].set((corner >> jnp.arange(3)) & 1 == 1)
+    corners = jnp.where(bits, hi, lo)
     scale = jax.random.uniform(k[0], (L, 1), minval=spec.local_scale_min).at[0].set(1.0)
     local = scale * corners
     f_local = jax.random.uniform(
@@ -180,6 +186,10 @@ def generate(key, n, ts, p_start, spec: ScenarioSpec = ScenarioSpec()):
 
 def batch(seed, count, n, ts, p_start, spec: ScenarioSpec = ScenarioSpec()):
     """``count`` scenarios from ``seed``: ``(scenarios, local)`` with a leading axis.
-    Different seeds give independent sets (training vs held-out)."""
+    Different seeds give independent sets (training vs held-out). The first local
+    target's corner cycles through the box's 8 corners over the batch (stratified):
+    any 8 consecutive scenarios reach every corner of the local work, so a small
+    training set holds the extremes a large held-out one reaches."""
     keys = jax.random.split(jax.random.key(seed), count)
-    return jax.vmap(lambda key: generate(key, n, ts, p_start, spec))(keys)
+    corners = jnp.arange(count) % 8
+    return jax.vmap(lambda key, c: generate(key, n, ts, p_start, spec, c))(keys, corners)

@@ -7,6 +7,8 @@ study's and the paper's rules (:meth:`jaxcollab.studies.problem.Problem.paper_ru
 import jax
 import numpy as np
 
+from jaxcollab.params import admissible
+from jaxcollab.studies import sweep
 from jaxcollab.studies.problem import Problem
 
 
@@ -100,3 +102,44 @@ def table(evaluation, names=("paper", "tuned")):
                 f"{travel:>22} {act:>17}"
             )
     return "\n".join(lines)
+
+
+def scan_axes(prob: Problem, best: dict, scan=None, grid=None, num=9):
+    """The one-parameter scans of the tuner's flatness report, per tuned name: its
+    ``scan`` axis (``{name: {start, stop, num}}`` or a list), else the sweep's ``grid``
+    axis, else ``num`` values over [0.5, 1.5] x the preset's; each extended at its own
+    spacing until it covers ``best``, the tuned value, with a point either side."""
+    own, sweep_axes = sweep.axes(scan or {}), sweep.axes(grid or {})
+    flat = prob.params.flat()
+    axes = {}
+    for n, b in best.items():
+        v = float(np.asarray(flat[n]).reshape(-1)[0])
+        axis = np.asarray(own.get(n, sweep_axes.get(n, np.linspace(0.5 * v, 1.5 * v, num))), float)
+        if axis.size > 1:
+            step = float(np.min(np.diff(np.sort(axis))))
+            lo = np.arange(axis.min() - step, b - step - 1e-12, -step)
+            hi = np.arange(axis.max() + step, b + step + 1e-12, step)
+            axis = np.sort(np.concatenate([lo, axis, hi]))
+        axes[n] = axis
+    return axes
+
+
+def flatness(prob: Problem, best: dict, axes, evaluate, best_loss=None, *, progress=False):
+    """How flat the objective is at ``best``: one-parameter scans (``axes``) through
+    it, points inadmissible under the orderings left out, and the feasible points
+    within 1 % of the best (:func:`jaxcollab.studies.sweep.near_best`). ``evaluate``:
+    the sweep's evaluator of ``prob`` (:func:`jaxcollab.studies.study_file.evaluator`)."""
+    points, line = sweep.lines(best, axes)
+    n = len(line)
+    flat = {
+        k: np.broadcast_to(np.asarray(v), (n, *np.shape(v))) for k, v in prob.params.flat().items()
+    }
+    ok = np.asarray(jax.vmap(admissible)(prob.params.replace(**(flat | points))))
+    points = {k: v[ok] for k, v in points.items()}
+    results = sweep.run(evaluate, points, data=prob.data, progress=progress)
+    out = sweep.near_best(
+        points, results["loss"], results["violation"] <= 0, line=line[ok], best=best_loss
+    )
+    for k, p in out["params"].items():
+        p["best"] = best[k]
+    return out

@@ -14,7 +14,6 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
@@ -23,7 +22,7 @@ from jaxcollab.config import ControllerConfig
 from jaxcollab.params import ControllerParams
 from jaxcollab.robot import Robot, load_robot
 from jaxcollab.sim import operators, scenario_generator
-from jaxcollab.studies import metrics
+from jaxcollab.studies import experiments, metrics
 
 #: The paper's reading of every ``ControllerConfig`` rule (docs/method.md): Algorithm
 #: 1's per-axis ``|dp_i|``, Eq. (21)'s ramp from ``a_r``, Eq. (22)'s product, and none
@@ -317,13 +316,7 @@ def reach_problem(
     """
     robot = load_robot(model)
     dtype = jnp.dtype(dtype) if dtype is not None else jnp.result_type(float)
-    if plant == "mjx":
-        mj = mujoco.MjModel.from_xml_path(str(models.resolve(model)))
-        plant = sim.MjxPlant(mj, robot, joint_limits=False, dtype=dtype)
-    elif plant == "kinematic":
-        plant = sim.KinematicPlant()
-    else:
-        raise ValueError(f"plant must be 'kinematic' or 'mjx', got {plant!r}")
+    plant = experiments._plant(plant, models.resolve(model), robot, dtype)  # the experiments'
     robot = robot.astype(dtype)
     options = {"axis_distance": "ray", **(controller or {})}
     config = ControllerConfig.paper(experiment, **options)

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcollab.errors import InvalidStudy
-from jaxcollab.params import ControllerParams, admissible, validate
+from jaxcollab.params import ControllerParams, validate
 from jaxcollab.studies import evaluation, metrics, sweep, tuning
 from jaxcollab.studies.problem import OPERATOR_LOCAL_WORK_END, Constraint
 
@@ -203,23 +203,7 @@ def evaluator(prob: tuning.Problem):
 
 def grid_points(section):
     """A grid from ``name = {start, stop, num}`` (linspace) or ``name = [values]``."""
-    return sweep.grid(**grid_axes(section))
-
-
-def grid_axes(section):
-    """``{name: 1-D values}`` from ``name = {start, stop, num}`` or ``name = [values]``."""
-    axes = {}
-    for name, spec in section.items():
-        if isinstance(spec, dict):
-            try:
-                axes[name] = np.linspace(spec["start"], spec["stop"], int(spec["num"]))
-            except KeyError as e:
-                raise InvalidStudy(
-                    f"grid axis {name!r} needs start, stop and num; missing {e}"
-                ) from None
-        else:
-            axes[name] = np.asarray(spec, float)
-    return axes
+    return sweep.grid(**sweep.axes(section))
 
 
 def run_sweep(cfg, out=None, *, devices=None, progress=True):
@@ -284,36 +268,6 @@ def run_sweep(cfg, out=None, *, devices=None, progress=True):
     return path, meta, plots
 
 
-def scan_axes(cfg, prob, names):
-    """The one-parameter scans of the tuner's flatness report: ``[tune.scan]``
-    (``name = {start, stop, num}`` or a list), else the sweep's grid axis of that name,
-    else 9 values over [0.5, 1.5] x the preset's."""
-    own = grid_axes(cfg["tune"].get("scan", {}))
-    grid = grid_axes(cfg.get("sweep", {}).get("grid", {}))
-    flat = prob.params.flat()
-    axes = {}
-    for n in names:
-        v = float(np.asarray(flat[n]).reshape(-1)[0])
-        axes[n] = own.get(n, grid.get(n, np.linspace(0.5 * v, 1.5 * v, 9)))
-    return axes
-
-
-def flatness(prob, best: dict, axes, best_loss=None, *, progress=False):
-    """How flat the objective is at ``best``: one-parameter scans (``axes``) through
-    it, points inadmissible under the orderings left out, and the feasible points
-    within 1 % of the best (:func:`jaxcollab.studies.sweep.near_best`)."""
-    points, line = sweep.lines(best, axes)
-    ok = np.asarray(jax.vmap(admissible)(_broadcast(prob, points)))
-    points = {k: v[ok] for k, v in points.items()}
-    results = sweep.run(evaluator(prob), points, data=prob.data, progress=progress)
-    flat = sweep.near_best(
-        points, results["loss"], results["violation"] <= 0, line=line[ok], best=best_loss
-    )
-    for n, p in flat["params"].items():
-        p["best"] = best[n]
-    return flat
-
-
 def run_tune(cfg, out=None, *, progress=print):
     """Run a config's ``[tune]``: ``params`` (names), ``starts`` (``{name: [K values]}``),
     ``steps``, ``learning_rate``, ``rho`` (the augmented Lagrangian's penalty),
@@ -322,7 +276,7 @@ def run_tune(cfg, out=None, *, progress=print):
     :meth:`ControllerParams.load` reads it), ``PATH.history.npz`` (objective, worst
     violation and parameter values per step and start), ``PATH.png`` and
     ``PATH.summary.json``: the best point with how flat the objective is there
-    (:func:`flatness`), and an ``evaluation`` of the paper's values and the tuned ones
+    (:func:`jaxcollab.studies.evaluation.flatness`), and an ``evaluation`` of the paper's values and the tuned ones
     on the training scenarios, on ``held_out`` other scenarios of the same generator
     (seed ``held_out_seed``, never the training seed) and on the Sec. IV-C experiment
     (``operator``), under the study's rules and the paper's
@@ -351,7 +305,12 @@ def run_tune(cfg, out=None, *, progress=print):
     best = prob.params.replace(**result["best_params"])
     paper = ControllerParams.paper(cfg["problem"].get("experiment", "operator"))
     paper = prob.params.replace(**{n: paper.flat()[n] for n in names})
-    flat = flatness(train, result["best_params"], scan_axes(cfg, train, names), result["best_loss"])
+    axes = evaluation.scan_axes(
+        train, result["best_params"], t.get("scan", {}), cfg.get("sweep", {}).get("grid", {})
+    )
+    flat = evaluation.flatness(
+        train, result["best_params"], axes, evaluator(train), result["best_loss"]
+    )
     sets = {"training": train}
     held_out = int(t.get("held_out", 16))
     if held_out:

@@ -10,6 +10,8 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm import tqdm
 
+from jaxcollab.errors import InvalidStudy
+
 
 def grid(**axes):
     """Cartesian product of 1-D value lists: ``grid(m_th=[...], d_th=[...])`` gives
@@ -22,6 +24,22 @@ def grid(**axes):
             raise ValueError(f"axis {name!r} must be a non-empty 1-D list, got shape {v.shape}")
     mesh = np.meshgrid(*values, indexing="ij")
     return {name: m.reshape(-1) for name, m in zip(axes, mesh)}
+
+
+def axes(section):
+    """``{name: 1-D values}`` from ``name = {start, stop, num}`` or ``name = [values]``."""
+    out = {}
+    for name, spec in section.items():
+        if isinstance(spec, dict):
+            try:
+                out[name] = np.linspace(spec["start"], spec["stop"], int(spec["num"]))
+            except KeyError as e:
+                raise InvalidStudy(
+                    f"grid axis {name!r} needs start, stop and num; missing {e}"
+                ) from None
+        else:
+            out[name] = np.asarray(spec, float)
+    return out
 
 
 def sample(seed, n, *, log=(), **ranges):
