@@ -5,6 +5,7 @@ the paper's rules (issue 17, items 3 and 7).
 
     PYTHONPATH=. python benchmarks/tuning_generalize.py [--held-out 256]
         [--studies tuning/mth_dth.toml tuning/thresholds.toml] [--plants kinematic mjx]
+        [--tuned mth_dth=FILE] [--json benchmarks/results/tuning_generalize.json]
 
 Writes ``benchmarks/results/tuning_generalize.json`` after every plant and set (a long
 run that stops keeps what it did). Per plant and set: each value set's objective, its
@@ -75,10 +76,19 @@ def main():
     ap.add_argument("--held-out", type=int, default=256)
     ap.add_argument("--plants", nargs="+", default=["kinematic", "mjx"])
     ap.add_argument("--set", action="append", default=[], help="SECTION.KEY=VALUE, every study")
+    ap.add_argument(
+        "--tuned",
+        action="append",
+        default=[],
+        metavar="STUDY=FILE",
+        help="a study's tuned values from FILE (default: its OUT.params.json), e.g. from a GPU run",
+    )
     ap.add_argument("--json", type=Path, default=RESULTS / "tuning_generalize.json")
     args = ap.parse_args()
     cfgs = {s.stem: study_file.override(study_file.load(s), args.set) for s in args.studies}
     first = next(iter(cfgs.values()))
+    files = {k: Path(c["tune"]["out"] + ".params.json") for k, c in cfgs.items()}
+    files |= {k: Path(v) for k, v in (t.split("=", 1) for t in args.tuned)}
     out = {
         "studies": {k: str(s) for k, s in zip(cfgs, args.studies)},
         "held_out": args.held_out,
@@ -95,7 +105,7 @@ def main():
         experiment = first["problem"].get("experiment", "operator")
         values = {"paper": ControllerParams.paper(experiment, dtype=train.local.dtype)}
         for name, c in cfgs.items():
-            path = Path(c["tune"]["out"] + ".params.json")
+            path = files[name]
             tuned = ControllerParams.load(path, dtype=train.local.dtype, config=train.config)
             values[name] = tuned
             out["tuned"][name] = {

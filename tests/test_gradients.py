@@ -126,7 +126,7 @@ def test_sensitivity_matches_central_differences():
     from jaxcollab.studies import analysis, tuning
 
     prob = tuning.reach_problem(
-        dict(tracking_transport=20.0, base_jerk_transport=1e-3),
+        dict(tracking_transport=20.0, base_jerk_transport=0.5),
         scenarios=2,
         duration=0.4,
         seed=1,

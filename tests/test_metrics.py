@@ -69,21 +69,23 @@ def test_smoothness_of_a_constant_acceleration():
     assert base_jerk < (1e-2 if X64 else 0.5) and arm_jerk < 1e-6
 
 
-def test_transport_figures_read_only_the_samples_outside_local_work():
-    """Jerk and tracking while the base carries the tool: RMS over the transport
-    samples alone (local work weighs nothing), 0 where there is none."""
-    n, half = 1000, 500
+def test_base_jerk_at_the_base_rate_reads_only_transport():
+    """The jerk of the commands a 25 ms base takes, at its own rate: 3 m/s^3 for a
+    velocity growing as 1.5 t^2 (from before the local work ends at 0.5 s), where the same held commands seen at 1 kHz jump at
+    every hold; only the samples outside local work count, 0 where there are none."""
+    n, half, hold = 2000, 500, 25
     t = np.arange(n) * TS
-    vx = np.where(t >= half * TS, 0.5 * 3.0 * (t - half * TS) ** 2, 0.0)  # jerk 3 m/s^3 from 0.5 s
-    traj = synthetic(n, xdot_base=np.stack([vx, 0 * t, 0 * t], 1))
+    vx = np.where(t >= 0.4, 1.5 * (t - 0.4) ** 2, 0.0)  # jerk 3 m/s^3 from 0.4 s
+    held = vx[(np.arange(n) // hold) * hold]  # what the base takes: a new command every 25 ms
+    traj = synthetic(n)._replace(base_cmd=jnp.asarray(np.stack([held, 0 * t, 0 * t], 1), DTYPE))
     local = scenario_generator.local_work(n, TS, half * TS, DTYPE)
     np.testing.assert_array_equal(np.flatnonzero(np.asarray(local) == 0)[[0, -1]], [half, n - 1])
-    _, _, _, jerk_transport = metrics.smoothness(traj, TS, 1 - local)
-    _, jerk_all, _ = metrics.smoothness(traj, TS)
-    np.testing.assert_allclose(jerk_transport, 3.0, rtol=2e-2 if X64 else 5e-2)
-    assert jerk_all < 0.8 * jerk_transport  # the still half dilutes the plain RMS
-    _, _, _, none = metrics.smoothness(traj, TS, jnp.zeros(n, DTYPE))
-    assert float(none) < 1e-10
+    np.testing.assert_allclose(
+        metrics.base_jerk(traj, TS, hold, 1 - local), 3.0, rtol=1e-6 if X64 else 1e-3
+    )
+    assert metrics.base_jerk(traj, TS, 1, 1 - local) > 100 * 3.0  # the hold's steps at 1 kHz
+    assert metrics.base_jerk(traj, TS, hold) < 3.0  # the still half dilutes the plain RMS
+    assert float(metrics.base_jerk(traj, TS, hold, jnp.zeros(n, DTYPE))) < 1e-10
 
 
 def test_joint_margin_is_the_closest_limit_as_a_fraction(lwr):

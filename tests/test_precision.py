@@ -102,7 +102,7 @@ def study():
     from jaxcollab.studies import tuning
 
     return tuning.reach_problem(
-        dict(tracking_transport=20.0, base_jerk_transport=1e-3, tracking_rms=1.0),
+        dict(tracking_transport=20.0, base_jerk_transport=0.5, tracking_rms=1.0),
         scenarios=2,
         duration=0.005,
         dtype=DTYPE,

@@ -156,7 +156,7 @@ def test_a_sweep_in_float32_finds_what_float64_finds():
     flats = []
     for dtype in ("float32", "float64"):
         prob = tuning.reach_problem(
-            dict(tracking_transport=20.0, base_jerk_transport=1e-3),
+            dict(tracking_transport=20.0, base_jerk_transport=0.5),
             scenarios=2,
             duration=0.6,
             seed=1,

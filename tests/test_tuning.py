@@ -18,7 +18,7 @@ from jaxcollab.studies import study_file, tuning
 
 from helpers import DTYPE, X64
 
-WEIGHTS = dict(tracking_transport=20.0, base_jerk_transport=1e-3)
+WEIGHTS = dict(tracking_transport=20.0, base_jerk_transport=0.5)
 CONSTRAINTS = dict(
     base_travel_local={"max": 0.001},
     manipulability_min={"min": 0.02},
@@ -194,7 +194,7 @@ m_th = 0.09
 d_th = 0.2
 [loss]
 tracking_transport = 20.0
-base_jerk_transport = 1e-3
+base_jerk_transport = 0.5
 [constraints]
 base_travel_local = {{ max = 0.001 }}
 distance_min = {{ min = 0.001 }}

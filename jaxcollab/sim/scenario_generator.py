@@ -19,12 +19,14 @@ relative to its start, in the world frame, each reached by a quintic move:
    low corners; IV-C's local work reaches 0.040 and 0.13) and back toward the base
    body (0.12 m from it; IV-C's 0.22 m).
 2. Then, unless the scenario is local work only (probability ``p_local_only``), a far
-   target out of the arm's reach, so the base must move: forward or sideways
-   (distance ``reach``, angle within ``reach_angle`` of the world x, the tool turned
-   by up to ``far_yaw``) or, with probability ``p_back``, toward the base body
-   (distance ``back``: the distance constraint), reached in ``move_time`` of the
-   horizon; from ``return_at`` of the horizon the hand steps back to ``return_to`` of
-   the way (Eq. 21's deactivation).
+   target out of the arm's reach, so the base must carry the tool: forward or
+   sideways (distance ``reach``, angle within ``reach_angle`` of the world x, the
+   tool turned by up to ``far_yaw``) or, with probability ``p_back``, toward the base
+   body (distance ``back``: the distance constraint). The hand pulls slowly, as the
+   Sec. IV-C operator does (its 1.3 m pull takes 21 s): the move takes ``move_time``
+   of the horizon, so the base carries the tool for seconds at 0.1-0.4 m/s; from
+   ``return_at`` of the horizon the hand steps back to ``return_to`` of the way
+   (Eq. 21's deactivation).
 
 Local work has one definition, :func:`local_work`: the samples before the scenario's
 local work ends (here when the far move starts; the whole horizon for local-only
@@ -56,16 +58,16 @@ class ScenarioSpec:
     local_scale_min: float = 0.5  # smallest scale of the targets after the first
     local_yaw: float = 0.06  # turn of the tool at a corner during local work [rad]
     local_targets: int = 2  # targets of the local work
-    corner_time: float = 0.15  # the first (corner) move's duration and hold, of the horizon
-    local_fraction: tuple = (0.35, 0.5)  # of the horizon spent on local work first
+    corner_time: float = 0.1  # the first (corner) move's duration and hold, of the horizon
+    local_fraction: tuple = (0.25, 0.3)  # of the horizon spent on local work first
     p_local_only: float = 0.25  # probability that a scenario is local work only
-    reach: tuple = (0.45, 0.8)  # far target, forward or sideways [m]
+    reach: tuple = (0.6, 1.2)  # far target, forward or sideways [m]
     reach_angle: float = 1.0  # far target's angle either side of world x [rad]
     far_yaw: float = 0.6  # largest turn of the tool toward the far target [rad]
     p_back: float = 0.35  # probability that the far target is toward the base body
     back: tuple = (0.3, 0.45)  # how far toward the base body [m]
-    move_time: tuple = (0.1, 0.2)  # the far move's duration, fraction of the horizon
-    return_at: float = 0.7  # when the hand steps back, fraction of the horizon
+    move_time: tuple = (0.3, 0.6)  # the far move's duration, fraction of the horizon
+    return_at: float = 0.9  # when the hand steps back, fraction of the horizon
     return_to: float = 0.6  # how far it steps back to, fraction of the far target
 
     def __post_init__(self):

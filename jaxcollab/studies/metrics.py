@@ -37,7 +37,9 @@ class Metrics(NamedTuple):
     tracking_rms: jax.Array  # RMS |v_tcp - v_asked| in the world [m/s]
     tracking_rms_angular: jax.Array  # RMS |w_tcp - w_asked| in the world [rad/s]
     tracking_transport: jax.Array  # RMS |v_tcp - v_asked| outside local work [m/s] (0: none)
-    base_jerk_transport: jax.Array  # RMS base jerk outside local work [m/s^3, rad/s^3] (0: none)
+    base_jerk_transport: (
+        jax.Array
+    )  # RMS jerk of the base's commands outside local work [m/s^3, rad/s^3]
     target_gap_rms: jax.Array  # RMS |p_tcp - p_target| to the hand's target [m] (0: none)
     sigma_min: jax.Array  # smallest sigma_m, Eq. (9)
     manipulability_min: jax.Array  # smallest m, Eq. (14)
@@ -110,16 +112,24 @@ def joint_margin(robot: Robot, q):
     return jnp.min(jnp.where(limited, margin, 0.5))
 
 
-def smoothness(traj: Trajectory, ts, transport=None):
+def smoothness(traj: Trajectory, ts):
     """RMS base acceleration and jerk (of the controller's base command, before any
-    hold) and RMS joint jerk, by finite differences; with ``transport`` (n,) weights,
-    also the base jerk's RMS over those samples."""
+    hold) and RMS joint jerk, by finite differences."""
     vb, qdot = traj.out.xdot_base, traj.out.qdot
     acc = jnp.diff(vb, axis=0) / ts
     jerk = jnp.diff(vb, 2, axis=0) / ts**2
     arm_jerk = jnp.diff(qdot, 2, axis=0) / ts**2
-    out = _rms(acc), _rms(jerk), _rms(arm_jerk)
-    return out if transport is None else (*out, _rms(jerk, transport[1:-1]))
+    return _rms(acc), _rms(jerk), _rms(arm_jerk)
+
+
+def base_jerk(traj: Trajectory, ts, hold=1, weight=None):
+    """RMS jerk of the commands the base takes, at the rate it takes them (one every
+    ``hold`` samples: the paper's base, every 25 ms), by finite differences of those
+    commands; weighted per command by ``weight`` (n,) if given. At that rate the
+    figure measures the take-over itself, not the steps of the hold seen at 1 kHz."""
+    v = traj.base_cmd[::hold]
+    jerk = jnp.diff(v, 2, axis=0) / (hold * ts) ** 2
+    return _rms(jerk, None if weight is None else weight[::hold][1:-1])
 
 
 def events(traj: Trajectory, ts):
@@ -134,7 +144,7 @@ def events(traj: Trajectory, ts):
     return t_first.astype(a.dtype), rises(active).astype(a.dtype), rises(ramping).astype(a.dtype)
 
 
-def evaluate(robot: Robot, traj: Trajectory, ts, local=None, target=None) -> Metrics:
+def evaluate(robot: Robot, traj: Trajectory, ts, local=None, target=None, hold=1) -> Metrics:
     """All metrics of one rollout.
 
     Args:
@@ -149,6 +159,7 @@ def evaluate(robot: Robot, traj: Trajectory, ts, local=None, target=None) -> Met
             frame) for ``target_gap_rms``. Tracking alone is relative to what the
             controller asks (Eq. 2), so a stiffer damping ``B`` that barely moves scores
             well on it: weight ``target_gap_rms`` whenever ``B`` is tuned.
+        hold: samples per base command (the rollout's ``base_period / ts``).
     """
     n = traj.q.shape[0]
     local = jnp.zeros(n, traj.q.dtype) if local is None else local
@@ -156,7 +167,7 @@ def evaluate(robot: Robot, traj: Trajectory, ts, local=None, target=None) -> Met
     travel, turn = base_travel(traj, ts)
     travel_local, _ = base_travel(traj, ts, local)
     dv, dw = tcp_twist_error(robot, traj)
-    acc, jerk, arm_jerk, jerk_transport = smoothness(traj, ts, transport)
+    acc, jerk, arm_jerk = smoothness(traj, ts)
     t_act, n_act, n_deact = events(traj, ts)
     d = traj.out.diag
     return Metrics(
@@ -167,7 +178,7 @@ def evaluate(robot: Robot, traj: Trajectory, ts, local=None, target=None) -> Met
         tracking_rms=_rms(dv),
         tracking_rms_angular=_rms(dw),
         tracking_transport=_rms(dv, transport[:-1]),
-        base_jerk_transport=jerk_transport,
+        base_jerk_transport=base_jerk(traj, ts, hold, transport),
         target_gap_rms=jnp.zeros((), traj.q.dtype)
         if target is None
         else _rms(traj.p_tcp_world - target),

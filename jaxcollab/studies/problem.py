@@ -209,9 +209,13 @@ class Problem:
         dtype = local.dtype
         q0, qb0 = jnp.asarray(self.robot.q_home, dtype), jnp.zeros(self.robot.base.n, dtype)
 
+        hold = max(1, int(round(self.base_period / self.config.ts)))
+
         def one(scenario, weights):
             traj = rollout(params, scenario, q0, qb0)
-            return metrics.evaluate(self.robot, traj, self.config.ts, weights, scenario.target_pos)
+            return metrics.evaluate(
+                self.robot, traj, self.config.ts, weights, scenario.target_pos, hold
+            )
 
         if self.chunk is None:
             return jax.vmap(one)(scenarios, local)
