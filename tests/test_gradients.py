@@ -116,27 +116,47 @@ def test_gradients_finite_at_degenerate_points(lwr, where):
             assert np.all(np.isfinite(np.asarray(v))), f"{name} at {where}"
 
 
+ANALYZE = """
+[problem]
+scenarios = 2
+duration = 0.4
+seed = 1
+[problem.params]  # every threshold acts in these 0.4 s
+m_th = 0.09
+d_th = 0.25
+eps = 0.3
+dtheta_th = 0.01
+dtheta_max = 0.5
+T_deact = 0.05
+[problem.generator]
+p_local_only = 0.0
+[loss]
+tracking_transport = 20.0
+base_jerk_transport = 0.5
+[constraints]
+base_travel_local = { max = 0.001 }
+"""
+
+
 @pytest.mark.skipif(
     not X64,
     reason="central differences need float64 (a float32 difference is round-off); the float64 pass runs it",
 )
-def test_sensitivity_matches_central_differences():
+def test_analyze_matches_central_differences(tmp_path, capsys):
     """``jaxcollab analyze``'s table: jacfwd through the closed loop, every metric by
-    every parameter, equals central differences."""
-    from jaxcollab.studies import analysis, tuning
+    every parameter, equals central differences; the CLI writes it and a heat map."""
+    import json
 
-    prob = tuning.reach_problem(
-        dict(tracking_transport=20.0, base_jerk_transport=0.5),
-        scenarios=2,
-        duration=0.4,
-        seed=1,
-        dtype=DTYPE,
-        params=dict(m_th=0.09, d_th=0.25, eps=0.3, dtheta_th=0.01, dtheta_max=0.5, T_deact=0.05),
-        generator=dict(p_local_only=0.0),
-        constraints=dict(base_travel_local={"max": 1e-3}),
-    )
-    ad = analysis.sensitivity(prob)
-    fd = analysis.central_differences(prob)
+    from jaxcollab import cli
+    from jaxcollab.studies import analysis, study_file
+
+    path = tmp_path / "study.toml"
+    path.write_text(ANALYZE)
+    assert cli.main(["analyze", str(path), "--out", str(tmp_path / "a")]) == 0
+    ad = json.loads((tmp_path / "a.json").read_text())
+    assert (tmp_path / "a.png").stat().st_size > 5000
+    assert "p d metric / d p" in capsys.readouterr().out
+    fd = analysis.central_differences(study_file.problem(study_file.load(path)))
     assert ad["metrics"] == fd["metrics"] and ad["params"] == fd["params"]
     assert len(ad["params"]) == 17 and "B[5]" in ad["params"]  # axis_tol: no derivative
     J, F = np.asarray(ad["jacobian"]), np.asarray(fd["jacobian"])

@@ -196,6 +196,8 @@ def tune(
     Args:
         starts: ``{name: (K,)}`` initial values of K independent runs.
         steps: optimizer steps (each evaluates K x S rollouts and their gradient).
+        learning_rate: Adam's first step size in ``u``; it decays to 10 % over the
+            steps (cosine).
         rho: the augmented Lagrangian's penalty (:data:`RHO`).
         progress: called with a line per step (``None``: silent).
         chunk: scenarios per device per pass (see :class:`Problem`); ``"auto"`` sizes
@@ -223,7 +225,9 @@ def tune(
         validate(p)
     u = jax.tree.map(lambda *xs: np.stack(xs), *[reparam.from_params(p) for p in start_params])
     u = jax.tree.map(lambda x: np.asarray(x, dtype), u)
-    optimizer = optax.adam(learning_rate)
+    # The step shrinks (cosine, to 10 %) so the iterates settle on a constraint's edge
+    # instead of crossing it back and forth as the multipliers grow and decay.
+    optimizer = optax.adam(optax.cosine_decay_schedule(learning_rate, steps, alpha=0.1))
     u = problem.replicated(u)
     opt_state = problem.replicated(jax.tree.map(np.asarray, optimizer.init(u)))
     multipliers = problem.replicated(
