@@ -44,6 +44,40 @@ def small_problem(dtype=DTYPE, **kw):
     )
 
 
+def test_reparam_round_trip_and_orderings():
+    p = jc.ControllerParams.paper(dtype=DTYPE)
+    names = ("m_min", "m_th", "d_th", "alpha", "dtheta_th", "dtheta_max", "B")
+    r = tuning.Reparam.create(names, p)
+    back = r.to_params(r.from_params(p))
+    for k, v in p.flat().items():
+        np.testing.assert_allclose(back.flat()[k], v, rtol=1e-5)
+    for seed in range(20):  # any u gives admissible parameters
+        keys = jax.random.split(jax.random.key(seed), len(names))
+        u = {
+            n: 4 * jax.random.normal(k, jnp.shape(p.flat()[n]), DTYPE) for n, k in zip(names, keys)
+        }
+        assert bool(jc.params.admissible(r.to_params(u))), u
+    with pytest.raises(jc.InvalidParams, match="tune some of"):
+        tuning.Reparam.create(("m_thr",), p)
+
+
+@pytest.mark.parametrize("name", ["m_min", "d_min", "dtheta_th"])
+def test_a_lower_leaf_tuned_alone_stays_below_its_frozen_upper(name):
+    p = jc.ControllerParams.paper(dtype=DTYPE)
+    r = tuning.Reparam.create((name,), p)
+    np.testing.assert_allclose(
+        r.to_params(r.from_params(p)).flat()[name], p.flat()[name], rtol=1e-5
+    )
+    for u in (-8.0, 0.0, 3.0, 8.0):
+        assert bool(jc.params.admissible(r.to_params({name: jnp.asarray(u, DTYPE)}))), (name, u)
+
+
+def test_a_leaf_on_its_lower_bound_cannot_be_tuned():
+    p = jc.ControllerParams.paper(dtype=DTYPE, dtheta_th=0.0)
+    with pytest.raises(jc.InvalidParams, match="cannot tune dtheta_th .* sits on its lower bound"):
+        tuning.Reparam.create(("dtheta_th", "dtheta_max"), p)
+
+
 @pytest.fixture(scope="module")
 def problem():
     return small_problem()
