@@ -5,6 +5,7 @@ the paper's rules (issue 17, items 3 and 7).
 
     PYTHONPATH=. python benchmarks/tuning_generalize.py [--held-out 256]
         [--studies tuning/mth_dth.toml tuning/thresholds.toml] [--plants kinematic mjx]
+        [--held-out-plant mjx=64]
         [--tuned mth_dth=FILE] [--json benchmarks/results/tuning_generalize.json]
 
 Writes ``benchmarks/results/tuning_generalize.json`` after every plant and set (a long
@@ -74,6 +75,13 @@ def main():
         default=[Path("tuning/mth_dth.toml"), Path("tuning/thresholds.toml")],
     )
     ap.add_argument("--held-out", type=int, default=256)
+    ap.add_argument(
+        "--held-out-plant",
+        action="append",
+        default=[],
+        metavar="PLANT=N",
+        help="held-out scenarios on PLANT instead (e.g. mjx=64 where MJX on a CPU is slow)",
+    )
     ap.add_argument("--plants", nargs="+", default=["kinematic", "mjx"])
     ap.add_argument("--set", action="append", default=[], help="SECTION.KEY=VALUE, every study")
     ap.add_argument(
@@ -92,6 +100,7 @@ def main():
     out = {
         "studies": {k: str(s) for k, s in zip(cfgs, args.studies)},
         "held_out": args.held_out,
+        "held_out_plant": {k: int(v) for k, v in (t.split("=", 1) for t in args.held_out_plant)},
         "held_out_seed": int(first["tune"].get("held_out_seed", 1000)),
         "operator_local_work_end": OPERATOR_LOCAL_WORK_END,
         "tuned": {},
@@ -112,9 +121,10 @@ def main():
                 "file": str(path),
                 "params": {n: float(np.asarray(tuned.flat()[n])) for n in c["tune"]["params"]},
             }
-        sets = {
-            "held_out": train.resample(out["held_out_seed"], args.held_out),
+        n_held_out = out["held_out_plant"].get(plant, args.held_out)
+        sets = {  # IV-C first: a run stopped during the held-out set keeps it
             "operator": tuning.operator_problem(train),
+            "held_out": train.resample(out["held_out_seed"], n_held_out),
         }
         result = out["plants"].setdefault(plant, {})
         for set_name, s in sets.items():
