@@ -1,5 +1,6 @@
 """The deactivation state machine of Eq. (21) against the reference, cell by cell."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -11,26 +12,43 @@ import reference
 from helpers import DTYPE
 
 TS = 1e-3
+# One compilation per rule, then microseconds a sample (the loops below are long).
+update = jax.jit(deactivation.update, static_argnames=("ts", "start", "confirm"))
 
 
+@pytest.mark.parametrize("confirm", [1, 4])
 @pytest.mark.parametrize("start", ["real", "last"])
-def test_state_machine_matches_reference(start):
+def test_state_machine_matches_reference(start, confirm):
+    """Random leads and lags, in runs of random length; confirm = 1 is the paper's rule,
+    4 the confirmation extension (runs shorter than 4 start or cancel nothing)."""
     rng = np.random.default_rng(0)
-    k, n, T = 2, 400, 0.05
+    k, n, T = 2, 600, 0.05
     p = DeactivationParams(T_deact=jnp.asarray(T, DTYPE))
     state = deactivation.init(k, DTYPE)
-    ref = [[(0.0, 0.0, 1.0) for _ in range(6)] for _ in range(k)]
+    ref = [[(0.0, 0.0, 1.0, 0, 0) for _ in range(6)] for _ in range(k)]
     last = np.ones((k, 6))
     a_r = rng.uniform(0, 1, (k, 6))
-    ramped = 0
+    sign = np.ones((k, 6))
+    ramped = cancelled = 0
     for i in range(n):
-        # Real values drift; the virtual one leads or lags at random.
+        # Real values drift; the virtual one leads or lags (or ties) in runs of 1-8.
         a_r = np.clip(a_r + rng.normal(0, 0.01, (k, 6)), 0, 1)
-        a_v = np.clip(a_r + np.sign(rng.normal(0.2, 1, (k, 6))) * 0.01, 0, 1)
-        state, a, ramping = deactivation.update(
-            p, state, jnp.asarray(a_r, DTYPE), jnp.asarray(a_v, DTYPE), i, TS, start=start
+        flip = rng.uniform(size=(k, 6)) < 0.3
+        sign = np.where(flip, rng.choice([-1.0, 0.0, 1.0, 1.0], size=(k, 6)), sign)
+        a_v = np.clip(a_r + sign * 0.01, 0, 1)
+        was = np.asarray(state.duration) > 0
+        state, a, ramping = update(
+            p,
+            state,
+            jnp.asarray(a_r, DTYPE),
+            jnp.asarray(a_v, DTYPE),
+            i,
+            ts=TS,
+            start=start,
+            confirm=confirm,
         )
         ramped += int(np.sum(ramping))
+        cancelled += int(np.sum(was & (np.asarray(state.duration) == 0)))
         for c in range(k):
             for j in range(6):
                 want, ref[c][j] = reference.deactivation_update(
@@ -41,6 +59,7 @@ def test_state_machine_matches_reference(start):
                     T,
                     TS,
                     last[c, j] if start == "last" else None,
+                    confirm=confirm,
                 )
                 last[c, j] = want
                 np.testing.assert_allclose(
@@ -48,7 +67,52 @@ def test_state_machine_matches_reference(start):
                 )
                 t_end = float(state.n_start[c, j]) * TS + float(state.duration[c, j])
                 np.testing.assert_allclose(t_end, ref[c][j][1], atol=1e-6)
-    assert ramped > n  # the ramps ran, so the comparison above covered them
+    # The ramps ran and were cancelled, so the comparison above covered both.
+    assert ramped > n and cancelled > 10
+
+
+def test_confirmation_counts_leads_less_lags():
+    """confirm = 5: idle, leads count up and lags down (not below 0), ties not at all;
+    the ramp starts when the count reaches 5. Running, lags count up and cancel it."""
+    p = DeactivationParams(T_deact=jnp.asarray(1.0, DTYPE))
+    state = deactivation.init(1, DTYPE)
+    a_r = jnp.full((1, 6), 0.1, DTYPE)
+    lead, tie, lag = a_r + 0.1, a_r, a_r - 0.05
+    idle = [lead] * 4 + [lag, tie] + [lag] * 4 + [lead] * 4  # counts 4, 3, 3, 0 ... 4
+    for i, a_v in enumerate(idle):
+        state, a, ramping = deactivation.update(p, state, a_r, a_v, i, TS, confirm=5)
+        assert not np.any(ramping), i
+    n = len(idle)
+    state, a, ramping = deactivation.update(p, state, a_r, lead, n, TS, confirm=5)
+    assert np.all(ramping) and np.all(np.asarray(state.n_start) == n), "the count is 5"
+    running = [lag] * 4 + [lead, tie] + [lag]  # counts 4, 3, 3, 4
+    for i, a_v in enumerate(running, n + 1):
+        state, a, ramping = deactivation.update(p, state, a_r, a_v, i, TS, confirm=5)
+        assert np.all(ramping), i
+    i = n + 1 + len(running)
+    state, a, ramping = deactivation.update(p, state, a_r, lag, i, TS, confirm=5)
+    assert not np.any(ramping) and np.allclose(a, 0.1) and np.all(state.duration == 0)
+    state, a, ramping = deactivation.update(p, state, a_r, lead, i + 1, TS, confirm=5)
+    assert not np.any(ramping), "the count restarts from 0 once cancelled"
+
+
+@pytest.mark.parametrize("first", ["lead", "tie"])
+def test_a_ramp_that_ends_while_leading_is_followed_at_once(first):
+    """As under the paper's rule: the first idle sample re-triggers if the virtual arm
+    leads there (its leads during the ramp count, up to confirm - 1), and a tie does not."""
+    p = DeactivationParams(T_deact=jnp.asarray(0.01, DTYPE))  # 10 samples
+    state = deactivation.init(1, DTYPE)
+    a_r = jnp.full((1, 6), 0.1, DTYPE)
+    lead = a_r + 0.1
+    for i in range(5):
+        state, a, ramping = deactivation.update(p, state, a_r, lead, i, TS, confirm=5)
+    assert np.all(ramping) and np.all(np.asarray(state.n_start) == 4)
+    for i in range(5, 15):  # the ramp runs to t_end = 14 ms, the virtual arm leading
+        state, a, ramping = deactivation.update(p, state, a_r, lead, i, TS, confirm=5)
+        assert np.all(ramping), i
+    a_v = lead if first == "lead" else a_r
+    state, a, ramping = deactivation.update(p, state, a_r, a_v, 15, TS, confirm=5)
+    assert np.all(ramping) == (first == "lead")
 
 
 def test_ramp_reaches_one_and_cancels():

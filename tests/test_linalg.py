@@ -32,12 +32,33 @@ def gram_matrices(seed, n=6):
 
 @pytest.mark.parametrize("n", [1, 2, 3, 5, 6, 7])
 @pytest.mark.parametrize("seed", range(5))
-def test_jacobi_eigenvalues_match_numpy(n, seed):
+def test_eigenvalues_match_numpy(n, seed):
     for G in gram_matrices(seed, n):
         got = jax.jit(linalg.eigvalsh)(jnp.asarray(G, DTYPE))
         want = np.linalg.eigvalsh(G)[::-1]
         assert np.all(np.diff(np.asarray(got)) <= 0), "not descending"
         np.testing.assert_allclose(got, want, rtol=0, atol=EIG_TOL * np.linalg.norm(G))
+
+
+def test_tridiagonal_form_keeps_the_eigenvalues():
+    """Householder's T is similar to A: its eigenvalues (LAPACK's) are A's, and the
+    bisection finds T's, unrolled or looped alike."""
+    for G in gram_matrices(2):
+        a, b = linalg.tridiagonal(jnp.asarray(G, DTYPE))
+        T = np.diag(np.asarray(a, float)) + np.diag(np.asarray(b, float), 1)
+        T = T + np.diag(np.asarray(b, float), -1)
+        want = np.linalg.eigvalsh(G)
+        np.testing.assert_allclose(np.linalg.eigvalsh(T), want, atol=EIG_TOL * np.linalg.norm(G))
+        got = jax.jit(linalg.tridiagonal_eigvalsh)(a, b)
+        np.testing.assert_allclose(got, want, rtol=0, atol=EIG_TOL * np.linalg.norm(G))
+
+
+def test_eigenvalue_derivative_keeps_the_primal():
+    """Under differentiation the values are the bisection's (the Jacobi eigenvectors
+    give only the tangents), so a loss and its gradient see the same numbers."""
+    G = jnp.asarray(gram_matrices(1)[0], DTYPE)
+    w, _ = jax.jvp(linalg.eigvalsh, (G,), (jnp.eye(6, dtype=DTYPE),))
+    np.testing.assert_array_equal(w, linalg.eigvalsh(G))
 
 
 def test_jacobi_sweeps_reach_round_off():
@@ -134,6 +155,13 @@ def test_step_makes_no_library_calls(method, platform):
     HLO that XLA can fuse; the check itself sees the calls the LAPACK methods make."""
     found = sorted(set(m.group(0) for m in LIBRARY_OPS.finditer(step_module(method, platform))))
     assert found == [], f"{method} on {platform}: {found}"
+
+
+def test_bisection_is_unrolled_on_gpu_and_a_loop_on_cpu():
+    """No loop inside the GPU step (a loop's every halving would be launched on its
+    own); on the CPU, the loop (the step compiles several times faster)."""
+    assert "stablehlo.while" not in step_module("jacobi", "cuda")
+    assert "stablehlo.while" in step_module("jacobi", "cpu")
 
 
 def test_library_call_check_sees_lapack_and_cusolver():
