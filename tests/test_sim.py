@@ -111,3 +111,21 @@ def test_random_scenarios_are_pure_functions_of_the_key(setup):
     assert a.target_pos.shape == (4, 2000, 3)
     assert not np.allclose(a.target_pos[0], a.target_pos[1])
     np.testing.assert_allclose(a.target_pos[:, 0], np.broadcast_to(p0, (4, 3)), atol=1e-6)
+
+
+def test_the_scenario_generator_draws_the_same_scenarios_in_float32_and_float64():
+    """A float32 and a float64 study simulate the same hands (else their losses differ
+    by the scenarios, not by round-off)."""
+    from jaxcollab.sim import scenario_generator
+
+    p0 = np.array([0.6, 0.0, 0.5])
+    draw = lambda: jax.tree.map(np.asarray, scenario_generator.batch(3, 8, 500, 0.01, p0))
+    with jax.enable_x64(False):
+        (s32, l32) = draw()
+    with jax.enable_x64(True):
+        (s64, l64) = draw()
+    assert s32.target_pos.dtype == np.float32 and s64.target_pos.dtype == np.float64
+    np.testing.assert_allclose(s64.target_pos, s32.target_pos, atol=1e-6)
+    np.testing.assert_allclose(s64.target_yaw, s32.target_yaw, atol=1e-6)
+    np.testing.assert_array_equal(l64, l32)
+    assert not np.allclose(s32.target_pos[0], s32.target_pos[1])

@@ -114,6 +114,13 @@ def _path(t, switch, durations, targets):
     return prev + (targets[i] - prev) * s
 
 
+def _uniform(key, shape=(), minval=0.0, maxval=1.0):
+    """A float32 draw, in the default float: float32 and float64 runs simulate the
+    same scenarios (a float64 draw from the same key is another number)."""
+    u = jax.random.uniform(key, shape, jnp.float32, minval, maxval)
+    return u.astype(jnp.result_type(float))
+
+
 def generate(key, n, ts, p_start, spec: ScenarioSpec = ScenarioSpec(), corner=None):
     """One scenario of ``n`` samples (a pure function of ``key``; ``vmap`` it).
     ``corner`` (0-7, bits x, y, z: high if set) fixes the first target's corner
@@ -127,26 +134,22 @@ def generate(key, n, ts, p_start, spec: ScenarioSpec = ScenarioSpec(), corner=No
     L = spec.local_targets
     lo, hi = (jnp.asarray([b[i] for b in spec.local_box] + [-spec.local_yaw]) for i in (0, 1))
     hi = hi.at[3].set(spec.local_yaw)
-    bits = jax.random.bernoulli(k[1], shape=(L, 4))
+    bits = jax.random.bernoulli(k[1], jnp.float32(0.5), (L, 4))
     if corner is not None:
         bits = bits.at[0, :3].set((corner >> jnp.arange(3)) & 1 == 1)
     corners = jnp.where(bits, hi, lo)
-    scale = jax.random.uniform(k[0], (L, 1), minval=spec.local_scale_min).at[0].set(1.0)
+    scale = _uniform(k[0], (L, 1), minval=spec.local_scale_min).at[0].set(1.0)
     local = scale * corners
-    f_local = jax.random.uniform(
-        k[2], (), minval=spec.local_fraction[0], maxval=spec.local_fraction[1]
-    )
-    local_only = jax.random.uniform(k[3], ()) < spec.p_local_only
-    angle = jax.random.uniform(k[4], (), minval=-spec.reach_angle, maxval=spec.reach_angle)
-    dist = jax.random.uniform(k[5], (), minval=spec.reach[0], maxval=spec.reach[1])
-    yaw = jax.random.uniform(k[9], (), minval=-spec.far_yaw, maxval=spec.far_yaw)
+    f_local = _uniform(k[2], (), minval=spec.local_fraction[0], maxval=spec.local_fraction[1])
+    local_only = _uniform(k[3], ()) < spec.p_local_only
+    angle = _uniform(k[4], (), minval=-spec.reach_angle, maxval=spec.reach_angle)
+    dist = _uniform(k[5], (), minval=spec.reach[0], maxval=spec.reach[1])
+    yaw = _uniform(k[9], (), minval=-spec.far_yaw, maxval=spec.far_yaw)
     out = jnp.stack([dist * jnp.cos(angle), dist * jnp.sin(angle), 0.0, yaw])
-    back = jnp.stack(
-        [-jax.random.uniform(k[6], (), minval=spec.back[0], maxval=spec.back[1]), 0.0, 0.0, 0.0]
-    )
+    back = jnp.stack([-_uniform(k[6], (), minval=spec.back[0], maxval=spec.back[1]), 0.0, 0.0, 0.0])
     kb, km = jax.random.split(k[7])
-    far = jnp.where(jax.random.uniform(kb, ()) < spec.p_back, back, out)
-    move = jax.random.uniform(km, (), minval=spec.move_time[0], maxval=spec.move_time[1]) * T
+    far = jnp.where(_uniform(kb, ()) < spec.p_back, back, out)
+    move = _uniform(km, (), minval=spec.move_time[0], maxval=spec.move_time[1]) * T
     # Local-only scenarios spread their targets over the whole horizon and stay there.
     t_local = jnp.where(local_only, T, f_local * T)
     # The corner first (reached in corner_time, held as long), then the other targets,
