@@ -25,11 +25,13 @@ from jaxcollab.sim import operators, scenario_generator
 from jaxcollab.studies import experiments, metrics
 
 #: The paper's reading of every ``ControllerConfig`` rule (docs/method.md): Algorithm
-#: 1's per-axis ``|dp_i|``, Eq. (21)'s ramp from ``a_r``, Eq. (22)'s product, and none
-#: of our extensions (limits, the base-rotation compensation).
+#: 1's per-axis ``|dp_i|``, Eq. (21)'s ramp from ``a_r`` on the first sample the
+#: virtual arm leads (no confirmation), Eq. (22)'s product, and none of our extensions
+#: (limits, the base-rotation compensation).
 PAPER_RULES = dict(
     axis_distance="paper",
     deactivation_start="real",
+    deactivation_confirm=0.0,
     merge="product",
     deactivation=True,
     compensate_base_rotation=False,
