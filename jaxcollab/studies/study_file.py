@@ -246,7 +246,7 @@ def run_sweep(cfg, out=None, *, devices=None, progress=True):
         "flatness": flat,
     }
     if jax.process_index() != 0:  # every process has the results; one writes them
-        return out.with_suffix(".npz"), meta, []
+        return sweep.npz_path(out), meta, []
     path = sweep.save(out, points, results, meta)
     plots = []
     if "grid" in s and len(points) == 2:

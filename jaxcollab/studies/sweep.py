@@ -246,10 +246,16 @@ def _gather(x):
     return np.asarray(multihost_utils.process_allgather(x, tiled=True))
 
 
+def npz_path(path):
+    """``path`` ending in .npz: ``tuning/mth_dth.sweep`` -> ``tuning/mth_dth.sweep.npz``."""
+    path = Path(path)
+    return path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
+
+
 def save(path, points, results, meta=None):
     """Write ``path`` (.npz: ``param/NAME`` and ``metric/NAME`` arrays) and a .json of
     ``meta`` beside it; returns the .npz path. Results must be a dict or NamedTuple."""
-    path = Path(path).with_suffix(".npz")
+    path = npz_path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     results = results._asdict() if hasattr(results, "_asdict") else dict(results)
     arrays = {f"param/{k}": np.asarray(v) for k, v in points.items()}
@@ -261,7 +267,7 @@ def save(path, points, results, meta=None):
 
 def load(path):
     """Read a sweep written by :func:`save`: ``(points, results, meta)`` dicts."""
-    path = Path(path).with_suffix(".npz")
+    path = npz_path(path)
     with np.load(path) as f:
         points = {k[6:]: f[k] for k in f.files if k.startswith("param/")}
         results = {k[7:]: f[k] for k in f.files if k.startswith("metric/")}
