@@ -36,6 +36,10 @@ class Metrics(NamedTuple):
     base_switches: jax.Array  # starts + stops of the base (smooth count) [-]
     tracking_rms: jax.Array  # RMS |v_tcp - v_asked| in the world [m/s]
     tracking_rms_angular: jax.Array  # RMS |w_tcp - w_asked| in the world [rad/s]
+    tracking_transport: jax.Array  # RMS |v_tcp - v_asked| outside local work [m/s] (0: none)
+    base_jerk_transport: (
+        jax.Array
+    )  # RMS jerk of the base's commands outside local work [m/s^3, rad/s^3]
     target_gap_rms: jax.Array  # RMS |p_tcp - p_target| to the hand's target [m] (0: none)
     sigma_min: jax.Array  # smallest sigma_m, Eq. (9)
     manipulability_min: jax.Array  # smallest m, Eq. (14)
@@ -61,8 +65,13 @@ def record(traj: Trajectory) -> Trajectory:
     return traj._replace(out=out, h_ext=None)
 
 
-def _rms(x):
-    return jnp.sqrt(jnp.mean(jnp.sum(x * x, axis=-1)) + 1e-30)
+def _rms(x, weight=None):
+    """RMS of the rows of ``x`` (n, d), weighted per row by ``weight`` (n,) in [0, 1]
+    if given (0 where every weight is 0)."""
+    sq = jnp.sum(x * x, axis=-1)
+    if weight is None:
+        return jnp.sqrt(jnp.mean(sq) + 1e-30)
+    return jnp.sqrt(jnp.sum(weight * sq) / jnp.maximum(jnp.sum(weight), 1) + 1e-30)
 
 
 def base_travel(traj: Trajectory, ts, weight=None):
@@ -113,6 +122,16 @@ def smoothness(traj: Trajectory, ts):
     return _rms(acc), _rms(jerk), _rms(arm_jerk)
 
 
+def base_jerk(traj: Trajectory, ts, hold=1, weight=None):
+    """RMS jerk of the commands the base takes, at the rate it takes them (one every
+    ``hold`` samples: the paper's base, every 25 ms), by finite differences of those
+    commands; weighted per command by ``weight`` (n,) if given. At that rate the
+    figure measures the take-over itself, not the steps of the hold seen at 1 kHz."""
+    v = traj.base_cmd[::hold]
+    jerk = jnp.diff(v, 2, axis=0) / (hold * ts) ** 2
+    return _rms(jerk, None if weight is None else weight[::hold][1:-1])
+
+
 def events(traj: Trajectory, ts):
     """First activation time [s] (the horizon if none), activations and deactivations,
     as ``jaxcollab.studies.events`` defines them (the experiments' events: onsets,
@@ -123,22 +142,26 @@ def events(traj: Trajectory, ts):
     return t_first.astype(dtype), jnp.sum(act).astype(dtype), jnp.sum(deact).astype(dtype)
 
 
-def evaluate(robot: Robot, traj: Trajectory, ts, local=None, target=None) -> Metrics:
+def evaluate(robot: Robot, traj: Trajectory, ts, local=None, target=None, hold=1) -> Metrics:
     """All metrics of one rollout.
 
     Args:
         robot: the robot the rollout ran.
         traj: its trajectory (full, or trimmed by :func:`record`).
         ts: sample time [s].
-        local: (n,) weights in [0, 1]: 1 where the operator works locally (e.g.
-            :func:`jaxcollab.sim.operators.local_work`); ``None`` counts no sample as local.
+        local: (n,) weights in [0, 1]: 1 where the operator works locally
+            (:func:`jaxcollab.sim.scenario_generator.local_work`, the one definition);
+            ``None`` counts no sample as local. The other samples are transport: the
+            base may carry the tool (``*_transport``).
         target: (n, 3) where the operator wants the TCP (the hand's target, world
             frame) for ``target_gap_rms``. Tracking alone is relative to what the
             controller asks (Eq. 2), so a stiffer damping ``B`` that barely moves scores
             well on it: weight ``target_gap_rms`` whenever ``B`` is tuned.
+        hold: samples per base command (the rollout's ``base_period / ts``).
     """
     n = traj.q.shape[0]
     local = jnp.zeros(n, traj.q.dtype) if local is None else local
+    transport = 1 - local
     travel, turn = base_travel(traj, ts)
     travel_local, _ = base_travel(traj, ts, local)
     dv, dw = tcp_twist_error(robot, traj)
@@ -152,6 +175,8 @@ def evaluate(robot: Robot, traj: Trajectory, ts, local=None, target=None) -> Met
         base_switches=base_switches(traj),
         tracking_rms=_rms(dv),
         tracking_rms_angular=_rms(dw),
+        tracking_transport=_rms(dv, transport[:-1]),
+        base_jerk_transport=base_jerk(traj, ts, hold, transport),
         target_gap_rms=jnp.zeros((), traj.q.dtype)
         if target is None
         else _rms(traj.p_tcp_world - target),

@@ -10,6 +10,8 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm import tqdm
 
+from jaxcollab.errors import InvalidStudy
+
 
 def grid(**axes):
     """Cartesian product of 1-D value lists: ``grid(m_th=[...], d_th=[...])`` gives
@@ -22,6 +24,22 @@ def grid(**axes):
             raise ValueError(f"axis {name!r} must be a non-empty 1-D list, got shape {v.shape}")
     mesh = np.meshgrid(*values, indexing="ij")
     return {name: m.reshape(-1) for name, m in zip(axes, mesh)}
+
+
+def axes(section):
+    """``{name: 1-D values}`` from ``name = {start, stop, num}`` or ``name = [values]``."""
+    out = {}
+    for name, spec in section.items():
+        if isinstance(spec, dict):
+            try:
+                out[name] = np.linspace(spec["start"], spec["stop"], int(spec["num"]))
+            except KeyError as e:
+                raise InvalidStudy(
+                    f"grid axis {name!r} needs start, stop and num; missing {e}"
+                ) from None
+        else:
+            out[name] = np.asarray(spec, float)
+    return out
 
 
 def sample(seed, n, *, log=(), **ranges):
@@ -37,6 +55,65 @@ def sample(seed, n, *, log=(), **ranges):
         else:
             points[name] = rng.uniform(lo, hi, n)
     return points
+
+
+def lines(center: dict, axes: dict):
+    """Points of one-parameter scans through ``center`` (``{name: value}``): for each
+    name of ``axes`` (``{name: 1-D values}``) its values with every other name at the
+    center. Returns ``(points, line)``, ``line`` (N,) the scanned name of each point."""
+    names = list(center)
+    points, line = {n: [] for n in names}, []
+    for name, values in axes.items():
+        for v in np.asarray(values, float):
+            for n in names:
+                points[n].append(v if n == name else center[n])
+            line.append(name)
+    return {n: np.asarray(v) for n, v in points.items()}, np.asarray(line)
+
+
+def near_best(points, loss, feasible=None, *, rel=0.01, line=None, best=None):
+    """The best feasible point and how flat the loss is there: the points within
+    ``rel`` of the best loss (feasible ones), and per parameter the range of values
+    they span; a parameter whose range spans its whole axis does not matter (within
+    ``rel``) and is reported as such rather than by a value. With ``line`` (from
+    :func:`lines`), each parameter's range is read on its own scan only, and ``best``
+    (a loss, e.g. the tuner's) may set the reference.
+
+    Returns ``{"loss", "feasible", "within": N, "params": {name: {"best", "low",
+    "high", "matters"}}}`` (``feasible`` False: no feasible point; then nothing else)."""
+    loss = np.asarray(loss, float)
+    ok = np.isfinite(loss) if feasible is None else np.isfinite(loss) & np.asarray(feasible)
+    if not ok.any():
+        return {"loss": None, "feasible": False, "within": 0, "params": {}}
+    i = int(np.argmin(np.where(ok, loss, np.inf)))
+    ref = loss[i] if best is None else min(loss[i], best)
+    near = ok & (loss <= ref + rel * abs(ref))
+    params = {}
+    for name, v in points.items():
+        on = np.ones(len(loss), bool) if line is None else np.asarray(line) == name
+        axis, span = np.unique(v[on]), np.unique(v[on & near])
+        if span.size == 0:  # no point of this scan within rel: only the best matters
+            span = np.asarray([v[i]])
+        params[name] = {
+            "best": float(v[i]) if line is None else None,
+            "low": float(span.min()),
+            "high": float(span.max()),
+            "matters": bool(span.min() > axis.min() or span.max() < axis.max()),
+        }
+    return {"loss": float(ref), "feasible": True, "within": int(near.sum()), "params": params}
+
+
+def describe(flat, digits=3):
+    """One line per parameter of :func:`near_best`: its 1 % range, or that it does
+    not matter over the range scanned."""
+    out = []
+    for name, p in flat["params"].items():
+        lo, hi = f"{p['low']:.{digits}g}", f"{p['high']:.{digits}g}"
+        if not p["matters"]:
+            out.append(f"{name}: does not matter (within 1 % over {lo}-{hi})")
+        else:
+            out.append(f"{name}: {lo}-{hi} within 1 % of the best")
+    return out
 
 
 CPU_CHUNK = 64  # points per device per call where device memory is not reported (CPU)
@@ -169,10 +246,16 @@ def _gather(x):
     return np.asarray(multihost_utils.process_allgather(x, tiled=True))
 
 
+def npz_path(path):
+    """``path`` ending in .npz: ``tuning/mth_dth.sweep`` -> ``tuning/mth_dth.sweep.npz``."""
+    path = Path(path)
+    return path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
+
+
 def save(path, points, results, meta=None):
     """Write ``path`` (.npz: ``param/NAME`` and ``metric/NAME`` arrays) and a .json of
     ``meta`` beside it; returns the .npz path. Results must be a dict or NamedTuple."""
-    path = Path(path).with_suffix(".npz")
+    path = npz_path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     results = results._asdict() if hasattr(results, "_asdict") else dict(results)
     arrays = {f"param/{k}": np.asarray(v) for k, v in points.items()}
@@ -184,7 +267,7 @@ def save(path, points, results, meta=None):
 
 def load(path):
     """Read a sweep written by :func:`save`: ``(points, results, meta)`` dicts."""
-    path = Path(path).with_suffix(".npz")
+    path = npz_path(path)
     with np.load(path) as f:
         points = {k[6:]: f[k] for k in f.files if k.startswith("param/")}
         results = {k[7:]: f[k] for k in f.files if k.startswith("metric/")}
@@ -193,9 +276,10 @@ def load(path):
     return points, results, meta
 
 
-def heatmap(path, points, values, *, x, y, title="", label=""):
+def heatmap(path, points, values, *, x, y, title="", label="", feasible=None):
     """Heat map of ``values`` (N,) over a two-parameter :func:`grid` of ``x`` by ``y``;
-    the best (smallest) point is marked. Writes ``path`` (png)."""
+    the best (smallest) feasible point is marked, infeasible points are hatched
+    (``feasible`` (N,) bool). Writes ``path`` (png)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -209,10 +293,16 @@ def heatmap(path, points, values, *, x, y, title="", label=""):
     fig, ax = plt.subplots(figsize=(5.5, 4.5))
     mesh = ax.pcolormesh(xs, ys, Z, shading="nearest", cmap="viridis")
     fig.colorbar(mesh, ax=ax, label=label)
-    best = int(np.nanargmin(values))
-    ax.plot(points[x][best], points[y][best], "r*", ms=12, label="best")
+    ok = np.ones(Z.size, bool) if feasible is None else np.asarray(feasible, bool)
+    if not ok.all():
+        F = np.zeros((ys.size, xs.size))
+        F[np.searchsorted(ys, points[y]), np.searchsorted(xs, points[x])] = ~ok
+        ax.contourf(xs, ys, F, levels=[0.5, 1.5], colors="none", hatches=["//"])
+    if ok.any():
+        best = int(np.nanargmin(np.where(ok, values, np.nan)))
+        ax.plot(points[x][best], points[y][best], "r*", ms=12, label="best feasible")
+        ax.legend(loc="upper right")
     ax.set(xlabel=x, ylabel=y, title=title)
-    ax.legend(loc="upper right")
     fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)
