@@ -273,3 +273,17 @@ def test_random_operators_with_random_faults(lwr):
     }
     assert not any(bad.values()), got
     assert got["moving"] > 2000 and got["resumed"] > 0 and got["unexplained"] == 0, got
+
+
+def test_the_sweeps_robot_timeout_is_judged_in_ticks():
+    """The sweep's loop (its watchdog's ``stall``: restart from zero) and its robot (it
+    has stopped) judge the command timeout by one exact rule: a silence of exactly
+    ROBOT_TIMEOUT does not time out, one tick more does, at every time of a 60 s run.
+    In float seconds a silence of 20 ticks read as past 20 ms at 42 % of the ticks
+    (float64), and a copy fused into a multiply-add read it the other way: the sweep's
+    loop sent zero to a robot still moving (180.9x the bound, docs/safety.md)."""
+    k_sent = np.arange(0, 60_000, 7, dtype=np.int32)
+    ticks = int(round(faults.ROBOT_TIMEOUT / TS))
+    for gap in (ticks - 1, ticks, ticks + 1):
+        late = jax.jit(faults.timed_out, static_argnums=2)(k_sent + gap, k_sent, TS)
+        assert np.all(np.asarray(late) == (gap > ticks)), gap

@@ -19,6 +19,7 @@ import test_sensing
 import jaxcollab as jc
 from jaxcollab import hardware, safety, sensing
 from jaxcollab.realtime import compiled_step, loop, protocol
+from jaxcollab.sim import faults
 
 from helpers import DTYPE, X64
 
@@ -119,6 +120,15 @@ def test_restart_zeroes_the_command(lwr, monkeypatch):
         test_hardware.test_every_fault_stops_within_the_bound_and_waits_for_the_reset(
             step, "restart"
         )
+
+
+def test_sweep_timeout_in_float_seconds(monkeypatch):
+    """The sweep's robot timeout judged in float seconds (as before: one copy of it, fused
+    into a multiply-add, restarted the loop from zero while the robot still moved)."""
+    seconds = lambda k, k_sent, ts: k * ts - k_sent * ts > faults.ROBOT_TIMEOUT
+    monkeypatch.setattr(faults, "timed_out", seconds)
+    with pytest.raises(AssertionError):
+        test_hardware.test_the_sweeps_robot_timeout_is_judged_in_ticks()
 
 
 #: The stop ramp removed in ``jaxcollab run``'s own process, as above.

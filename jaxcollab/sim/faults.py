@@ -51,6 +51,17 @@ REACT, LET_GO, GRIP = 0.3, 0.5, 0.2  # the operator: notices, lets go, takes hol
 HAND_MAX = (100.0, 10.0)  # the largest force [N] and torque [N m] of the hand
 
 
+def timed_out(k, k_sent, ts):
+    """Whether a command at tick ``k`` comes more than the robot's command timeout after
+    the one sent at tick ``k_sent``: judged once, in whole ticks, for the loop (its
+    watchdog's ``stall``: the commands restart from zero) and the robot (it has stopped)
+    alike. In float seconds a silence of exactly the timeout reads either way with
+    round-off (``k ts - k_sent ts``), and XLA may fuse one copy of the comparison into a
+    multiply-add and not the other: the sweep's loop then restarted from zero while its
+    robot still applied the last command (docs/safety.md)."""
+    return k - k_sent > int(round(ROBOT_TIMEOUT / ts))
+
+
 class Schedule(NamedTuple):
     kind: jax.Array  # (E,) index into NAMES
     t0: jax.Array  # (E,) start [s]
@@ -103,7 +114,7 @@ class _Carry(NamedTuple):
     qb: jax.Array
     sent: jax.Array  # the last command sent
     applied: jax.Array  # what the robot applied last tick (timeout: zero)
-    t_sent: jax.Array  # when it was sent
+    k_sent: jax.Array  # the tick it was sent
     meas: tuple  # the last measurement delivered (q, h)
     t_meas: jax.Array  # its stamp
     phase: jax.Array  # the operator: 0 holding, 1 noticed a stop, 2 let go, 3 taking hold
@@ -182,9 +193,12 @@ def make_sweep(
         q_in = jnp.where(delivered, q_m, c.meas[0])
         h_in = jnp.where(delivered, h, c.meas[1])
         dt = jnp.where(delivered, t - c.t_meas, 0)
+        # The robot's command timeout, as the loop and the robot both judge it: a command
+        # that comes past it finds the robot stopped.
+        late = timed_out(c.k, c.k_sent, ts)
         watchdog = jnp.select(
             [
-                t - c.t_sent > ROBOT_TIMEOUT,
+                late,
                 active("stop"),
                 starts("restart"),
                 ~jnp.all(jnp.isfinite(h_in)),
@@ -213,11 +227,8 @@ def make_sweep(
         keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(stall, b, a), new, old)
         s1, f1 = keep(s1, s), keep(f1, f)
         cmd = jnp.where(stall, c.sent, jnp.concatenate([out.qdot, out.xdot_base]))
-        # The robot's command timeout: a command that comes more than ROBOT_TIMEOUT after
-        # the one before finds the robot stopped (as the loop judges it: a stall).
-        timed_out = t - c.t_sent > ROBOT_TIMEOUT
-        before = jnp.where(timed_out, 0, c.applied)
-        applied = jnp.where(stall, jnp.where(timed_out, 0, c.sent), cmd)
+        before = jnp.where(late, 0, c.applied)
+        applied = jnp.where(stall, jnp.where(late, 0, c.sent), cmd)
         # What is sent, checked.
         pts = safety.point_jacobians(robot, sp, c.q)
         speeds, w_speed = safety.point_speeds(pts, applied)
@@ -272,7 +283,7 @@ def make_sweep(
         timer = jnp.where((phase == 2) & (nxt == 2) & (c.timer + ts >= LET_GO), 0.05, timer)
         return _Carry(
             c.k + 1, s1, f1, q, qb, cmd, applied,
-            jnp.where(stall, c.t_sent, t), (q_in, h_in), jnp.where(delivered, t, c.t_meas),
+            jnp.where(stall, c.k_sent, c.k), (q_in, h_in), jnp.where(delivered, t, c.t_meas),
             nxt, timer, p, R, counts,
         ), (dict(speed=speed_ratio, acc=acc_ratio, faults=out.faults, watchdog=watchdog,
                  latched=out.latched, recent=recent, stall=stall, q=c.q, cmd=cmd, tare=out.tare,
@@ -295,7 +306,7 @@ def make_sweep(
         carry = _Carry(
             zi, controller.initial_state(R_ref, config, dtype),
             hardware.initial_state(q0, nj, dtype), q0, qb0,
-            jnp.zeros(nj + 3, dtype), jnp.zeros(nj + 3, dtype), z,
+            jnp.zeros(nj + 3, dtype), jnp.zeros(nj + 3, dtype), zi,
             (q0, jnp.asarray(BIAS, dtype)), -ts * jnp.ones((), dtype), zi, z, p0, tool0, counts,
         )  # fmt: skip
         body = lambda c, x: tick(tool0, sched, k_n, c, x)
