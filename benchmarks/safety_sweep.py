@@ -26,6 +26,7 @@ import hashlib
 import json
 import os
 import platform
+import sys
 import time
 from pathlib import Path
 
@@ -33,12 +34,19 @@ VIOLATIONS = ("velocity", "acceleration", "speed", "position", "d_min", "nonfini
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def code_hash():
-    """Of the sources a chunk's counts depend on: a rerun resumes only the same code."""
-    files = sorted((ROOT / "jaxcollab").glob("*.py"))
-    files += sorted((ROOT / "jaxcollab" / "constraints").glob("*.py"))
-    files += sorted((ROOT / "jaxcollab" / "sim").glob("*.py"))
-    return hashlib.sha256(b"".join(f.read_bytes() for f in files)).hexdigest()[:16]
+def code_hash(model_file):
+    """Of what a chunk's counts depend on: the sources of the ``jaxcollab`` modules this
+    process imported and the robot's model file. A rerun resumes only the same code;
+    edits to modules the sweep never imports keep the finished chunks."""
+    files = {
+        Path(m.__file__).resolve()
+        for name, m in list(sys.modules.items())
+        if name.split(".")[0] == "jaxcollab" and getattr(m, "__file__", None)
+    }
+    digest = hashlib.sha256()
+    for f in sorted(files) + [Path(model_file).resolve()]:
+        digest.update(os.path.relpath(f, ROOT).encode() + b"\0" + f.read_bytes())
+    return digest.hexdigest()[:16]
 
 
 def main():
@@ -56,7 +64,7 @@ def main():
 
     jax.config.update("jax_enable_x64", True)
     import jaxcollab as jc
-    from jaxcollab import safety
+    from jaxcollab import models, safety
     from jaxcollab.sim import faults
 
     robot = jc.load_robot("mobile_lwr4")
@@ -73,7 +81,7 @@ def main():
         "config": "ControllerConfig.paper('operator', axis_distance='ray', object_limits=True)",
         "safety": "SafetyParams.create(float, robot): the defaults of docs/safety.md",
         "kinds": list(faults.KINDS),
-        "code": code_hash(),
+        "code": code_hash(models.path("mobile_lwr4")),
     }
     old = json.loads(args.json.read_text()) if args.json and args.json.exists() else {}
     result = {
