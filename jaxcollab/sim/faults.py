@@ -168,10 +168,13 @@ def make_sweep(
             [jnp.maximum(0, 1 - c.timer / 0.05), jnp.minimum(1, c.timer / GRIP), 1.0],
             1.0,
         )
-        h_world = grip * hand_wrench(sc.hand, p, R, v, w, sc.target_pos, R_target)
+        h_world = hand_wrench(sc.hand, p, R, v, w, sc.target_pos, R_target)
         # A person pulls with at most HAND_MAX (the spring alone would pull a stopped arm
-        # toward a target metres away with hundreds of newtons).
-        h_world = jnp.concatenate(
+        # toward a target metres away with hundreds of newtons), and lets go of or takes
+        # hold of that: the grip scales the clipped wrench, so 100 N goes in 50 ms (2,000
+        # N/s, within the wrench rate check). Scaled before the clip, the spring's 275 N
+        # released 5.5 N a tick: a wrench_rate on the let-go (docs/safety.md).
+        h_world = grip * jnp.concatenate(
             [_clip_norm(h_world[:3], HAND_MAX[0]), _clip_norm(h_world[3:], HAND_MAX[1])]
         )
         push = (sched.tare_push > 0) & (t < 1.0)
