@@ -11,6 +11,8 @@ An environment that lacks something (a display, an OpenGL context) raises a subc
 :class:`Unavailable`, a ``RuntimeError``.
 """
 
+from pathlib import Path
+
 
 class UsageError(ValueError):
     """Any misuse of jaxcollab: the message says what is wrong and what is allowed."""
@@ -69,3 +71,17 @@ class RendererUnavailable(Unavailable):
 
 class RulesMismatch(UserWarning):
     """Parameters loaded under other controller rules than those they were saved with."""
+
+
+def read_file(path, parse, fmt: str, what: str, error: type[UsageError]):
+    """``parse(text of path)``; a file that cannot be read or parsed raises ``error`` as
+    ``FILE: cannot read WHAT: why`` (``parse`` raises a ``ValueError`` on text that is
+    not ``fmt``, as ``json.loads`` and ``tomllib.loads`` do)."""
+    try:
+        text = Path(path).read_text()
+    except OSError as e:
+        raise error(f"{path}: cannot read {what}: {e.strerror or e}") from None
+    try:
+        return parse(text)
+    except ValueError as e:
+        raise error(f"{path}: cannot read {what}: not {fmt} ({e})") from None

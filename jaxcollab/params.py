@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcollab import presets
-from jaxcollab.errors import InvalidConfig, InvalidParams, RulesMismatch
+from jaxcollab.errors import InvalidConfig, InvalidParams, RulesMismatch, read_file
 
 
 def _pytree(cls):
@@ -198,12 +198,7 @@ def read(path) -> tuple[dict, dict | None]:
     ``rules`` None where the file records none (``ControllerConfig.rules_differ``
     checks them).
     """
-    try:
-        doc = json.loads(Path(path).read_text())
-    except OSError as e:
-        raise InvalidParams(f"{path}: cannot read parameters: {e.strerror or e}") from None
-    except json.JSONDecodeError as e:
-        raise InvalidParams(f"{path}: cannot read parameters: not JSON ({e})") from None
+    doc = read_file(path, json.loads, "JSON", "parameters", InvalidParams)
     if not isinstance(doc, dict):
         raise InvalidParams(f"{path}: must hold a JSON object, got {_kind(doc)}")
     if "params" in doc:

@@ -43,7 +43,7 @@ import time
 
 import numpy as np
 
-from jaxcollab.errors import InvalidConfig
+from jaxcollab.errors import InvalidConfig, InvalidSafetyParams, read_file
 from jaxcollab.hardware import STALL, WATCHDOG
 from jaxcollab.realtime import compiled_step
 from jaxcollab.realtime.bridge import RobotInterface, UdpBridge
@@ -300,21 +300,16 @@ def _safety_params(args, robot, safety):
     """The safety layer's limits: ``--safety FILE`` (JSON), ``--reset``, ``--v-tcp-max``."""
     path, options = getattr(args, "safety", None), {}
     if path is not None:
-        try:
-            options = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as e:
-            raise safety.InvalidSafetyParams(
-                f"{path}: cannot read the safety limits: {e}"
-            ) from None
+        options = read_file(path, json.loads, "JSON", "the safety limits", InvalidSafetyParams)
         if not isinstance(options, dict):
-            raise safety.InvalidSafetyParams(f"{path}: must hold a JSON object {{name: value}}")
+            raise InvalidSafetyParams(f"{path}: must hold a JSON object {{name: value}}")
     options |= {"manual_reset": float(args.reset == "manual")}
     if args.v_tcp_max is not None:
         options["v_tcp_max"] = args.v_tcp_max
     try:
         return safety.SafetyParams.create(args.dtype, robot, **options)
-    except safety.InvalidSafetyParams as e:
-        raise safety.InvalidSafetyParams(f"{path or '--v-tcp-max'}: {e}") from None
+    except InvalidSafetyParams as e:
+        raise InvalidSafetyParams(f"{path or '--v-tcp-max'}: {e}") from None
 
 
 def main(args):

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollab.errors import InvalidStudy
+from jaxcollab.errors import InvalidStudy, read_file
 from jaxcollab.params import ControllerParams, validate
 from jaxcollab.studies import metrics, sweep, tuning
 
@@ -51,13 +51,7 @@ SECTION_KEYS = {
 
 def load(path):
     """Read and check a study config; relative ``out`` paths stay as written."""
-    try:
-        cfg = tomllib.loads(Path(path).read_text())
-    except OSError as e:
-        raise InvalidStudy(f"{path}: cannot read the study: {e.strerror or e}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise InvalidStudy(f"{path}: cannot read the study: not TOML ({e})") from None
-    return check(cfg, path)
+    return check(read_file(path, tomllib.loads, "TOML", "the study", InvalidStudy), path)
 
 
 def check(cfg, path="the study"):
