@@ -8,7 +8,7 @@ import pytest
 
 import jaxcollab as jc
 from jaxcollab import sim
-from jaxcollab.sim import operators
+from jaxcollab.sim import operators, scenario_generator
 from jaxcollab.studies import metrics
 
 from helpers import DTYPE, MODELS, X64, tol
@@ -69,6 +69,25 @@ def test_smoothness_of_a_constant_acceleration():
     assert base_jerk < (1e-2 if X64 else 0.5) and arm_jerk < 1e-6
 
 
+def test_base_jerk_at_the_base_rate_reads_only_transport():
+    """The jerk of the commands a 25 ms base takes, at its own rate: 3 m/s^3 for a
+    velocity growing as 1.5 t^2 (from before the local work ends at 0.5 s), where the same held commands seen at 1 kHz jump at
+    every hold; only the samples outside local work count, 0 where there are none."""
+    n, half, hold = 2000, 500, 25
+    t = np.arange(n) * TS
+    vx = np.where(t >= 0.4, 1.5 * (t - 0.4) ** 2, 0.0)  # jerk 3 m/s^3 from 0.4 s
+    held = vx[(np.arange(n) // hold) * hold]  # what the base takes: a new command every 25 ms
+    traj = synthetic(n)._replace(base_cmd=jnp.asarray(np.stack([held, 0 * t, 0 * t], 1), DTYPE))
+    local = scenario_generator.local_work(n, TS, half * TS, DTYPE)
+    np.testing.assert_array_equal(np.flatnonzero(np.asarray(local) == 0)[[0, -1]], [half, n - 1])
+    np.testing.assert_allclose(
+        metrics.base_jerk(traj, TS, hold, 1 - local), 3.0, rtol=1e-6 if X64 else 1e-3
+    )
+    assert metrics.base_jerk(traj, TS, 1, 1 - local) > 100 * 3.0  # the hold's steps at 1 kHz
+    assert metrics.base_jerk(traj, TS, hold) < 3.0  # the still half dilutes the plain RMS
+    assert float(metrics.base_jerk(traj, TS, hold, jnp.zeros(n, DTYPE))) < 1e-10
+
+
 def test_joint_margin_is_the_closest_limit_as_a_fraction(lwr):
     lo, hi = np.asarray(lwr.q_lo), np.asarray(lwr.q_hi)
     q = (lo + hi) / 2 + np.zeros((3, lwr.nj))
@@ -101,7 +120,7 @@ def reach(lwr):
     p_start = p_wb + R_wb @ p_bt
     scenario = operators.reach_scenario(jax.random.key(0), n, TS, p_start, False)
     scenario = jax.tree.map(lambda x: jnp.asarray(x, DTYPE), scenario)
-    local = operators.local_work(scenario, p_start)
+    local = scenario_generator.local_work(n, TS, 0.33 * n * TS, DTYPE)  # its far move then
     return lwr, config, params, scenario, local
 
 
@@ -119,6 +138,9 @@ def test_record_keeps_what_the_metrics_read(reach):
     assert 0.3 * n_seconds(scenario) < m_full.t_activation
     assert m_full.base_travel_local < 0.1 * m_full.base_travel
     assert bool(m_full.ok) and float(m_full.target_gap_rms) == 0  # no target given
+    # The operator feels the base's take-over: tracking and jerk while it carries the tool.
+    assert m_full.tracking_transport > m_full.tracking_rms > 0
+    assert m_full.base_jerk_transport > m_full.base_jerk_rms > 0
 
 
 def test_a_stiff_damping_that_barely_moves_shows_in_the_target_gap(reach):
