@@ -8,15 +8,10 @@ import pytest
 
 import jaxcollab as jc
 
-from helpers import DTYPE, MODELS, X64
+from helpers import DTYPE, X64
 
 CONFIG = jc.ControllerConfig(ts=1e-2)
 N = 12  # samples of the short closed-loop rollout
-
-
-@pytest.fixture(scope="module")
-def lwr():
-    return jc.load_robot(MODELS / "mobile_lwr4.xml")
 
 
 def rollout_loss(params, robot, state, q0, h_ext, twist, config=CONFIG):

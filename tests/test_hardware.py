@@ -22,11 +22,6 @@ BIAS = np.array([0.8, -0.5, 1.2, 0.02, -0.03, 0.01])
 
 
 @pytest.fixture(scope="module")
-def lwr():
-    return jc.load_robot("mobile_lwr4")
-
-
-@pytest.fixture(scope="module")
 def compiled(lwr):
     params = jc.ControllerParams.paper("operator", dtype=DTYPE)
     config = jc.ControllerConfig.paper("operator", axis_distance="ray", object_limits=True)

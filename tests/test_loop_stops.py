@@ -8,7 +8,6 @@ import time
 import numpy as np
 import pytest
 
-import jaxcollab as jc
 from jaxcollab import hardware, safety
 from jaxcollab.realtime import loop
 from jaxcollab.realtime.bridge import Measurement
@@ -77,11 +76,6 @@ class Step:
         y = np.zeros(self.robot.nj + 15)
         y[:10], y[16] = self.cmd, 1.0
         return y
-
-
-@pytest.fixture(scope="module")
-def lwr():
-    return jc.load_robot("mobile_lwr4")
 
 
 def run(lwr, step, duration=0.4, **cfg):

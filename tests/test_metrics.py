@@ -184,5 +184,5 @@ def test_tracking_error_is_round_off_while_nothing_limits_and_grows_with_a_held_
 def test_weighted_rejects_unknown_metrics():
     m = metrics.Metrics(*[jnp.ones(())] * len(metrics.Metrics._fields))
     assert float(metrics.weighted(m, {"base_travel": 2.0, "tracking_rms": 3.0})) == 5.0
-    with pytest.raises(KeyError, match="unknown metric.*base_travle"):
+    with pytest.raises(jc.InvalidStudy, match="unknown metric.*base_travle"):
         metrics.weighted(m, {"base_travle": 1.0})

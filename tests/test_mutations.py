@@ -23,7 +23,7 @@ from jaxcollab.realtime import compiled_step, loop, protocol
 from helpers import DTYPE, X64
 
 pytestmark = pytest.mark.skipif(not X64, reason="shows the tests can fail; dtype-independent")
-lwr, sp = test_sensing.lwr, test_sensing.sp  # the fixtures
+sp = test_sensing.sp  # the fixture (lwr: conftest.py)
 
 
 FAST = dict(v_tcp_max=10.0, w_tcp_max=10.0, v_point_max=10.0)

@@ -5,17 +5,11 @@ import numpy as np
 import pytest
 from props import TS, sensor_detects, sensor_run, tare_case
 
-import jaxcollab as jc
 from jaxcollab import safety, sensing
 
 from helpers import DTYPE
 
 TARE = {name: i for i, name in enumerate(sensing.TARE)}
-
-
-@pytest.fixture(scope="module")
-def lwr():
-    return jc.load_robot("mobile_lwr4")
 
 
 @pytest.fixture(scope="module")

@@ -39,6 +39,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
+from jaxcollab.errors import InvalidStudy
 from jaxcollab.sim import operators
 from jaxcollab.sim.rollout import Scenario
 
@@ -89,7 +90,7 @@ class ScenarioSpec:
         }
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
-            raise ValueError(f"ScenarioSpec: inconsistent {bad} in {self}")
+            raise InvalidStudy(f"ScenarioSpec: inconsistent {bad} in {self}")
 
     @classmethod
     def create(cls, **fields):
@@ -97,7 +98,7 @@ class ScenarioSpec:
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = set(fields) - names
         if unknown:
-            raise ValueError(
+            raise InvalidStudy(
                 f"unknown scenario key(s) {sorted(unknown)}; expected some of {sorted(names)}"
             )
         tup = lambda v: tuple(tup(x) for x in v) if isinstance(v, list | tuple) else v

@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxcollab import kinematics, spatial
+from jaxcollab.errors import InvalidStudy
 from jaxcollab.robot import Robot
 from jaxcollab.sim.rollout import Trajectory
 from jaxcollab.studies import events as event_defs
@@ -198,7 +199,9 @@ def check_weights(weights: dict) -> dict:
     """Raise ``KeyError`` naming the metrics if ``weights`` names an unknown one."""
     unknown = set(weights) - set(Metrics._fields)
     if unknown:
-        raise KeyError(f"unknown metric(s) {sorted(unknown)}; expected some of {Metrics._fields}")
+        raise InvalidStudy(
+            f"unknown metric(s) {sorted(unknown)}; expected some of {Metrics._fields}"
+        )
     return dict(weights)
 
 

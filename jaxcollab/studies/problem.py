@@ -19,6 +19,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxcollab import kinematics, linalg, models, presets, sim
 from jaxcollab.config import ControllerConfig
+from jaxcollab.errors import InvalidStudy
 from jaxcollab.params import ControllerParams
 from jaxcollab.robot import Robot, load_robot
 from jaxcollab.sim import operators, scenario_generator
@@ -58,15 +59,17 @@ class Constraint(NamedTuple):
     def parse(cls, metric, spec):
         """From a study file's ``metric = {max = B}`` or ``{min = B, scale = S}``."""
         if metric not in metrics.Metrics._fields:
-            raise KeyError(f"unknown metric {metric!r}; expected one of {metrics.Metrics._fields}")
+            raise InvalidStudy(
+                f"unknown metric {metric!r}; expected one of {metrics.Metrics._fields}"
+            )
         kinds = {"max", "min"} & set(spec)
         if len(kinds) != 1 or set(spec) - {"max", "min", "scale"}:
-            raise ValueError(f"constraint {metric}: give exactly one of max or min (and scale)")
+            raise InvalidStudy(f"constraint {metric}: give exactly one of max or min (and scale)")
         (kind,) = kinds
         bound = float(spec[kind])
         scale = float(spec.get("scale", abs(bound)))
         if not scale > 0:
-            raise ValueError(f"constraint {metric}: scale must be > 0 (bound 0 needs a scale)")
+            raise InvalidStudy(f"constraint {metric}: scale must be > 0 (bound 0 needs a scale)")
         return cls(metric, kind, bound, scale)
 
 
@@ -138,7 +141,9 @@ class Problem:
         """This problem evaluated ``chunk`` scenarios per device per pass (``None``: all)."""
         per_device = self.n_scenarios // self.n_shards
         if chunk is not None and (chunk < 1 or per_device % chunk):
-            raise ValueError(f"chunk {chunk} must divide the {per_device} scenarios of each device")
+            raise InvalidStudy(
+                f"chunk {chunk} must divide the {per_device} scenarios of each device"
+            )
         return self.replace(chunk=None if chunk == per_device else chunk)
 
     def shard(self, devices=None):
@@ -148,7 +153,7 @@ class Problem:
         S must be a multiple of the number of devices."""
         devices = tuple(jax.devices() if devices is None else devices)
         if self.n_scenarios % len(devices):
-            raise ValueError(
+            raise InvalidStudy(
                 f"{self.n_scenarios} scenarios do not split over {len(devices)} devices; "
                 "use a multiple of the device count"
             )
@@ -172,9 +177,9 @@ class Problem:
         """The same problem on ``count`` other scenarios of the same generator (held-out
         sets); not sharded, not chunked."""
         if self.spec is None:
-            raise ValueError("these scenarios come from no generator (spec is None)")
+            raise InvalidStudy("these scenarios come from no generator (spec is None)")
         if seed == self.seed:
-            raise ValueError(
+            raise InvalidStudy(
                 f"held-out seed {seed} is the training seed: the held-out scenarios would be "
                 "the first training ones; use another seed"
             )

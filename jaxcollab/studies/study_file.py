@@ -86,12 +86,12 @@ def check(cfg, path="the study"):
         raise InvalidStudy(f"{path}: [tune] needs {sorted(missing)}")
     try:
         metrics.check_weights(cfg["loss"])
-    except KeyError as e:
+    except InvalidStudy as e:
         raise InvalidStudy(f"{path}: [loss] {e.args[0]}") from None
     for name, spec in cfg.get("constraints", {}).items():
         try:
             Constraint.parse(name, spec if isinstance(spec, dict) else {})
-        except (KeyError, ValueError) as e:
+        except ValueError as e:
             raise InvalidStudy(f"{path}: [constraints] {e.args[0]}") from None
     if "tune" in cfg:
         seed = int(cfg["problem"].get("seed", 0))

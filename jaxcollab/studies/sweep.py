@@ -17,11 +17,11 @@ def grid(**axes):
     """Cartesian product of 1-D value lists: ``grid(m_th=[...], d_th=[...])`` gives
     ``{name: (N,)}`` with N the product of the lengths (the first name varies slowest)."""
     if not axes:
-        raise ValueError("grid() needs at least one parameter axis, e.g. grid(m_th=[0.03, 0.05])")
+        raise InvalidStudy("grid() needs at least one parameter axis, e.g. grid(m_th=[0.03, 0.05])")
     values = [np.asarray(v, float) for v in axes.values()]
     for name, v in zip(axes, values):
         if v.ndim != 1 or v.size == 0:
-            raise ValueError(f"axis {name!r} must be a non-empty 1-D list, got shape {v.shape}")
+            raise InvalidStudy(f"axis {name!r} must be a non-empty 1-D list, got shape {v.shape}")
     mesh = np.meshgrid(*values, indexing="ij")
     return {name: m.reshape(-1) for name, m in zip(axes, mesh)}
 
@@ -49,7 +49,7 @@ def sample(seed, n, *, log=(), **ranges):
     points = {}
     for name, (lo, hi) in ranges.items():
         if not lo < hi or (name in log and lo <= 0):
-            raise ValueError(f"range of {name!r} must satisfy 0 < low < high (log) or low < high")
+            raise InvalidStudy(f"range of {name!r} must satisfy 0 < low < high (log) or low < high")
         if name in log:
             points[name] = np.exp(rng.uniform(np.log(lo), np.log(hi), n))
         else:
@@ -182,10 +182,10 @@ def run(
     points = {k: np.asarray(v) for k, v in points.items()}
     sizes = {v.shape[0] for v in points.values()}
     if len(sizes) != 1:
-        raise ValueError(f"every parameter needs the same number of points, got {sizes}")
+        raise InvalidStudy(f"every parameter needs the same number of points, got {sizes}")
     (n,) = sizes
     if chunk != "auto" and not (isinstance(chunk, int) and chunk > 0):
-        raise ValueError(
+        raise InvalidStudy(
             f"chunk must be 'auto' or a positive number of points per device, got {chunk!r}"
         )
     devices = jax.devices() if devices is None else list(devices)
@@ -287,7 +287,7 @@ def heatmap(path, points, values, *, x, y, title="", label="", feasible=None):
 
     xs, ys = np.unique(points[x]), np.unique(points[y])
     if xs.size * ys.size != np.asarray(values).size:
-        raise ValueError(f"heatmap needs a full grid of {x} x {y}; use grid()")
+        raise InvalidStudy(f"heatmap needs a full grid of {x} x {y}; use grid()")
     Z = np.full((ys.size, xs.size), np.nan)
     Z[np.searchsorted(ys, points[y]), np.searchsorted(xs, points[x])] = values
     fig, ax = plt.subplots(figsize=(5.5, 4.5))
