@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollab.errors import InvalidStudy
+from jaxcollab.errors import InvalidStudy, read_file
 from jaxcollab.params import ControllerParams, validate
 from jaxcollab.studies import evaluation, metrics, sweep, tuning
 from jaxcollab.studies.problem import OPERATOR_LOCAL_WORK_END, Constraint
@@ -57,13 +57,7 @@ TOP_SECTIONS = {"problem", "loss", "constraints", "sweep", "tune"}
 
 def load(path):
     """Read and check a study config; relative ``out`` paths stay as written."""
-    try:
-        cfg = tomllib.loads(Path(path).read_text())
-    except OSError as e:
-        raise InvalidStudy(f"{path}: cannot read the study: {e.strerror or e}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise InvalidStudy(f"{path}: cannot read the study: not TOML ({e})") from None
-    return check(cfg, path)
+    return check(read_file(path, tomllib.loads, "TOML", "the study", InvalidStudy), path)
 
 
 def check(cfg, path="the study"):
@@ -92,12 +86,12 @@ def check(cfg, path="the study"):
         raise InvalidStudy(f"{path}: [tune] needs {sorted(missing)}")
     try:
         metrics.check_weights(cfg["loss"])
-    except KeyError as e:
+    except InvalidStudy as e:
         raise InvalidStudy(f"{path}: [loss] {e.args[0]}") from None
     for name, spec in cfg.get("constraints", {}).items():
         try:
             Constraint.parse(name, spec if isinstance(spec, dict) else {})
-        except (KeyError, ValueError) as e:
+        except ValueError as e:
             raise InvalidStudy(f"{path}: [constraints] {e.args[0]}") from None
     if "tune" in cfg:
         seed = int(cfg["problem"].get("seed", 0))
