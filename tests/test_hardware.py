@@ -17,6 +17,7 @@ from jaxcollab.sim import faults
 from helpers import DTYPE, X64
 
 TS = 1e-3
+ROUNDOFF = 1e-6 if X64 else 2e-5  # of the acceleration ratio of what was sent (props.py)
 RESUME = {name: i for i, name in enumerate(hardware.RESUME)}
 BIAS = np.array([0.8, -0.5, 1.2, 0.02, -0.03, 0.01])
 
@@ -125,7 +126,7 @@ def test_every_fault_stops_within_the_bound_and_waits_for_the_reset(compiled, fa
     stall = np.zeros(n, bool)
     if fault == "stall":  # the robot's own stop, at its timeout: not a command received
         stall[800 + int(round(faults.ROBOT_TIMEOUT / TS))] = True
-    assert r[~stall].max() <= 1 + 1e-6, (r.max(axis=1).argmax(), r.max())
+    assert r[~stall].max() <= 1 + ROUNDOFF, (r.max(axis=1).argmax(), r[~stall].max())
     speed = np.abs(applied).max(axis=1)
     assert speed[799] > 0.05, "moving when the fault comes"
     if fault != "stall":
@@ -180,8 +181,11 @@ def _speeds(poses, points_tool):
     for (p0, R0), (p1, R1) in zip(poses[:-1], poses[1:]):
         x0, x1 = p0 + points_tool @ R0.T, p1 + points_tool @ R1.T
         lin.append(np.linalg.norm(x1 - x0, axis=1) / TS)
-        angle = np.arccos(np.clip((np.trace(R1 @ R0.T) - 1) / 2, -1, 1))
-        ang.append(angle / TS)
+        # The angle from the skew part (arcsin), not the trace (arccos): at 5e-4 rad a
+        # tick the trace of float32 matrices is round-off to 20 %.
+        A = np.asarray(R1, float) @ np.asarray(R0, float).T
+        vee = np.array([A[2, 1] - A[1, 2], A[0, 2] - A[2, 0], A[1, 0] - A[0, 1]]) / 2
+        ang.append(np.arcsin(min(np.linalg.norm(vee), 1.0)) / TS)
     return np.array(lin), np.array(ang)
 
 
@@ -247,7 +251,7 @@ def test_joint_limit_in_closed_loop_within_the_bound(compiled):
     applied, _, _ = drive(compiled, np.zeros((n, 6)), ref=ref)
     q = np.asarray(robot.q_home) + np.cumsum(applied[:, :7], axis=0) * TS
     lo, hi = np.asarray(robot.q_lo), np.asarray(robot.q_hi)
-    assert ratios(compiled, applied).max() <= 1 + 1e-6
+    assert ratios(compiled, applied).max() <= 1 + ROUNDOFF
     assert np.all(q <= hi + 1e-9) and np.all(q >= lo - 1e-9)
     assert np.any(q >= hi - 0.02) or np.any(q <= lo + 0.02), "a limit is reached"
 
