@@ -114,8 +114,8 @@ def test_random_scenarios_are_pure_functions_of_the_key(setup):
 
 
 def test_host_twins_equal_the_jax_physics():
-    """The loopback robot's NumPy physics (sim.host) against the rollout's JAX versions."""
-    from jaxcollab.sim import host
+    """The loopback robot's NumPy physics (realtime.physics) against the rollout's JAX versions."""
+    from jaxcollab.realtime import physics as host
 
     rng = np.random.default_rng(3)
     gains = presets.HAND_GAINS

@@ -19,11 +19,10 @@ import mujoco
 import numpy as np
 
 from jaxcollab import mjcf, presets
-from jaxcollab.realtime import protocol
+from jaxcollab.realtime import physics, protocol
 from jaxcollab.realtime.injection import Faults, due, flip, within
 from jaxcollab.realtime.loop import SignalStop, wait_until
 from jaxcollab.robot import load_robot
-from jaxcollab.sim import host
 
 # The operator: a spring-damper hand pulling the TCP toward a target that moves, in
 # the world, by (dx, dy, dz) [m] relative to the TCP's start, linear between
@@ -109,7 +108,7 @@ class LoopbackRobot:
         vel = np.zeros(6)
         mujoco.mj_objectVelocity(self.m, d, mujoco.mjtObj.mjOBJ_SITE, s, vel, 0)
         w, v = vel[:3], vel[3:]
-        f, tau = host.hand_wrench(presets.HAND_GAINS, p, R, v, w, self.target(t), self.R0)
+        f, tau = physics.hand_wrench(presets.HAND_GAINS, p, R, v, w, self.target(t), self.R0)
         g = self.grip(t)
         f, tau = g * f, g * tau
         push = within(self.faults.push, t)
@@ -157,10 +156,10 @@ class LoopbackRobot:
         cmd = np.zeros(self.nj + 3) if within(self.faults.ignore_commands, t) else self.cmd
         d = self.d
         d.ctrl[self.at.arm_act] = cmd[: self.nj]
-        d.ctrl[self.at.base_act] = host.base_twist_world(d.qpos[self.base_qpos], cmd[self.nj :])
+        d.ctrl[self.at.base_act] = physics.base_twist_world(d.qpos[self.base_qpos], cmd[self.nj :])
         f, tau = self.wrench_world(t) if self.peer is not None else (np.zeros(3), np.zeros(3))
         d.xfrc_applied[:] = 0
-        d.xfrc_applied[self.body] = host.wrench_at_com(
+        d.xfrc_applied[self.body] = physics.wrench_at_com(
             f, tau, d.site_xpos[self.site], d.xipos[self.body]
         )
         mujoco.mj_step(self.m, d)

@@ -1,5 +1,5 @@
-"""NumPy float64 twins of the simulation's physics, for loops on the host (the loopback
-robot at 1 kHz, which steps MuJoCo C): the same equations as the JAX versions
+"""NumPy float64 twins of the simulation's physics, for the loops on the host (the
+loopback robot at 1 kHz, which steps MuJoCo C): the same equations as the JAX versions
 (:func:`jaxcollab.sim.base_twist_world`, :func:`jaxcollab.sim.hand_wrench`), which
 ``tests/test_sim.py`` compares them with."""
 
