@@ -16,7 +16,7 @@ import numpy as np
 
 from jaxcollab import linalg
 from jaxcollab.params import validate
-from jaxcollab.studies.tuning import RHO, Reparam, best_point
+from jaxcollab.studies.tuning import RHO, Reparam, history
 
 
 def cma_es(
@@ -99,14 +99,4 @@ def cma_es(
                 f"generation {i + 1:3d}/{generations}: best feasible {shown:.5g}, feasible "
                 f"{int(feas.sum())}/{population}"
             )
-    seconds = time.perf_counter() - t0
-    losses, worst = np.stack(losses), np.stack(worst)
-    values_at = {n: np.stack(v) for n, v in at.items()}
-    return dict(
-        loss=losses,
-        violation=worst,
-        params=values_at,
-        **best_point(losses, worst, values_at),
-        rollouts=generations * population * problem.n_scenarios,
-        seconds=seconds,
-    )
+    return history(losses, worst, at, t0, generations * population * problem.n_scenarios)

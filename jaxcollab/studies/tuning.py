@@ -276,17 +276,25 @@ def tune(
                 f"feasible {int(np.sum(violation <= 0))}/{K}, worst violation "
                 f"{violation.max():.3g} ({shown})"
             )
+    chunk = problem.chunk or problem.n_scenarios // problem.n_shards
+    return history(losses, worst, values, t0, steps * K * problem.n_scenarios, chunk=chunk)
+
+
+def history(losses, worst, values, t0, rollouts, **extra):
+    """A tuner's result from its per-step lists: the stacked ``loss``, ``violation`` and
+    ``params``, the :func:`best_point`, ``rollouts`` and ``seconds`` since ``t0``."""
     seconds = time.perf_counter() - t0
     losses, worst = np.stack(losses), np.stack(worst)
     values = {n: np.stack(v) for n, v in values.items()}
+    point = best_point(losses, worst, values)
     return dict(
         loss=losses,
         violation=worst,
         params=values,
-        **best_point(losses, worst, values),
-        rollouts=steps * K * problem.n_scenarios,
+        **point,
+        rollouts=rollouts,
         seconds=seconds,
-        chunk=problem.chunk or problem.n_scenarios // problem.n_shards,
+        **extra,
     )
 
 
