@@ -10,28 +10,35 @@ import enum
 from jaxcollab.errors import InvalidConfig
 
 
-class Merge(enum.StrEnum):
+class Option(enum.StrEnum):
+    """An option: equal to its string, and shown as it (``repr`` too, as in a dict)."""
+
+    def __repr__(self):
+        return repr(self.value)
+
+
+class Merge(Option):
     """How the constraints' ``a`` values merge, Eq. (22)."""
 
     PRODUCT = "product"  # the paper's: the operator feels each constraint coming
     MIN = "min"
 
 
-class AxisDistance(enum.StrEnum):
+class AxisDistance(Option):
     """Algorithm 1's per-axis distance."""
 
     PAPER = "paper"  # |dp_i|
     RAY = "ray"  # |dp|^2 / |dp_i|: continuous, for gradient tuning
 
 
-class DeactivationStart(enum.StrEnum):
+class DeactivationStart(Option):
     """Where a ramp of Eq. (21) starts."""
 
     REAL = "real"  # a_r (docs/method.md §7)
     LAST = "last"  # the previous output (an extension: ``a`` stays continuous)
 
 
-class SingularValues(enum.StrEnum):
+class SingularValues(Option):
     """Each sample's linear algebra (docs/gpu.md)."""
 
     AUTO = "auto"  # "gram" on the CPU, "jacobi" elsewhere
