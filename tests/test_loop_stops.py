@@ -12,6 +12,10 @@ from jaxcollab import hardware, safety
 from jaxcollab.realtime import loop
 from jaxcollab.realtime.bridge import Measurement
 
+# The loop runs against the wall clock: the serial realtime pass runs these (at -n 2 on
+# a loaded machine a run saw fewer than 40 ticks a second).
+pytestmark = pytest.mark.realtime
+
 TS = 1e-3
 ROBOT_TIMEOUT = 0.02
 

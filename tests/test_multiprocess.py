@@ -88,8 +88,8 @@ def _wait(procs):
 
 def _results(tmp, tag):
     sweep = np.load(tmp / f"{tag}_sweep.npz")
-    tune = np.load(tmp / f"{tag}_tune" / "history.npz")
-    params = json.loads((tmp / f"{tag}_tune" / "params.json").read_text())
+    tune = np.load(tmp / f"{tag}_tune.history.npz")
+    params = json.loads((tmp / f"{tag}_tune.params.json").read_text())
     return {
         **{f"sweep/{k}": sweep[k] for k in sweep.files},
         **{f"tune/{k}": tune[k] for k in tune.files},

@@ -97,6 +97,7 @@ def test_latch_removed(lwr, monkeypatch):
         test_hardware.test_auto_reset_resumes_once_clear(lwr)
 
 
+@pytest.mark.realtime  # test_loop_stops' wall-clock loop
 def test_stop_ramp_removed(lwr, monkeypatch):
     """The loop ends at once on a stop, or on an exception, and sends zeros, as before."""
     zeros = lambda robot_io, cmd, step, period: robot_io.send(np.zeros(7), np.zeros(3))
@@ -146,6 +147,7 @@ def test_stop_ramp_removed_in_run(lwr, tmp_path):
         test_loop.test_cli_run_stops_cleanly_on_sigterm(tmp_path, lwr, NO_RAMP)
 
 
+@pytest.mark.realtime  # test_loop_stops' wall-clock loop
 def test_stall_restart_removed(lwr, monkeypatch):
     monkeypatch.setattr(loop, "robot_stopped", lambda now, sent, cfg: False)
     with pytest.raises(AssertionError):

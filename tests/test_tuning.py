@@ -266,9 +266,13 @@ def test_cli_sweep_and_tune(tmp_path, capsys):
     tuned = jc.ControllerParams.load(tmp_path / "tu.params.json")
     doc = json.loads((tmp_path / "tu.params.json").read_text())
     assert doc["rules"] == {  # the rules it was tuned under (the robot's, but the ray)
-        "deactivation_start": "real",
-        "axis_distance": "ray",
         "constraints": ["manipulability"],
+        "merge": "product",
+        "axis_distance": "ray",
+        "deactivation": True,
+        "deactivation_start": "real",
+        "deactivation_confirm": 0.05,
+        "object_limits": False,
     }
     summary = json.loads((tmp_path / "tu.summary.json").read_text())
     ev = summary["evaluation"]
