@@ -1,17 +1,38 @@
-"""Test configuration: dtype from JAXCOLLAB_TEST_X64 (default float64), strict ranks;
-the fixtures every test file shares."""
-
-# isort: off
-import jaxcollab  # noqa: F401  (first: it sets the CPU XLA flag before jax is imported)
-# isort: on
+"""Test configuration: dtype from JAXCOLLAB_TEST_X64 (default float64), strict ranks,
+one compilation cache for the run, the ``once`` marker; the fixtures every test file
+shares."""
 
 import os
+from pathlib import Path
+
+# Many tests build the same programs (a new ``make_rollout`` closure, another xdist
+# worker, a notebook's kernel, a CLI subprocess): JAX's persistent compilation cache
+# compiles each once. Set before jax is imported, so subprocesses inherit it; the
+# cache key holds the program, the XLA flags and the versions (docs/testing.md).
+os.environ.setdefault(
+    "JAX_COMPILATION_CACHE_DIR", str(Path(__file__).resolve().parents[1] / ".jax_cache")
+)
+
+# isort: off
+import jaxcollab  # noqa: F401, E402  (first: it sets the CPU XLA flag before jax is imported)
+# isort: on
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
-jax.config.update("jax_enable_x64", os.environ.get("JAXCOLLAB_TEST_X64", "1") == "1")
+X64 = os.environ.get("JAXCOLLAB_TEST_X64", "1") == "1"
+jax.config.update("jax_enable_x64", X64)
 jax.config.update("jax_numpy_rank_promotion", "raise")
+
+
+def pytest_collection_modifyitems(config, items):
+    """``@pytest.mark.once``: the float64 pass runs it, the float32 pass skips it."""
+    if X64:
+        return
+    skip = pytest.mark.skip(reason="marked once: the float64 pass runs it (pyproject.toml)")
+    for item in items:
+        if item.get_closest_marker("once"):
+            item.add_marker(skip)
 
 
 @pytest.fixture(scope="session")

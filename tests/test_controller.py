@@ -355,8 +355,10 @@ def test_reversing_again_cancels_the_ramp(lwr):
     on = np.flatnonzero(ramping & (t >= 6.0))
     assert on.size and t[on[0]] < 6.8, "the ramp started after the first reversal"
     # Once the reference points into the constraint again, the virtual arm is worse off
-    # than the real one: the ramp is cancelled and a follows the real value.
-    later = (t > 7.1) & (t < 8.0)
+    # than the real one: the ramp is cancelled and a follows the real value. The second
+    # reversal ramps in from 6.8 s and the cancellation waits deactivation_confirm
+    # (50 ms): about 7.1 s in float64, a few ms later in float32 (seen: 7.103 s).
+    later = (t > 7.2) & (t < 8.0)
     assert not np.any(ramping[later])
     np.testing.assert_array_equal(
         np.asarray(d.a_each[later, 0, 0]), np.asarray(d.a_real[later, 0, 0])

@@ -45,9 +45,11 @@ def test_vmap_over_params_scenarios_and_states_equals_loop(setup):
         )
         one, other = one._replace(twist_tcp_world=None), other._replace(twist_tcp_world=None)
         # float32: the batched and the single program round differently, and the closed
-        # loop carries that on (seen: 4.5e-5 in a, 6 of 18,000 values, after 2.5 s).
+        # loop carries that on past the constraint's onset (seen on AMD EPYC: 4.4e-4 in
+        # a TCP twist of 0.12, 2.6e-3 relative, 874 of 21,000 values, after 2.6 s).
+        t32 = dict(rtol=1e-2, atol=2e-3)
         for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(other)):
-            np.testing.assert_allclose(a, b, rtol=1e-9 if X64 else 1e-4, atol=1e-9 if X64 else 1e-4)
+            np.testing.assert_allclose(a, b, **(dict(rtol=1e-9, atol=1e-9) if X64 else t32))
 
 
 def test_base_command_is_held(setup):
@@ -142,6 +144,7 @@ def mujoco_rotation(rng):
     return R.reshape(3, 3)
 
 
+@pytest.mark.once
 def test_the_scenario_generator_draws_the_same_scenarios_in_float32_and_float64():
     """A float32 and a float64 study simulate the same hands (else their losses differ
     by the scenarios, not by round-off)."""

@@ -107,6 +107,7 @@ SHARDED = textwrap.dedent(
 )
 
 
+@pytest.mark.once
 def test_sweep_is_identical_on_one_and_four_devices_and_tuning_shards():
     env = dict(
         os.environ,

@@ -206,8 +206,10 @@ def test_the_paper_rules_are_the_papers_and_change_the_result(problem, compiled)
     light = problem.params.replace(B=problem.params.damping.B / 20)
     a = float(compiled["loss"](light)[0])
     b = float(jax.jit(paper.loss)(light)[0])
-    assert np.isfinite(a) and np.isfinite(b)
-    assert abs(a - b) > 1e-3 * abs(a), "the paper's rules gave the study's result: not applied"
+    # Without the velocity limits the arm runs away: the loss explodes (seen: 7.6e2
+    # against 2.8e24 in float64; in float32 the paper's overflows to inf).
+    assert np.isfinite(a) and a < 1e4, a
+    assert np.isinf(b) or b > 1e3 * a, f"the paper's rules gave {b}, the study's {a}: not applied"
 
 
 def test_params_save_load(tmp_path):
@@ -253,6 +255,7 @@ d_th = [0.2]
 """
 
 
+@pytest.mark.once
 def test_cli_sweep_and_tune(tmp_path, capsys):
     path = tmp_path / "study.toml"
     path.write_text(CONFIG.format(dtype=jnp.dtype(DTYPE).name))
@@ -368,6 +371,7 @@ def test_one_definition_of_local_work(problem):
         assert k > 0 and np.all(local[:k] == 1) and np.all(local[k:] == 0)
 
 
+@pytest.mark.once
 def test_cma_es_baseline_runs_on_the_same_problem_and_budget(problem):
     """The gradient-free baseline: same merit and coordinates, K x S rollouts a
     generation under one vmap; it starts infeasible, its best point is feasible."""

@@ -31,6 +31,7 @@ def test_overlay_draws_the_a_values():
     assert not np.array_equal(full[-16:], half[-16:]), "the active constraint is named"
 
 
+@pytest.mark.once
 def test_experiment_video(renderer, tmp_path):
     r = experiments.run("singularity", dtype=DTYPE, duration=1.0)
     path = video.save_experiment(r, tmp_path / "singularity.mp4", fps=10, size=(160, 120))
@@ -45,6 +46,7 @@ def test_experiment_video(renderer, tmp_path):
         video.write([images[0]], tmp_path / "x.avi")
 
 
+@pytest.mark.once
 def test_cli_video(tmp_path, monkeypatch, capsys):
     from jaxcollab import cli
 
