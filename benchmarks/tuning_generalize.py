@@ -56,7 +56,8 @@ def local_extremes(prob, params):
         d = rollout(params, scenario, q0, qb0).out.diag
         on = local > 0
         low = lambda x: jnp.min(jnp.where(on, x, jnp.inf))
-        return low(d.m), low(d.sigma_m), low(jnp.min(d.distance, axis=-1))
+        m, dist = d.measure("manipulability", "m"), d.measure("distance", "distance")
+        return low(m), low(d.sigma_m), low(jnp.min(dist, axis=-1))
 
     m, s, dist = jax.jit(jax.vmap(one))(*prob.data)
     return {

@@ -39,12 +39,6 @@ LEAVES = {
     "dtheta_max": ("rad", "(17)"),
     "T_deact": ("s", "(21)"),
 }
-# The constraint a parameter group serves; groups not listed act in every experiment.
-GROUP_CONSTRAINT = {
-    "manipulability": "manipulability",
-    "distance": "distance",
-    "angular": "angular",
-}
 AXES = ("vx", "vy", "vz", "wx", "wy", "wz")
 SHORT = {"singularity": "s", "manipulability": "m", "distance": "d", "angular": "a"}
 
@@ -60,12 +54,10 @@ def _leaf(v):
 
 
 def _group_of():
+    """``{leaf: the constraint whose Params hold it}``; the core's leaves are absent (they
+    act in every experiment)."""
     p = jc.ControllerParams.paper()
-    return {
-        f.name: g.name
-        for g in dataclasses.fields(p)
-        for f in dataclasses.fields(getattr(p, g.name))
-    }
+    return {f.name: g for g, v in p.constraints.items() for f in dataclasses.fields(v)}
 
 
 def _scenario(preset):
@@ -109,8 +101,8 @@ def params_table():
         cells = []
         for n, p in zip(names, head):
             text = _leaf(flats[n][leaf])
-            served = GROUP_CONSTRAINT.get(group_of[leaf])
-            idle = (served is not None and served not in configs[n].constraints) or (
+            served = group_of.get(leaf)
+            idle = (served is not None and served not in configs[n].names) or (
                 leaf == "B" and isinstance(p.scenario, presets.Reference)
             )
             cells.append(f"({text})" if idle else text)
@@ -128,7 +120,7 @@ def params_table():
         instants = "; ".join(f"`{k}` {_num(v)}" for k, v in p.paper_instants.items()) or "none"
         cells = [
             f"`{n}`",
-            "{" + ", ".join(SHORT[k] for k in c.constraints) + "}",
+            "{" + ", ".join(SHORT[k] for k in c.names) + "}",
             f'"{c.deactivation_start}"',
             _scenario(p),
             _num(p.duration),

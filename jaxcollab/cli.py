@@ -50,16 +50,17 @@ def _demo(args):
     wall = time.perf_counter() - start
     out = traj.out
     d = out.diag
+    m = d.measure("manipulability", "m")
     print(
         f"jaxcollab demo: {n} samples of {config.ts * 1e3:g} ms on {robot.nj}-joint arm "
-        f"'{args.model.stem}', constraints {config.constraints}, {wall:.2f} s (with compile)"
+        f"'{args.model.stem}', constraints {config.names}, {wall:.2f} s (with compile)"
     )
     print(
         f"{'t [s]':>6} {'sigma_m':>8} {'m':>7} {'a_vx':>6} {'vx':>7} {'v_arm_x':>8} {'v_base_x':>9}"
     )
     for i in range(0, n, max(1, n // 24)):
         print(
-            f"{t[i]:6.2f} {float(d.sigma_m[i]):8.4f} {float(d.m[i]):7.4f} {float(out.a[i, 0]):6.3f} "
+            f"{t[i]:6.2f} {float(d.sigma_m[i]):8.4f} {float(m[i]):7.4f} {float(out.a[i, 0]):6.3f} "
             f"{float(d.xdot[i, 0]):7.3f} {float(d.xdot_arm[i, 0]):8.3f} {float(out.xdot_base[i, 0]):9.3f}"
         )
     moving = np.abs(np.asarray(out.xdot_base[:, 0])) > 1e-9
@@ -77,11 +78,11 @@ def _demo(args):
         args.out.mkdir(parents=True, exist_ok=True)
         fig, ax = plt.subplots(3, 1, sharex=True, figsize=(7, 7))
         ax[0].plot(t, d.sigma_m, label="sigma_m")
-        ax[0].plot(t, d.m, label="m")
+        ax[0].plot(t, m, label="m")
         ax[0].axhline(float(params.dls.eps), ls="--", c="C0", lw=0.8, label="eps")
         ax[0].axhline(float(params.manipulability.m_th), ls="--", c="C1", lw=0.8, label="m_th")
         ax[0].legend(loc="upper right")
-        for k, c in enumerate(config.constraints):
+        for k, c in enumerate(config.names):
             ax[1].plot(t, d.a_each[:, k, 0], label=f"a_{c[:4]},vx")
         ax[1].plot(t, out.a[:, 0], "k", lw=1.5, label="a_vx (merged)")
         ax[1].set_ylim(-0.05, 1.05)

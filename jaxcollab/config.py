@@ -4,11 +4,11 @@ import dataclasses
 import enum
 
 from jaxcollab import options, presets
-from jaxcollab.constraints import REGISTRY
+from jaxcollab.constraints import BUILTINS, NAMES, Constraint, resolve
 from jaxcollab.errors import InvalidConfig
 from jaxcollab.options import AxisDistance, DeactivationStart, Merge, SingularValues
 
-CONSTRAINTS = tuple(REGISTRY)  # every constraint the controller knows, in the paper's order
+CONSTRAINTS = NAMES  # the built-in constraints' names, in the paper's order
 
 
 def _rule(default):
@@ -22,7 +22,10 @@ class ControllerConfig:
     """Structure of the controller (hashable; pass it as a static argument).
 
     Attributes:
-        constraints: the set C of Eq. (22), any subset of ``CONSTRAINTS``, in order.
+        constraints: the set C of Eq. (22), in order: :class:`~jaxcollab.constraints.Constraint`
+            instances, or the names of built-ins (``CONSTRAINTS``), which stand for
+            their default instances (``jaxcollab.constraints.resolve``). Only these
+            are measured; ``names`` gives their names.
         merge: ``"product"`` (the paper's Eq. 22) or ``"min"``.
         axis_distance: Algorithm 1 per-axis distance, ``"paper"`` (|dp_i|) or
             ``"ray"`` (|dp|^2 / |dp_i|, continuous; for gradient tuning).
@@ -52,7 +55,7 @@ class ControllerConfig:
         object_decel: the braking deceleration of that bound [m/s^2], > 0.
     """
 
-    constraints: tuple[str, ...] = _rule(CONSTRAINTS)
+    constraints: tuple[Constraint, ...] = _rule(BUILTINS)
     merge: Merge = _rule(Merge.PRODUCT)
     axis_distance: AxisDistance = _rule(AxisDistance.PAPER)
     ts: float = 1e-3
@@ -68,12 +71,7 @@ class ControllerConfig:
     object_decel: float = 2.0
 
     def __post_init__(self):
-        object.__setattr__(self, "constraints", tuple(self.constraints))
-        unknown = [c for c in self.constraints if c not in REGISTRY]
-        if unknown or len(set(self.constraints)) != len(self.constraints):
-            raise InvalidConfig(
-                f"constraints must be distinct names from {tuple(REGISTRY)}, got {self.constraints}"
-            )
+        object.__setattr__(self, "constraints", resolve(self.constraints))
         for f in dataclasses.fields(self):  # the options, as their enums (checked once)
             if isinstance(f.type, type) and issubclass(f.type, enum.StrEnum):
                 value = options.parse(f.type, getattr(self, f.name), f.name)
@@ -91,11 +89,19 @@ class ControllerConfig:
         if not self.ts > 0:
             raise InvalidConfig(f"ts must be > 0 [s], got {self.ts}")
 
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The constraints' names, in order (``diag.a_each``'s rows, ``diag.measures``)."""
+        return tuple(c.name for c in self.constraints)
+
     def rules(self) -> dict:
-        """The :data:`RULES` of this configuration, as JSON-ready values."""
+        """The :data:`RULES` of this configuration, as JSON-ready values (constraints
+        by name)."""
 
         def plain(v):
-            return list(v) if isinstance(v, tuple) else v.value if isinstance(v, enum.Enum) else v
+            if isinstance(v, tuple):
+                return [getattr(c, "name", c) for c in v]
+            return v.value if isinstance(v, enum.Enum) else v
 
         return {k: plain(getattr(self, k)) for k in RULES}
 
@@ -110,6 +116,10 @@ class ControllerConfig:
         for k, v in recorded.items():
             if k not in RULES:
                 raise InvalidConfig(f"rules.{k}: unknown rule; allowed: {', '.join(RULES)}")
+            if k == "constraints":  # by name: a constraint of the user's is no built-in
+                if not (isinstance(v, list) and all(isinstance(c, str) for c in v)):
+                    raise InvalidConfig(f"rules.{k}: must be a list of names, got {v!r}")
+                continue
             try:
                 ControllerConfig(**{k: tuple(v) if isinstance(v, list) else v})
             except (InvalidConfig, TypeError) as e:

@@ -7,10 +7,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollab import damping, deactivation, dls, kinematics, linalg, redundancy, safety, spatial
+from jaxcollab import (
+    damping,
+    deactivation,
+    dls,
+    geometry,
+    kinematics,
+    linalg,
+    redundancy,
+    safety,
+    spatial,
+)
 from jaxcollab.config import ControllerConfig
-from jaxcollab.constraints import REGISTRY, Context, distance, merge
-from jaxcollab.errors import InvalidInputs
+from jaxcollab.constraints import Context, merge
+from jaxcollab.errors import InvalidConfig, InvalidInputs
 from jaxcollab.params import ControllerParams, admissible, validate
 from jaxcollab.robot import Robot
 from jaxcollab.types import ControllerInputs, ControllerOutputs, ControllerState, Diagnostics
@@ -19,24 +29,23 @@ from jaxcollab.types import ControllerInputs, ControllerOutputs, ControllerState
 class _Measures(NamedTuple):
     sigma: jax.Array  # (6,) singular values of J
     lambda2: jax.Array  # () DLS damping, Eq. (9)
-    each: dict  # {constraint name: its Measure}, every registered constraint
+    each: dict  # {constraint name: its Measure}, the constraints of the config
 
 
 def constraint_values(robot, params, q, kin, objects, R_ref, config):
-    """Every constraint's measure, and the (k, 6) values and Eq. (21) orders of those
-    in ``config.constraints`` (docs/method.md §6-§7)."""
+    """The measures, the (k, 6) values and the Eq. (21) orders of the constraints in
+    ``config.constraints``, and only those (docs/method.md §6-§7)."""
     sigma = dls.singular_values(kin.J, config.singular_values)
     lambda2 = dls.damping_factor(params.dls, sigma[-1])  # Eq. (9)
     ctx = Context(
         robot, params, q, kin.p, kin.R, kin.J, sigma, lambda2, objects, R_ref, config.axis_distance
     )
-    # Every registered measure, for the diagnostics; values only for the active ones.
-    each = {name: c.measure(ctx) for name, c in REGISTRY.items()}
-    a, rank = [], []
-    for name in config.constraints:
-        c = REGISTRY[name]
-        a.append(c.values(params, each[name]))
-        rank.append(c.order(params, each[name], a[-1]))
+    each, a, rank = {}, [], []
+    for c in config.constraints:
+        p = params.constraints[c.name]
+        each[c.name] = c.measure(ctx, p)
+        a.append(c.values(p, each[c.name]))
+        rank.append(c.order(p, each[c.name], a[-1]))
     zeros = jnp.zeros((0, 6), kin.p.dtype)
     stack = lambda xs: jnp.stack(xs) if xs else zeros
     return stack(a), stack(rank), _Measures(sigma, lambda2, each)
@@ -60,6 +69,7 @@ def init(
         R_ref: reference orientation of the TCP in B (3, 3), Eq. (17).
     """
     validate(params)
+    _check_params(params, config)
     q0 = np.asarray(q0, dtype=float)
     if q0.shape != (robot.nj,) or not np.all(np.isfinite(q0)):
         raise InvalidInputs(
@@ -87,8 +97,19 @@ def initial_state(R_ref, config: ControllerConfig, dtype=None) -> ControllerStat
     )
 
 
-def _check_shapes(robot, state, inputs, config):
-    """Trace-time shape checks: a wrong shape would broadcast silently."""
+def _check_params(params, config):
+    """Every constraint of the config has its parameters (a superset is fine)."""
+    missing = [n for n in config.names if n not in params.constraints]
+    if missing:
+        raise InvalidConfig(
+            f"the config's constraints {config.names} need parameters for {missing}, but the "
+            f"parameters hold {tuple(params.constraints)}: make them with "
+            "ControllerParams.paper(..., constraints=config.constraints)"
+        )
+
+
+def _check_shapes(robot, params, state, inputs, config):
+    """Trace-time checks: a wrong shape would broadcast silently."""
     want = {
         "q": (robot.nj,),
         "h_ext": (6,),
@@ -100,11 +121,12 @@ def _check_shapes(robot, state, inputs, config):
         got = jnp.shape(getattr(inputs, name))
         if got != shape:
             raise InvalidInputs(f"inputs.{name} has shape {got}; expected {shape}")
+    _check_params(params, config)
     k = len(config.constraints)
     if jnp.shape(state.deactivation.a_start) != (k, 6):
         raise InvalidInputs(
             f"state holds {jnp.shape(state.deactivation.a_start)[0]} constraints but config "
-            f"has {k} {config.constraints}: make the state with init(..., config)"
+            f"has {k} {config.names}: make the state with init(..., config)"
         )
 
 
@@ -124,7 +146,7 @@ def step(
     outside their ranges, give zero commands, ``ok = False`` and an unchanged
     deactivation state.
     """
-    _check_shapes(robot, state, inputs, config)
+    _check_shapes(robot, params, state, inputs, config)
     dtype = jnp.result_type(inputs.q, float)
     state_in = state
     robot, params, state, inputs = spatial.cast_floats((robot, params, state, inputs), dtype)
@@ -138,7 +160,7 @@ def step(
     kin = kinematics.forward(robot, q)  # Eqs. (19)-(20)
     xdot = damping.tcp_twist(params.damping, kin.R, h_ext, xdot_ref_tool, xdot_ref_base)
     p_world_base, R_world_base = kinematics.base_pose(robot, q_base)
-    objects = distance.to_base(robot.objects, R_world_base, p_world_base)
+    objects = geometry.to_base(robot.objects, R_world_base, p_world_base)
     a_real, rank_real, meas = constraint_values(robot, params, q, kin, objects, state.R_ref, config)
     T = dls.operator(kin.J, meas.lambda2, config.singular_values)  # Eqs. (8)-(9)
 
@@ -175,15 +197,13 @@ def step(
     if config.joint_limits:  # no joint past its position limit (docs/safety.md)
         qdot, _ = safety.scale_to_joint_limits(robot, q, qdot, config.joint_limit_decel, config.ts)
     if config.object_limits:  # the TCP sphere stops at d_min (docs/safety.md)
-        contacts = meas.each["distance"].contacts
+        radius, d_min = safety.tcp_sphere(params)
+        contacts = geometry.contacts(objects, kin.p, radius)
         qdot, _ = safety.scale_to_objects(
-            kin.J, qdot, contacts, params.distance.d_min, config.object_decel, config.ts
+            kin.J, qdot, contacts, d_min, config.object_decel, config.ts
         )
 
     deact = jax.tree.map(lambda new, old: jnp.where(ok, new, old), deact, state.deactivation)
-    sing, man = meas.each["singularity"], meas.each["manipulability"]
-    dist, ang = meas.each["distance"], meas.each["angular"]
-    c = dist.contacts
     t_start = deact.n_start.astype(dtype) * config.ts
     diag = Diagnostics(
         t=t,
@@ -193,15 +213,7 @@ def step(
         sigma=meas.sigma,
         sigma_m=meas.sigma[-1],
         lambda2=meas.lambda2,
-        s=sing.s,
-        mu=man.mu,
-        beta=man.beta,
-        m=man.m,
-        p_obj=c.p_obj,
-        p_sphere=c.p_sphere,
-        distance=c.distance,
-        d_axes=dist.d_axes,
-        dtheta=ang.dtheta,
+        measures={c.name: c.diagnostics(meas.each[c.name]) for c in config.constraints},
         a_real=a_real,
         a_virt=a_virt,
         a_each=a_each,

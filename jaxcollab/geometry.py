@@ -224,6 +224,26 @@ def closest_points(obj: Obstacle, center: Vec3, radius: Scalar) -> Contact:
     return _contact(center, radius, *closest_point(obj, center))
 
 
+def to_base(objects, R_world_base, p_world_base):
+    """Express world-attached objects in B (base-attached ones are returned as is)."""
+    R_base_world = R_world_base.T
+    p_base_world = -R_base_world @ p_world_base
+    return tuple(
+        o.transformed(R_base_world, p_base_world, frame="base") if o.frame == "world" else o
+        for o in objects
+    )
+
+
+def contacts(objects, p_base_tcp, radius) -> Contact:
+    """Closest points between the TCP sphere and each object, stacked on axis 0."""
+    dtype = p_base_tcp.dtype
+    if not objects:
+        z = jnp.zeros((0, 3), dtype)
+        return Contact(p_obj=z, p_sphere=z, distance=jnp.zeros(0, dtype), normal=z)
+    each = [closest_points(o, p_base_tcp, radius) for o in objects]
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *each)
+
+
 def validate(obj, name="object"):
     """Host-side checks of a primitive; raises ``ValueError`` naming what is wrong."""
     import numpy as np

@@ -19,8 +19,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxcollab import controller, kinematics, safety, sensing
-from jaxcollab.constraints import distance
+from jaxcollab import controller, geometry, kinematics, safety, sensing
 from jaxcollab.types import ControllerInputs
 
 #: The loop's watchdog codes, as ``HardwareInputs.fault`` takes them. ``stall``: the
@@ -143,10 +142,10 @@ def step(
     objects = None
     if config.object_limits:
         p_world_base, R_world_base = kinematics.base_pose(robot, q_base)
-        objs = distance.to_base(robot.objects, R_world_base, p_world_base)
+        objs = geometry.to_base(robot.objects, R_world_base, p_world_base)
         p_tcp = kinematics.tcp_pose(robot, m.q)[0]
-        c = distance.contacts(objs, p_tcp, params.distance.radius)
-        objects = (c, params.distance.d_min, config.object_decel)
+        radius, d_min = safety.tcp_sphere(params)
+        objects = (geometry.contacts(objs, p_tcp, radius), d_min, config.object_decel)
     cmd = safety.limit_commands(
         robot,
         sp,

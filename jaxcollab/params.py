@@ -5,107 +5,167 @@ Anything that changes the program (which constraints, options) lives in
 """
 
 import dataclasses
+import functools
 import json
 import warnings
+from collections.abc import Mapping
 from pathlib import Path
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollab import presets
+from jaxcollab import bounds, constraints, presets
+from jaxcollab.bounds import Bound, group, leaf
 from jaxcollab.errors import InvalidConfig, InvalidParams, RulesMismatch, read_file
 
 
-def _pytree(cls):
-    cls = dataclasses.dataclass(frozen=True)(cls)
-    names = [f.name for f in dataclasses.fields(cls)]
-    return jax.tree_util.register_dataclass(cls, data_fields=names, meta_fields=[])
-
-
-@_pytree
+@group
 class DampingParams:
     """Damping control, Eq. (1)."""
 
-    B: jax.Array  # (6,) diagonal of B [N s/m x3, N m s/rad x3], > 0
+    B: jax.Array = leaf(
+        (50.0, 50.0, 50.0, 5.0, 5.0, 5.0),
+        Bound(low=0.0, source="Eq. 1", label="damping B", note="in every direction"),
+        unit="N s/m x3, N m s/rad x3",
+        doc="diagonal of B; not given in the paper: 10 N -> 0.2 m/s",
+    )
 
 
-@_pytree
+@group
 class DlsParams:
     """Adaptive damped least squares, Eqs. (8)-(9)."""
 
-    eps: jax.Array  # ε: sigma_m below which damping starts [-]
-    lambda_max: jax.Array  # λ̄: damping reached at sigma_m = 0 [-]
+    eps: jax.Array = leaf(
+        0.1, Bound(low=0.0, source="Eq. 9"), doc="sigma_m below which damping starts", symbol="ε"
+    )
+    lambda_max: jax.Array = leaf(
+        0.1, Bound(low=0.0, source="Eq. 9"), doc="λ̄: damping reached at sigma_m = 0"
+    )
 
 
-@_pytree
-class ManipulabilityParams:
-    """Manipulability constraint, Eqs. (13)-(15)."""
-
-    m_min: jax.Array  # manipulability where the arm stops (a = 0)
-    m_th: jax.Array  # manipulability where the base starts taking over (a = 1)
-    alpha: jax.Array  # weight of the joint-limit penalty beta(q), in [0, 1]
-
-
-@_pytree
-class DistanceParams:
-    """Distance-to-objects constraint, Algorithm 1 and Eq. (16)."""
-
-    d_min: jax.Array  # distance where the axis locks (a = 0) [m], > 0
-    d_th: jax.Array  # distance where the base starts taking over (a = 1) [m]
-    radius: jax.Array  # radius of the virtual sphere around the TCP [m]
-    axis_tol: jax.Array  # |dp_i| <= axis_tol counts as "axis unconstrained" [m]
-
-
-@_pytree
-class AngularParams:
-    """Angular-deviation constraint, Eq. (17)."""
-
-    dtheta_th: jax.Array  # deviation where the base starts taking over (a = 1) [rad]
-    dtheta_max: jax.Array  # deviation where the arm stops rotating (a = 0) [rad]
-
-
-@_pytree
+@group
 class DeactivationParams:
     """Constraint deactivation, Eq. (21)."""
 
-    T_deact: jax.Array  # duration t_end - t_start of the ramp back to 1 [s]
+    T_deact: jax.Array = leaf(
+        2.0, Bound(low=0.0, source="Eq. 21"), unit="s", doc="duration of the ramp back to 1"
+    )
 
 
-_GROUPS = {
-    "damping": DampingParams,
-    "dls": DlsParams,
-    "manipulability": ManipulabilityParams,
-    "distance": DistanceParams,
-    "angular": AngularParams,
-    "deactivation": DeactivationParams,
-}
-_GROUP_OF = {f.name: g for g, c in _GROUPS.items() for f in dataclasses.fields(c)}
+@jax.tree_util.register_pytree_node_class
+class ConstraintParams(Mapping):
+    """The constraints' ``Params``, by constraint name, in the config's order (a
+    read-only mapping and a pytree; the names are static)."""
+
+    def __init__(self, groups):
+        self._groups = dict(groups)
+
+    def __getitem__(self, name):
+        return self._groups[name]
+
+    def __iter__(self):
+        return iter(self._groups)
+
+    def __len__(self):
+        return len(self._groups)
+
+    def __repr__(self):
+        return f"ConstraintParams({self._groups!r})"
+
+    def tree_flatten(self):
+        return tuple(self._groups.values()), tuple(self._groups)
+
+    @classmethod
+    def tree_unflatten(cls, names, groups):
+        return cls(zip(names, groups))
 
 
-@_pytree
+def _spec(constraint_set=None) -> dict:
+    """``{group name: its class}`` in flat order: the core's and those of
+    ``constraint_set`` (default: the built-ins); leaf names must be unique."""
+    cs = constraints.resolve(constraints.BUILTINS if constraint_set is None else constraint_set)
+    spec = {"damping": DampingParams, "dls": DlsParams}
+    for c in cs:
+        if c.name in spec or c.name == "deactivation":
+            raise InvalidConfig(f"constraint name {c.name!r} is taken by a core parameter group")
+        spec[c.name] = c.Params
+    spec["deactivation"] = DeactivationParams
+    seen = {}
+    for g, cls in spec.items():
+        for name in bounds.fields(cls):
+            if name in seen:
+                raise InvalidConfig(
+                    f"parameter {name!r} of {g!r} is already one of {seen[name]!r}'s: "
+                    "leaf names must be unique (ControllerParams.replace names them)"
+                )
+            seen[name] = g
+    return spec
+
+
+def _table(spec, key) -> dict:
+    """``{leaf: its metadata[key]}`` over the groups of ``spec``, in flat order."""
+    return {n: meta[key] for cls in spec.values() for n, meta in bounds.fields(cls).items()}
+
+
+@functools.partial(
+    jax.tree_util.register_dataclass,
+    data_fields=["damping", "dls", "constraints", "deactivation"],
+    meta_fields=[],
+)
+@dataclasses.dataclass(frozen=True)
 class ControllerParams:
-    """Every tunable number of the controller, grouped by the paper's concepts."""
+    """Every tunable number of the controller: the core groups, and each constraint's
+    ``Params`` under its name (``params.constraints["manipulability"]``, or as an
+    attribute: ``params.manipulability.m_th``)."""
 
     damping: DampingParams
     dls: DlsParams
-    manipulability: ManipulabilityParams
-    distance: DistanceParams
-    angular: AngularParams
+    constraints: ConstraintParams
     deactivation: DeactivationParams
 
+    def __getattr__(self, name):  # only for names that are not fields
+        groups = self.__dict__.get("constraints", {})
+        if name in groups:
+            return groups[name]
+        raise AttributeError(
+            f"ControllerParams has no group {name!r}; groups: damping, dls, "
+            f"{', '.join(groups)}, deactivation (a constraint's group is there only if "
+            "the parameters were made for it: ControllerParams.paper(constraints=...))"
+        )
+
+    def groups(self) -> dict:
+        """``{group name: group}`` in flat order (core, constraints, deactivation)."""
+        return {"damping": self.damping, "dls": self.dls, **self.constraints} | {
+            "deactivation": self.deactivation
+        }
+
+    def spec(self) -> dict:
+        """``{group name: group class}``: what :meth:`bounds` and :func:`validate` read."""
+        return {g: type(v) for g, v in self.groups().items()}
+
+    def bounds(self) -> dict:
+        """``{leaf: Bound}`` of these parameters (the core's and their constraints')."""
+        return _table(self.spec(), "bound")
+
     @classmethod
-    def paper(cls, experiment="operator", *, dtype=None, **overrides):
+    def paper(cls, experiment="operator", *, dtype=None, constraints=None, **overrides):
         """Parameters of one of the paper's experiments (docs/method.md §10), validated.
 
         Args:
             experiment: one of ``singularity``, ``manipulability``, ``distance``,
                 ``angular`` (Sec. IV-A) or ``operator`` (Sec. IV-C).
             dtype: float dtype of the leaves (default: JAX's default float).
+            constraints: the constraints whose thresholds to hold (instances or
+                built-in names, e.g. ``config.constraints``); default: the four
+                built-ins. Each leaf takes its default (its constraint's module), then
+                the experiment's value if it has one.
             **overrides: any leaf by name, e.g. ``m_th=0.05``.
         """
-        values = dict(presets.get(experiment).params)  # UnknownExperiment if not one
+        spec = _spec(constraints)
+        values = _table(spec, "default")
+        preset = presets.get(experiment).params  # UnknownExperiment if not one
+        values.update({k: v for k, v in preset.items() if k in values})
         unknown = set(overrides) - set(values)
         if unknown:
             raise InvalidParams(
@@ -114,10 +174,17 @@ class ControllerParams:
         values.update(overrides)
         # Strong (not weak) dtypes: a later value of another precision must not recompile.
         dtype = jnp.dtype(dtype) if dtype is not None else jnp.result_type(float)
-        groups = {g: {} for g in _GROUPS}
-        for name, v in values.items():
-            groups[_GROUP_OF[name]][name] = jnp.asarray(v, dtype)
-        return validate(cls(**{g: _GROUPS[g](**kw) for g, kw in groups.items()}))
+        groups = {
+            g: c(**{n: jnp.asarray(values[n], dtype) for n in bounds.fields(c)})
+            for g, c in spec.items()
+        }
+        return validate(cls._of(groups))
+
+    @classmethod
+    def _of(cls, groups: dict):
+        core = ("damping", "dls", "deactivation")
+        rest = ConstraintParams((g, v) for g, v in groups.items() if g not in core)
+        return cls(groups["damping"], groups["dls"], rest, groups["deactivation"])
 
     def replace(self, **leaves):
         """Return a copy with leaves replaced by name, e.g. ``p.replace(m_th=0.05)``.
@@ -125,20 +192,21 @@ class ControllerParams:
         New values take the dtype of the leaves they replace (so no recompilation).
         Not validated (it runs under ``jit``/``vmap``); call :func:`validate` on the host.
         """
-        unknown = set(leaves) - set(_GROUP_OF)
+        groups = self.groups()
+        group_of = {n: g for g, v in groups.items() for n in bounds.fields(v)}
+        unknown = set(leaves) - set(group_of)
         if unknown:
             raise InvalidParams(
-                f"unknown parameter(s) {sorted(unknown)}; expected some of {sorted(_GROUP_OF)}"
+                f"unknown parameter(s) {sorted(unknown)}; expected some of {sorted(group_of)}"
             )
         new = {}
         for name, v in leaves.items():
-            g = _GROUP_OF[name]
-            old = getattr(getattr(self, g), name)
+            g = group_of[name]
+            old = getattr(groups[g], name)
             new.setdefault(g, {})[name] = jnp.asarray(v, getattr(old, "dtype", None))
-        return dataclasses.replace(
-            self,
-            **{g: dataclasses.replace(getattr(self, g), **kw) for g, kw in new.items()},
-        )
+        for g, kw in new.items():
+            groups[g] = dataclasses.replace(groups[g], **kw)
+        return self._of(groups)
 
     def save(self, path, config=None):
         """Write ``{"params": {name: value}, "rules": {...}}`` as JSON (what :meth:`load`
@@ -155,13 +223,17 @@ class ControllerParams:
     @classmethod
     def load(cls, path, *, experiment="operator", dtype=None, config=None):
         """Parameters from a JSON file (e.g. ``jaxcollab tune``'s ``params.json``) over
-        the preset ``experiment``; checked by :func:`read` and validated like :meth:`paper`.
+        the preset ``experiment``; checked by :func:`read` and validated like :meth:`paper`,
+        for the built-in constraints and any other of ``config.constraints``.
 
         Where the file records rules and ``config`` is given, the rules are checked and
         any that differs is named in a :class:`~jaxcollab.errors.RulesMismatch` warning:
         values tuned under one rule may not carry over to another.
         """
-        values, rules = read(path)
+        cs = constraints.BUILTINS + tuple(
+            c for c in (config.constraints if config else ()) if c.name not in constraints.NAMES
+        )
+        values, rules = read(path, cs)
         if rules is not None and config is not None:
             try:
                 differ = config.rules_differ(rules)
@@ -175,25 +247,22 @@ class ControllerParams:
                     stacklevel=2,
                 )
         try:
-            return cls.paper(experiment, dtype=dtype, **values)
+            return cls.paper(experiment, dtype=dtype, constraints=cs, **values)
         except InvalidParams as e:
             raise InvalidParams(f"{path}: {e}") from None
 
     def flat(self):
         """The leaves as a ``{name: array}`` dict (names as in :meth:`replace`)."""
-        return {
-            f.name: getattr(getattr(self, g), f.name)
-            for g, c in _GROUPS.items()
-            for f in dataclasses.fields(c)
-        }
+        return {n: getattr(v, n) for v in self.groups().values() for n in bounds.fields(v)}
 
 
-def read(path) -> tuple[dict, dict | None]:
+def read(path, constraint_set=None) -> tuple[dict, dict | None]:
     """The ``{name: value}`` and the rules of a parameter file, checked on the host.
 
     The file holds ``{"params": {name: value}, "rules": {rule: value}}`` (what
     :meth:`ControllerParams.save` writes) or a plain ``{name: value}``. Each value must
-    be a number (``B``: a list of 6). Anything else raises :class:`InvalidParams` as
+    be a number (``B``: a list of 6) and name a leaf of the core or of ``constraint_set``
+    (default: the built-ins). Anything else raises :class:`InvalidParams` as
     ``FILE: KEY: what is wrong; what is allowed``. Returns ``(values, rules)``,
     ``rules`` None where the file records none (``ControllerConfig.rules_differ``
     checks them).
@@ -210,14 +279,16 @@ def read(path) -> tuple[dict, dict | None]:
             raise InvalidParams(f"{path}: params: must be an object {{name: value}}")
     else:
         values, prefix = doc, ""
+    defaults = _table(_spec(constraint_set), "default")
+    allowed = ", ".join(defaults)
     if not values:
-        raise InvalidParams(f"{path}: {prefix or 'the file'} sets no parameter; allowed: {_LEAVES}")
+        raise InvalidParams(f"{path}: {prefix or 'the file'} sets no parameter; allowed: {allowed}")
     checked = {}
     for name, v in values.items():
         where = f"{path}: {prefix}{name}"
-        if name not in _GROUP_OF:
-            raise InvalidParams(f"{where}: unknown parameter; allowed: {_LEAVES}")
-        n = 6 if name == "B" else None
+        if name not in defaults:
+            raise InvalidParams(f"{where}: unknown parameter; allowed: {allowed}")
+        n = len(defaults[name]) if np.ndim(defaults[name]) else None
         good = (
             _is_number(v)
             if n is None
@@ -231,9 +302,6 @@ def read(path) -> tuple[dict, dict | None]:
     if rules is not None and not isinstance(rules, dict):
         raise InvalidParams(f"{path}: rules: must be an object {{rule: value}}, got {_kind(rules)}")
     return checked, rules
-
-
-_LEAVES = ", ".join(_GROUP_OF)
 
 
 def _is_number(v):
@@ -254,88 +322,25 @@ def _kind(v):
     return kind if v is None or isinstance(v, dict) else f"{kind} {json.dumps(v)}"
 
 
-class Bound(NamedTuple):
-    """The admissible range of one leaf, and the equation that asks for it.
-
-    ``value > low`` (``>=`` where ``low_closed``), ``value <= high``, and
-    ``value > leaf[above]`` (the orderings ``x- < x+`` of the interpolator, Eq. 10).
-    """
-
-    low: float | None = None
-    high: float | None = None
-    low_closed: bool = False
-    above: str | None = None  # the leaf this one must exceed
-    source: str = ""  # cited in the message, e.g. "Eq. 9"
-    order_source: str = ""  # the equation behind ``above``
-    label: str = ""  # how the message names the leaf (default: its name)
-    note: str = ""  # why, in words, after the bound
-
-
-#: The one table of parameter bounds: host validation (with its messages), the traced
-#: admissibility of ``step`` and the tuner's reparametrization are all derived from it.
-BOUNDS = {
-    "B": Bound(low=0.0, source="Eq. 1", label="damping B", note="in every direction"),
-    "eps": Bound(low=0.0, source="Eq. 9"),
-    "lambda_max": Bound(low=0.0, source="Eq. 9"),
-    "m_min": Bound(low=0.0, low_closed=True),
-    "m_th": Bound(above="m_min", order_source="Eq. 15"),
-    "alpha": Bound(low=0.0, high=1.0, low_closed=True, source="Eq. 14"),
-    "d_min": Bound(low=0.0, source="Alg. 1", note="so that |dp_i| = 0 means 'unconstrained'"),
-    "d_th": Bound(above="d_min", order_source="Eq. 16"),
-    "radius": Bound(low=0.0, low_closed=True),
-    "axis_tol": Bound(low=0.0, low_closed=True),
-    "dtheta_th": Bound(low=0.0, low_closed=True),
-    "dtheta_max": Bound(above="dtheta_th", order_source="Eq. 17"),
-    "T_deact": Bound(low=0.0, source="Eq. 21"),
-}
-
-
-def _checks(flat, np_or_jnp):
-    """``(ok, message)`` per bound, in table order; ``ok`` is elementwise."""
-    xp = np_or_jnp
-    for name, b in BOUNDS.items():
-        v, label = flat[name], b.label or name
-        src = f" ({b.source})" if b.source else ""
-        if b.low is not None and b.high is not None:
-            ok = (v >= b.low if b.low_closed else v > b.low) & (v <= b.high)
-            lo = "[" if b.low_closed else "("
-            yield (
-                ok,
-                lambda v=v, n=label, lo=lo, b=b, src=src: (
-                    f"{n} must be in {lo}{b.low:g}, {b.high:g}]{src}, got {v!s}"
-                ),
-            )
-        elif b.low is not None:
-            op = ">=" if b.low_closed else ">"
-            ok = v >= b.low if b.low_closed else v > b.low
-            note = f" {b.note}" if b.note else ""
-            yield (
-                ok,
-                lambda v=v, n=label, op=op, b=b, src=src, note=note: (
-                    f"{n} must be {op} {b.low:g}{note}{src}, got {v!s}"
-                ),
-            )
-        if b.above is not None:
-            w = flat[b.above]
-            yield (
-                xp.asarray(w < v),
-                lambda v=v, w=w, name=name, b=b: (
-                    f"{b.above} ({w!s}) must be < {name} ({v!s}) ({b.order_source}: x- < x+)"
-                ),
-            )
+#: The one table of parameter bounds, of the core and the built-in constraints
+#: (``ControllerParams.bounds()`` gives any parameters' own): host validation (with its
+#: messages), the traced admissibility of ``step`` and the tuner's reparametrization
+#: are all derived from the leaves' :class:`~jaxcollab.bounds.Bound`.
+BOUNDS = _table(_spec(), "bound")
 
 
 def admissible(p: ControllerParams):
-    """:data:`BOUNDS` as a traced boolean (for ``step``'s ``ok`` flag), finite included."""
+    """``p.bounds()`` as a traced boolean (for ``step``'s ``ok`` flag), finite included."""
     f = p.flat()
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in f.values()]))
-    return finite & jnp.all(jnp.stack([jnp.all(ok) for ok, _ in _checks(f, jnp)]))
+    return finite & jnp.all(jnp.stack([jnp.all(ok) for ok, _ in bounds.checks(p.bounds(), f, jnp)]))
 
 
 def validate(params: ControllerParams) -> ControllerParams:
-    """Check shapes, finiteness and :data:`BOUNDS`; raise :class:`InvalidParams`.
+    """Check shapes, finiteness and ``params.bounds()``; raise :class:`InvalidParams`.
 
-    Runs on the host with concrete values (batched parameters are checked elementwise).
+    Runs on the host with concrete values (batched parameters are checked elementwise:
+    every leaf is its default's shape behind one shared batch shape, eps's).
     Returns ``params`` unchanged so it can wrap a constructor.
     """
     flat = {}
@@ -343,21 +348,22 @@ def validate(params: ControllerParams) -> ControllerParams:
         if isinstance(v, jax.core.Tracer):
             raise InvalidParams("validate() needs concrete values; call it outside jit/vmap")
         flat[name] = np.asarray(v)
-    B = flat.pop("B")
+    shape = {n: np.shape(d) for n, d in _table(params.spec(), "default").items()}
     batch = np.shape(flat["eps"])
     for name, v in flat.items():
-        if v.shape != batch:
+        if not shape[name] and v.shape != batch:
             raise InvalidParams(
                 f"{name} has shape {v.shape}; every scalar parameter must share the shape "
                 f"{batch} (eps's)"
             )
-    if B.shape != batch + (6,):
-        raise InvalidParams(f"B has shape {B.shape}; expected {batch + (6,)}")
-    for name, v in {"B": B, **flat}.items():
+    for name, v in flat.items():
+        if shape[name] and v.shape != batch + shape[name]:
+            raise InvalidParams(f"{name} has shape {v.shape}; expected {batch + shape[name]}")
+    for name, v in flat.items():
         if not np.all(np.isfinite(v)):
             raise InvalidParams(f"{name} must be finite, got {v}")
 
-    for ok, message in _checks(flat | {"B": B}, np):
+    for ok, message in bounds.checks(params.bounds(), flat, np):
         if not np.all(ok):
             raise InvalidParams(message())
     return params

@@ -1,6 +1,7 @@
 """The paper's experiments, one table (docs/method.md §10, docs/experiments.md).
 
-Each :class:`Preset` holds everything one experiment needs: its parameter values, its
+Each :class:`Preset` holds everything one experiment needs: its parameter values (where
+they differ from the leaves' defaults, Sec. IV-C's, which each group declares), its
 constraint set C, its deactivation rule, its scenario (start pose, reference twist or
 simulated hand, duration, base command period) and the instants the paper reports.
 ``ControllerParams.paper``, ``ControllerConfig.paper``, ``jaxcollab.studies.experiments``,
@@ -16,25 +17,6 @@ from types import MappingProxyType
 from typing import NamedTuple
 
 from jaxcollab.errors import UnknownExperiment
-
-# Values shared by every preset: Sec. IV-C, plus what the paper leaves open.
-BASE_PARAMS = MappingProxyType(
-    dict(
-        B=(50.0, 50.0, 50.0, 5.0, 5.0, 5.0),  # not given in the paper: 10 N -> 0.2 m/s
-        eps=0.1,
-        lambda_max=0.1,
-        m_min=0.02,
-        m_th=0.04,
-        alpha=0.2,
-        d_min=0.001,
-        d_th=0.05,
-        radius=0.15,  # Sec. IV-A3
-        axis_tol=1e-9,
-        dtheta_th=0.5,
-        dtheta_max=1.0,
-        T_deact=2.0,
-    )
-)
 
 # The simulated operator's hand (Sec. IV-C; ours): a spring-damper pulling the TCP.
 HAND_GAINS = MappingProxyType(
@@ -77,7 +59,7 @@ class Preset(NamedTuple):
     section: str  # of the paper
     figure: str  # of the paper
     constraints: tuple[str, ...]  # the set C of Eq. (22)
-    params: MappingProxyType  # every leaf of ControllerParams by name
+    params: MappingProxyType  # leaves by name whose value differs from its default
     scenario: Reference | Hand
     duration: float  # [s]
     direction: int  # the twist component (0-5) the figure plots
@@ -92,7 +74,7 @@ def _deg(*angles):
 
 
 def _preset(name, overrides=(), **fields):
-    return Preset(name=name, params=MappingProxyType({**BASE_PARAMS, **dict(overrides)}), **fields)
+    return Preset(name=name, params=MappingProxyType(dict(overrides)), **fields)
 
 
 # Sec. IV-C: "[the] base low level controller [...] was only updated every 25 ms".

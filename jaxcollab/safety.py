@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcollab import geometry, kinematics, redundancy
-from jaxcollab.errors import InvalidSafetyParams
+from jaxcollab.errors import InvalidConfig, InvalidSafetyParams
 from jaxcollab.robot import Robot
 
 
@@ -203,6 +203,19 @@ def scale_to_joint_limits(robot: Robot, q, qdot, decel, ts):
     lo, hi = joint_velocity_bounds(q, robot.q_lo, robot.q_hi, robot.limited, decel, ts)
     scale = _ratio_scale(qdot, lo, hi)
     return qdot * scale, scale
+
+
+def tcp_sphere(params):
+    """``(radius, d_min)`` of the TCP sphere, from the one constraint group of ``params``
+    with a ``tcp_sphere()`` hook (the distance constraint's ``Params``), whether or not
+    that constraint is in the config: the object bound computes its own contacts."""
+    found = [g.tcp_sphere() for g in params.constraints.values() if hasattr(g, "tcp_sphere")]
+    if len(found) != 1:
+        raise InvalidConfig(
+            "object_limits needs one constraint whose parameters give the TCP sphere (a "
+            f"tcp_sphere() hook, as distance's); the parameters hold {tuple(params.constraints)}"
+        )
+    return found[0]
 
 
 def object_approach(J, contacts, d_min, decel, ts):

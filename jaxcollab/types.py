@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxcollab.deactivation import DeactivationState
-from jaxcollab.errors import InvalidInputs
+from jaxcollab.errors import InvalidConfig, InvalidInputs
 
 
 class ControllerState(NamedTuple):
@@ -66,15 +66,10 @@ class Diagnostics(NamedTuple):
     sigma: jax.Array  # (min(6, nj),) singular values of J
     sigma_m: jax.Array  # () smallest singular value, Eq. (9)
     lambda2: jax.Array  # () damping λ², Eq. (9)
-    s: jax.Array  # () singularity measure, Eq. (11)
-    mu: jax.Array  # () Yoshikawa manipulability, Eq. (12)
-    beta: jax.Array  # () joint-limit penalty, Eq. (13)
-    m: jax.Array  # () weighted manipulability, Eq. (14)
-    p_obj: jax.Array  # (n, 3) closest point on each object, in B [m]
-    p_sphere: jax.Array  # (n, 3) closest point on the TCP sphere, in B [m]
-    distance: jax.Array  # (n,) signed sphere-object distance [m]
-    d_axes: jax.Array  # (n, 3) per-axis d_i^k of Algorithm 1
-    dtheta: jax.Array  # (3,) angular deviation, Eq. (17) [rad]
+    # {constraint name: its diagnostics}, for the constraints of the config only, e.g.
+    # "manipulability": {mu, beta, m} (Eqs. 12-14), "distance": {p_obj, p_sphere,
+    # distance, d_axes} (Alg. 1), "singularity": {s, sigma_m, lambda}, "angular": {dtheta}.
+    measures: dict
     a_real: jax.Array  # (k, 6) constraint values of the real arm
     a_virt: jax.Array  # (k, 6) constraint values of the virtual arm, Eqs. (18)-(20)
     a_each: jax.Array  # (k, 6) values after deactivation, Eq. (21)
@@ -85,6 +80,18 @@ class Diagnostics(NamedTuple):
     qdot_scale: jax.Array  # () joint velocity-limit scaling in (0, 1]
     base_scale: jax.Array  # () base velocity-limit scaling in (0, 1]
     twist_cmd: jax.Array  # (6,) TCP twist in B the commands give (v, w), docs/safety.md
+
+    def measure(self, constraint: str, key: str):
+        """``measures[constraint][key]``, or :class:`~jaxcollab.errors.InvalidConfig`
+        saying that the controller's config lacks ``constraint`` (only the constraints
+        of ``ControllerConfig.constraints`` are measured)."""
+        if constraint not in self.measures:
+            raise InvalidConfig(
+                f"{key!r} is a diagnostic of the {constraint!r} constraint, which this "
+                f"controller's config does not hold (its constraints: "
+                f"{tuple(self.measures)}); add {constraint!r} to ControllerConfig.constraints"
+            )
+        return self.measures[constraint][key]
 
 
 class ControllerOutputs(NamedTuple):

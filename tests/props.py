@@ -9,8 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollab import hardware, kinematics, safety, sensing
-from jaxcollab.constraints import distance
+from jaxcollab import geometry, hardware, kinematics, safety, sensing
 from jaxcollab.types import ControllerInputs
 
 from helpers import DTYPE
@@ -237,7 +236,7 @@ def objects_property(robot, sp, ticks=1500, d_min=0.001, radius=0.15):
         cmd, q = c
         J = kinematics.tcp_jacobian(robot, q)
         want = jnp.linalg.pinv(J[:3]) @ jnp.asarray([-0.6, 0.0, -0.2], q.dtype)
-        contacts = distance.contacts(robot.objects, kinematics.tcp_pose(robot, q)[0], radius)
+        contacts = geometry.contacts(robot.objects, kinematics.tcp_pose(robot, q)[0], radius)
         new = safety.limit_commands(
             robot, sp, cmd, q, want, jnp.zeros(3, q.dtype), held, TS, decel,
             (contacts, d_min, 2.0),
@@ -274,7 +273,7 @@ def received_violations(robot, sp, rec, params=None, d_min=0.001, radius=0.15, q
     def at(q, c):
         pts = safety.point_jacobians(robot, sp, q)
         v, w = safety.point_speeds(pts, c)
-        contacts = distance.contacts(robot.objects, kinematics.tcp_pose(robot, q)[0], radius)
+        contacts = geometry.contacts(robot.objects, kinematics.tcp_pose(robot, q)[0], radius)
         return jnp.max(jnp.r_[v / pts.cap, (w / pts.w_cap)[None]]), jnp.min(contacts.distance)
 
     speed, dist = (np.asarray(a) for a in jax.vmap(at)(jnp.asarray(q), jnp.asarray(cmd)))

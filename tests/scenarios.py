@@ -31,7 +31,7 @@ def reference_for(mjcf, robot, params, config, q0):
     return ReferenceController(
         mjcf,
         params=flat,
-        constraints=config.constraints,
+        constraints=config.names,
         tcp_site=robot.tcp_site,
         arm_joints=list(robot.joint_names),
         base_joints=robot.base_joint_names,

@@ -36,6 +36,12 @@ def lwr_objects(lwr):
     )
 
 
+# The diagnostics each constraint shows, by key (out.diag.measures[constraint][key]).
+MEASURED = {"s": "singularity", "mu": "manipulability", "beta": "manipulability"}
+MEASURED |= {"m": "manipulability", "distance": "distance", "dtheta": "angular"}
+MEASURED |= {"p_obj": "distance", "p_sphere": "distance"}
+
+
 def params_for(kind="operator", **kw):
     return jc.ControllerParams.paper(kind, dtype=DTYPE, **kw)
 
@@ -102,13 +108,14 @@ def test_rollout_matches_reference(lwr_objects, case):
         ]
         keys += ["a_virt", "q_virtual"] if config.deactivation else []  # else no virtual arm
         for key in keys:
+            got_key = d.measure(MEASURED[key], key) if key in MEASURED else getattr(d, key)
             np.testing.assert_allclose(
-                getattr(d, key), want[key], rtol=1e-7, atol=1e-8, err_msg=f"{key} at sample {i}"
+                got_key, want[key], rtol=1e-7, atol=1e-8, err_msg=f"{key} at sample {i}"
             )
-        seen |= {c for c, row in zip(config.constraints, want["a_real"]) if row.min() < 0.999}
+        seen |= {c for c, row in zip(config.names, want["a_real"]) if row.min() < 0.999}
         if np.any(d.ramping):
             seen.add("ramp")
-    expected = set(config.constraints) | ({"ramp"} if config.deactivation else set())
+    expected = set(config.names) | ({"ramp"} if config.deactivation else set())
     assert seen == expected, f"scenario must exercise every constraint: saw {seen}"
     if case in ("paper_last", "paper_unconfirmed"):  # the rule must matter in this scenario
         real = rollout(lwr, params, CASES["paper"][0], q0, twists, q_base=q_base)[1]
@@ -436,9 +443,11 @@ def test_far_offset_objects_do_not_lock_axes_in_any_dtype(lwr):
         state = jc.init(robot, p, q, config)
         inputs = jc.ControllerInputs.create(jnp.asarray(q, DTYPE), q_base=[0.0, 0.0, 0.0])
         _, out = jc.step(robot, p, state, inputs, config)
-        assert float(out.diag.distance[0]) > 0.3
+        assert float(out.diag.measures["distance"]["distance"][0]) > 0.3
         # The box faces B's x axis: only x may be constrained (and it is far: a = 1).
-        np.testing.assert_array_equal(np.asarray(out.diag.d_axes[0, 1:]), 1.0)
+        np.testing.assert_array_equal(
+            np.asarray(out.diag.measures["distance"]["d_axes"][0, 1:]), 1.0
+        )
 
 
 @pytest.mark.parametrize("turned", ["object", "base"])
@@ -463,8 +472,10 @@ def test_far_rotated_wall_locks_no_axis_under_the_ray_rule(lwr, turned):
         q_base = [0.0, 0.0, yaw if turned == "base" else 0.0]
         inputs = jc.ControllerInputs.create(jnp.asarray(q, DTYPE), q_base=q_base)
         _, out = jc.step(robot, p, state, inputs, config)
-        assert float(out.diag.distance[0]) > 0.3
-        np.testing.assert_array_equal(np.asarray(out.diag.d_axes[0]), 1.0, err_msg=f"yaw {yaw}")
+        assert float(out.diag.measures["distance"]["distance"][0]) > 0.3
+        np.testing.assert_array_equal(
+            np.asarray(out.diag.measures["distance"]["d_axes"][0]), 1.0, err_msg=f"yaw {yaw}"
+        )
 
 
 def test_paper_rule_locks_for_a_far_wall_seen_slightly_turned(lwr):
@@ -486,8 +497,8 @@ def test_paper_rule_locks_for_a_far_wall_seen_slightly_turned(lwr):
         state = jc.init(robot, p, q, config)
         inputs = jc.ControllerInputs.create(jnp.asarray(q, DTYPE), q_base=[0.0, 0.0, 0.02])
         _, out = jc.step(robot, p, state, inputs, config)
-        assert 1.0 < float(out.diag.distance[0]) < 1.4
-        got[rule] = np.asarray(out.diag.d_axes[0])
+        assert 1.0 < float(out.diag.measures["distance"]["distance"][0]) < 1.4
+        got[rule] = np.asarray(out.diag.measures["distance"]["d_axes"][0])
     assert got["paper"][1] < 0.9, got
     np.testing.assert_array_equal(got["ray"], 1.0)
 

@@ -45,9 +45,10 @@ def test_one_preset_table():
         p = presets.get(name)
         params = experiments.ControllerParams.paper(name)
         config = experiments.ControllerConfig.paper(name)
-        assert config.constraints == p.constraints and config.deactivation_start == "real"
-        for k, v in params.flat().items():
-            np.testing.assert_allclose(np.asarray(v, float), p.params[k], rtol=1e-6)
+        assert config.names == p.constraints and config.deactivation_start == "real"
+        assert set(p.params) <= set(params.flat())  # the preset sets leaves that exist
+        for k, v in p.params.items():
+            np.testing.assert_allclose(np.asarray(params.flat()[k], float), v, rtol=1e-6)
     for call in (
         lambda: presets.get("nope"),
         lambda: experiments.ControllerParams.paper("nope"),
@@ -98,7 +99,7 @@ def _common_properties(r, name):
         "the arm never leaves its joint limits"
     )
     d_min = float(r.params.distance.d_min)
-    box = tr.out.diag.distance[:, 0]  # the base body is object 0
+    box = tr.out.diag.measures["distance"]["distance"][:, 0]  # the base body is object 0
     assert box.min() > -d_min, "the TCP sphere never enters the base box beyond d_min"
     assert all(np.isfinite(x).all() for x in (tr.q, tr.q_base, tr.out.qdot, tr.out.xdot_base))
 
@@ -159,7 +160,7 @@ def _operator_moves_base_only_at_constraints(r):
     assert base[t < inst["t_local_work_end"]].max() < STILL, "local work: the base stays still"
     travel = np.linalg.norm(tr.q_base[-1, :2] - tr.q_base[0, :2])
     assert travel > 0.6 and abs(tr.q_base[-1, 2]) > 0.3, "the base translated and rotated"
-    d = r.config.constraints.index("distance")
+    d = r.config.names.index("distance")
     push = (t > inst["t_workspace_constraint"] + 1) & (t < inst["t_workspace_release"])
     assert tr.out.diag.a_each[push, d, 0].min() < 0.1, "the push activates the distance constraint"
     assert tr.base_cmd[push, 0].min() < -0.02, "and the base moves backward"

@@ -36,14 +36,15 @@ def in_band_params(robot, q):
     _, out = jc.step(
         robot, p, state, jc.ControllerInputs.create(jnp.asarray(q, DTYPE)), jc.ControllerConfig()
     )
-    d = out.diag
-    dp = np.abs(np.asarray(d.p_obj[0] - d.p_sphere[0]))
+    d, dist = out.diag, out.diag.measures["distance"]
+    m = float(out.diag.measures["manipulability"]["m"])
+    dp = np.abs(np.asarray(dist["p_obj"][0] - dist["p_sphere"][0]))
     return jc.ControllerParams.paper(
         dtype=DTYPE,
         eps=1.5 * float(d.sigma_m),
         lambda_max=0.2,
-        m_min=0.6 * float(d.m),
-        m_th=1.5 * float(d.m),
+        m_min=0.6 * m,
+        m_th=1.5 * m,
         alpha=0.4,
         d_min=0.5 * dp.max(),
         d_th=1.5 * dp.max(),

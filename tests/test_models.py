@@ -61,8 +61,11 @@ def test_lwr4_is_the_paper_robot():
     state = jc.init(robot, params, robot.q_home)
     inputs = jc.ControllerInputs.create(robot.q_home)
     _, out = jc.step(robot, params, state, inputs, jc.ControllerConfig())
-    assert float(out.diag.distance[0]) > float(params.distance.d_th)
-    assert float(out.diag.sigma_m) > 0.2 and float(out.diag.m) > float(params.manipulability.m_th)
+    d = out.diag.measures
+    assert float(d["distance"]["distance"][0]) > float(params.distance.d_th)
+    assert float(out.diag.sigma_m) > 0.2 and float(d["manipulability"]["m"]) > float(
+        params.manipulability.m_th
+    )
 
 
 def test_import_turns_off_cpu_fusion_emitters():

@@ -147,4 +147,6 @@ def test_an_arm_we_did_not_write_for_runs_the_operator_experiment(name):
     far = np.searchsorted(t, 29.7)  # the far target, before stepping back (presets.py, c)
     assert err[far] < 0.01 and err[-1] < 0.01, "the operator's motion is done"
     assert np.all(tr.q >= np.asarray(robot.q_lo)) and np.all(tr.q <= np.asarray(robot.q_hi))
-    assert tr.out.diag.distance[:, 0].min() > 0, "the TCP sphere stays out of the base box"
+    assert tr.out.diag.measures["distance"]["distance"][:, 0].min() > 0, (
+        "the TCP sphere stays out of the base box"
+    )

@@ -28,7 +28,7 @@ def test_paper_values():
     assert np.isclose(p.manipulability.m_th, 0.06) and np.isclose(p.manipulability.m_min, 0.03)
     p = jc.ControllerParams.paper("operator")
     assert np.isclose(p.manipulability.m_th, 0.04) and np.isclose(p.deactivation.T_deact, 2.0)
-    assert jc.ControllerConfig.paper("operator").constraints == jc.CONSTRAINTS
+    assert jc.ControllerConfig.paper("operator").names == jc.CONSTRAINTS
 
 
 def test_replace_and_flat():

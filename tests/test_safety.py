@@ -4,6 +4,8 @@ bound, the velocity limits, the speed caps at the TCP and at the points, the joi
 limits, on every command sent. The measurement side: tests/test_sensing.py; the tick
 through the compiled step, every fault and the random-fault sweep: tests/test_hardware.py."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -201,6 +203,15 @@ def test_object_bound_keeps_the_approach_speed_under_its_braking_curve():
         np.testing.assert_allclose(out, float(scale) * np.asarray(qdot), **tol(f32=1e-6))
 
 
+def sphere_distance(robot, params, s):
+    """The smallest TCP-sphere distance of one sample, from its poses (the config has
+    no distance constraint, so the diagnostics hold none)."""
+    p_world_base, R_world_base = jc.base_pose(robot, s.q_base)
+    objects = jc.geometry.to_base(robot.objects, R_world_base, p_world_base)
+    radius = params.distance.radius
+    return jc.geometry.contacts(objects, s.out.diag.p_tcp, radius).distance.min()
+
+
 def test_object_bound_stops_the_sphere_at_d_min_where_the_constraint_is_off(lwr):
     """Push the TCP toward the base body with the distance constraint off: the arm
     runs the sphere into the body, unless the object bound (the robot's) is on."""
@@ -212,7 +223,7 @@ def test_object_bound_stops_the_sphere_at_d_min_where_the_constraint_is_off(lwr)
     closest = {}
     for on in (False, True):
         config = jc.ControllerConfig(constraints=("singularity",), object_limits=on)
-        rollout = make_rollout(lwr, config, record=lambda s: s.out.diag.distance.min())
+        rollout = make_rollout(lwr, config, record=functools.partial(sphere_distance, lwr, params))
         closest[on] = float(np.min(rollout(params, scenario, q0, jnp.zeros(3, DTYPE))))
     assert closest[False] < d_min - 0.01, "without the bound the sphere enters the body"
     assert closest[True] >= d_min - TOL, closest

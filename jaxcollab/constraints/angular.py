@@ -1,16 +1,15 @@
 """Angular deviation from the reference orientation, Eq. (17)."""
 
+import dataclasses
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from jaxcollab import spatial
-from jaxcollab.constraints.context import Context
+from jaxcollab.bounds import Bound, group, leaf
+from jaxcollab.constraints.context import Constraint, Context
 from jaxcollab.interpolation import quintic
-from jaxcollab.params import ControllerParams
-
-NAME = "angular"
 
 
 class Measure(NamedTuple):
@@ -26,18 +25,38 @@ def deviation(R_base_tool, R_base_ref):
     return jnp.abs(spatial.rotation_vector(R_base_tool @ R_base_ref.T))
 
 
-def measure(ctx: Context) -> Measure:
-    return Measure(dtheta=deviation(ctx.R, ctx.R_ref))  # Eq. (17)
-
-
-def values(params: ControllerParams, meas: Measure):
+@dataclasses.dataclass(frozen=True)
+class Angular(Constraint):
     """``(1, 1, 1, f(Δθ_x, th, max, 1, 0), f(Δθ_y, ...), f(Δθ_z, ...))``, Eq. (17)."""
-    p = params.angular
-    a = quintic(meas.dtheta, p.dtheta_th, p.dtheta_max, 1, 0)
-    return jnp.concatenate([jnp.ones(3, a.dtype), a])
 
+    name = "angular"
+    labels = {"dtheta_z": "Δθz [rad]"}
+    thresholds = ("dtheta_th", "dtheta_max")
 
-def order(params: ControllerParams, meas: Measure, a):
-    """``a``, or where it is 0 how far ``Δθ`` is past ``Δθ_max`` (<= 0)."""
-    past = jnp.concatenate([jnp.zeros(3, a.dtype), meas.dtheta]) - params.angular.dtheta_max
-    return jnp.where(a > 0, a, -jnp.maximum(past, 0))
+    @group
+    class Params:
+        dtheta_th: jax.Array = leaf(
+            0.5, Bound(low=0.0, low_closed=True), unit="rad", doc="Δθ where a = 1", symbol="Δθ_th"
+        )
+        dtheta_max: jax.Array = leaf(
+            1.0,
+            Bound(above="dtheta_th", order_source="Eq. 17"),
+            unit="rad",
+            doc="Δθ where the arm stops rotating (a = 0)",
+            symbol="Δθ_max",
+        )
+
+    def measure(self, ctx: Context, p) -> Measure:
+        return Measure(dtheta=deviation(ctx.R, ctx.R_ref))  # Eq. (17)
+
+    def values(self, p, meas: Measure):
+        a = quintic(meas.dtheta, p.dtheta_th, p.dtheta_max, 1, 0)
+        return jnp.concatenate([jnp.ones(3, a.dtype), a])
+
+    def order(self, p, meas: Measure, a):
+        """``a``, or where it is 0 how far ``Δθ`` is past ``Δθ_max`` (<= 0)."""
+        past = jnp.concatenate([jnp.zeros(3, a.dtype), meas.dtheta]) - p.dtheta_max
+        return jnp.where(a > 0, a, -jnp.maximum(past, 0))
+
+    def series(self, diag):
+        return {"dtheta_z": diag["dtheta"][:, 2]}

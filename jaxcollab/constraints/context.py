@@ -1,11 +1,9 @@
-"""What every constraint module reads, and the interface each one implements."""
+"""What every constraint reads (:class:`Context`), and the class each one subclasses."""
 
-from typing import NamedTuple, Protocol
+from typing import ClassVar, NamedTuple
 
 import jax
 
-from jaxcollab.geometry import Contact  # noqa: F401  (re-exported for constraint modules)
-from jaxcollab.params import ControllerParams
 from jaxcollab.robot import Robot
 
 
@@ -13,7 +11,7 @@ class Context(NamedTuple):
     """One arm configuration (real or virtual, Eq. 18) as the constraints see it."""
 
     robot: Robot
-    params: ControllerParams
+    params: object  # the ControllerParams (core groups: ctx.params.dls, ...)
     q: jax.Array  # (nj,) arm joints
     p: jax.Array  # (3,) TCP position in B [m]
     R: jax.Array  # (3, 3) TCP orientation in B
@@ -25,20 +23,48 @@ class Context(NamedTuple):
     axis_distance: str  # Algorithm 1's per-axis distance rule (ControllerConfig)
 
 
-class Constraint(Protocol):
-    """A constraint module: ``NAME`` and three pure functions (docs/constraints.md).
+class Constraint:
+    """A constraint of Eq. (22): subclass it as a frozen dataclass (docs/constraints.md).
 
-    - ``measure(ctx) -> Measure``: the constraint's measure (a NamedTuple of arrays).
-    - ``values(params, meas) -> (6,)``: its ``a_c`` per direction, in [0, 1] (Eqs. 11-17).
-    - ``order(params, meas, a) -> (6,)``: what Eq. (21) compares between the real and
-      the virtual arm: ``a`` where ``a > 0``; where ``a`` saturates at 0, a value <= 0
-      that grows as the arm leaves the locked zone (so that leaving it is seen).
+    The instance is static structure (hashable; its dataclass fields are its options,
+    part of ``ControllerConfig``); its thresholds are the leaves of ``Params``, held by
+    ``ControllerParams`` under ``name``. Class attributes:
+
+    - ``name``: how configs, parameter files and diagnostics name it.
+    - ``Params``: a :func:`jaxcollab.bounds.group` whose fields are
+      :func:`jaxcollab.bounds.leaf` (default, bound, unit).
+    - ``labels``: ``{series: "label [unit]"}``, what the figures plot (:meth:`series`).
+    - ``thresholds``: the leaves (any group's) drawn as lines on that plot.
+
+    Methods (pure; ``p`` is this constraint's ``Params``):
+
+    - ``measure(ctx, p) -> Measure``: its measure (a NamedTuple of arrays).
+    - ``values(p, meas) -> (6,)``: its ``a_c`` per direction, in [0, 1] (Eqs. 11-17).
+    - ``order(p, meas, a) -> (6,)``: what Eq. (21) compares between the real and the
+      virtual arm: ``a`` where ``a > 0``; where ``a`` saturates at 0, a value <= 0 that
+      grows as the arm leaves the locked zone (so that leaving it is seen).
+    - ``diagnostics(meas) -> {key: array}``: what ``out.diag.measures[name]`` shows.
     """
 
-    NAME: str
+    name: ClassVar[str]
+    Params: ClassVar[type]
+    labels: ClassVar[dict] = {}
+    thresholds: ClassVar[tuple] = ()
 
-    def measure(self, ctx: Context): ...
+    def measure(self, ctx: Context, p):
+        raise NotImplementedError
 
-    def values(self, params: ControllerParams, meas) -> jax.Array: ...
+    def values(self, p, meas) -> jax.Array:
+        raise NotImplementedError
 
-    def order(self, params: ControllerParams, meas, a: jax.Array) -> jax.Array: ...
+    def order(self, p, meas, a: jax.Array) -> jax.Array:
+        raise NotImplementedError
+
+    def diagnostics(self, meas) -> dict:
+        """Every field of the measure (override to show less, or more)."""
+        return dict(meas._asdict())
+
+    def series(self, diag: dict) -> dict:
+        """``{key of labels: (n,) series}`` from the diagnostics stacked over samples
+        (host arrays), for the figures; by default the diagnostics of those keys."""
+        return {k: diag[k] for k in self.labels}

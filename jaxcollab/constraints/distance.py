@@ -1,16 +1,16 @@
 """Distance to objects, Algorithm 1 and Eq. (16)."""
 
+import dataclasses
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxcollab import geometry
-from jaxcollab.constraints.context import Context
+from jaxcollab.bounds import Bound, group, leaf
+from jaxcollab.constraints.context import Constraint, Context
 from jaxcollab.interpolation import quintic
-from jaxcollab.params import ControllerParams, DistanceParams
-
-NAME = "distance"
 
 
 class Measure(NamedTuple):
@@ -19,27 +19,7 @@ class Measure(NamedTuple):
     depth: jax.Array  # (n, 3) how far a locked axis is past d_min (<= 0)
 
 
-def to_base(objects, R_world_base, p_world_base):
-    """Express world-attached objects in B (base-attached ones are returned as is)."""
-    R_base_world = R_world_base.T
-    p_base_world = -R_base_world @ p_world_base
-    return tuple(
-        o.transformed(R_base_world, p_base_world, frame="base") if o.frame == "world" else o
-        for o in objects
-    )
-
-
-def contacts(objects, p_base_tcp, radius) -> geometry.Contact:
-    """Closest points between the TCP sphere and each object, stacked on axis 0."""
-    dtype = p_base_tcp.dtype
-    if not objects:
-        z = jnp.zeros((0, 3), dtype)
-        return geometry.Contact(p_obj=z, p_sphere=z, distance=jnp.zeros(0, dtype), normal=z)
-    each = [geometry.closest_points(o, p_base_tcp, radius) for o in objects]
-    return jax.tree.map(lambda *xs: jnp.stack(xs), *each)
-
-
-def axis_values(p: DistanceParams, c: geometry.Contact, mode="paper"):
+def axis_values(p, c: geometry.Contact, mode="paper"):
     r"""Per-axis ``d_i^k`` of Algorithm 1 for every object, and their depths: (n, 3) each.
 
     ``paper``: ``f(|Δp_i|, d_min, d_th, 0, 1)``, 1 where ``|Δp_i| <= axis_tol``.
@@ -75,20 +55,65 @@ def axis_values(p: DistanceParams, c: geometry.Contact, mode="paper"):
     return jnp.where(contact, touched, d), depth
 
 
-def measure(ctx: Context) -> Measure:
-    p = ctx.params.distance
-    c = contacts(ctx.objects, ctx.p, p.radius)
-    d_axes, depth = axis_values(p, c, ctx.axis_distance)
-    return Measure(contacts=c, d_axes=d_axes, depth=depth)
+@group
+class DistanceParams:
+    """The TCP sphere and the distances of Algorithm 1."""
+
+    d_min: jax.Array = leaf(
+        0.001,
+        Bound(low=0.0, source="Alg. 1", note="so that |dp_i| = 0 means 'unconstrained'"),
+        unit="m",
+        doc="distance where the axis locks (a = 0)",
+    )
+    d_th: jax.Array = leaf(
+        0.05,
+        Bound(above="d_min", order_source="Eq. 16"),
+        unit="m",
+        doc="distance where the base starts taking over (a = 1)",
+    )
+    radius: jax.Array = leaf(
+        0.15, Bound(low=0.0, low_closed=True), unit="m", doc="the TCP sphere (Sec. IV-A3)"
+    )
+    axis_tol: jax.Array = leaf(
+        1e-9,
+        Bound(low=0.0, low_closed=True),
+        unit="m",
+        doc="|dp_i| <= axis_tol counts as 'axis unconstrained'",
+    )
+
+    def tcp_sphere(self):
+        """``(radius, d_min)``: the hook ``ControllerConfig.object_limits`` reads (the
+        safety's object bound stops this sphere at ``d_min``, docs/safety.md)."""
+        return self.radius, self.d_min
 
 
-def values(params: ControllerParams, meas: Measure):
+@dataclasses.dataclass(frozen=True)
+class Distance(Constraint):
     """``a_d,v_i = prod_k d_i^k`` on the linear directions, 1 on the angular, Eq. (16)."""
-    a = jnp.prod(meas.d_axes, axis=0)
-    return jnp.concatenate([a, jnp.ones(3, a.dtype)])
 
+    name = "distance"
+    labels = {"dx": "dx [m]"}
+    thresholds = ("d_th", "d_min")
+    Params = DistanceParams
 
-def order(params: ControllerParams, meas: Measure, a):
-    """Eq. (21)'s comparison value: ``a``, or where it is 0 the summed depth (<= 0)."""
-    lin = jnp.where(a[:3] > 0, a[:3], jnp.sum(meas.depth, axis=0))
-    return jnp.concatenate([lin, a[3:]])
+    def measure(self, ctx: Context, p) -> Measure:
+        c = geometry.contacts(ctx.objects, ctx.p, p.radius)
+        d_axes, depth = axis_values(p, c, ctx.axis_distance)
+        return Measure(contacts=c, d_axes=d_axes, depth=depth)
+
+    def values(self, p, meas: Measure):
+        a = jnp.prod(meas.d_axes, axis=0)
+        return jnp.concatenate([a, jnp.ones(3, a.dtype)])
+
+    def order(self, p, meas: Measure, a):
+        """Eq. (21)'s comparison value: ``a``, or where it is 0 the summed depth (<= 0)."""
+        lin = jnp.where(a[:3] > 0, a[:3], jnp.sum(meas.depth, axis=0))
+        return jnp.concatenate([lin, a[3:]])
+
+    def diagnostics(self, meas: Measure):
+        c = meas.contacts
+        return dict(p_obj=c.p_obj, p_sphere=c.p_sphere, distance=c.distance, d_axes=meas.d_axes)
+
+    def series(self, diag):
+        """Fig. 4's dx: |Δp_x| between the TCP sphere and the base body (object 0) [m]."""
+        return {"dx": np.abs(diag["p_obj"][:, 0, 0] - diag["p_sphere"][:, 0, 0])}

@@ -1,15 +1,14 @@
 """Joint-limit-weighted manipulability, Eqs. (12)-(15)."""
 
+import dataclasses
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from jaxcollab.constraints.context import Context
+from jaxcollab.bounds import Bound, group, leaf
+from jaxcollab.constraints.context import Constraint, Context
 from jaxcollab.interpolation import quintic
-from jaxcollab.params import ControllerParams, ManipulabilityParams
-
-NAME = "manipulability"
 
 
 class Measure(NamedTuple):
@@ -34,24 +33,40 @@ def joint_limit_penalty(q, q_lo, q_hi, limited):
     return jnp.prod(jnp.where(limited > 0, factor, 1))
 
 
-def weighted(p: ManipulabilityParams, mu, beta):
+def weighted(alpha, mu, beta):
     """``m = [β α + (1 - α)] μ``, Eq. (14)."""
-    return (beta * p.alpha + (1 - p.alpha)) * mu
+    return (beta * alpha + (1 - alpha)) * mu
 
 
-def measure(ctx: Context) -> Measure:
-    mu = yoshikawa(ctx.sigma)
-    r = ctx.robot
-    beta = joint_limit_penalty(ctx.q, r.q_lo, r.q_hi, r.limited)
-    return Measure(mu=mu, beta=beta, m=weighted(ctx.params.manipulability, mu, beta))
+@dataclasses.dataclass(frozen=True)
+class Manipulability(Constraint):
+    """``a_m = f(m, m_min, m_th, 0, 1)`` in every direction, Eq. (15)."""
 
+    name = "manipulability"
+    labels = {"m": "m [-]"}
+    thresholds = ("m_th", "m_min")
 
-def values(params: ControllerParams, meas: Measure):
-    """``a_m = f(m, m_min, m_th, 0, 1)`` for all six directions, Eq. (15)."""
-    p = params.manipulability
-    return jnp.broadcast_to(quintic(meas.m, p.m_min, p.m_th, 0, 1), (6,))
+    @group
+    class Params:
+        m_min: jax.Array = leaf(0.02, Bound(low=0.0, low_closed=True), doc="m where a = 0")
+        m_th: jax.Array = leaf(
+            0.04, Bound(above="m_min", order_source="Eq. 15"), doc="m where a = 1"
+        )
+        alpha: jax.Array = leaf(
+            0.2,
+            Bound(low=0.0, high=1.0, low_closed=True, source="Eq. 14"),
+            doc="weight of the joint-limit penalty β(q)",
+        )
 
+    def measure(self, ctx: Context, p) -> Measure:
+        mu = yoshikawa(ctx.sigma)
+        r = ctx.robot
+        beta = joint_limit_penalty(ctx.q, r.q_lo, r.q_hi, r.limited)
+        return Measure(mu=mu, beta=beta, m=weighted(p.alpha, mu, beta))
 
-def order(params: ControllerParams, meas: Measure, a):
-    """``a``, or where it is 0 how far ``m`` is below ``m_min`` (<= 0)."""
-    return jnp.where(a > 0, a, jnp.minimum(meas.m - params.manipulability.m_min, 0))
+    def values(self, p, meas: Measure):
+        return jnp.broadcast_to(quintic(meas.m, p.m_min, p.m_th, 0, 1), (6,))
+
+    def order(self, p, meas: Measure, a):
+        """``a``, or where it is 0 how far ``m`` is below ``m_min`` (<= 0)."""
+        return jnp.where(a > 0, a, jnp.minimum(meas.m - p.m_min, 0))

@@ -19,8 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollab import controller, hardware, kinematics, safety, spatial
-from jaxcollab.constraints import distance
+from jaxcollab import controller, geometry, hardware, kinematics, safety, spatial
 from jaxcollab.sim import operators, plants
 from jaxcollab.sim.rollout import hand_wrench
 from jaxcollab.types import ControllerInputs
@@ -144,7 +143,7 @@ def make_sweep(
     limited = np.asarray(robot.limited) > 0
     qdot_max, base_max = np.asarray(robot.qdot_max), np.asarray(robot.base_vel_max)
     vel_max = np.r_[qdot_max, base_max]
-    d_min, radius = params.distance.d_min, params.distance.radius
+    radius, d_min = safety.tcp_sphere(params)
     code = {name: hardware.WATCHDOG.index(name) for name in hardware.WATCHDOG}
 
     def tick(tool0, sched, k_noise, c: _Carry, sc):
@@ -240,8 +239,8 @@ def make_sweep(
         acc_ratio = jnp.max(jnp.abs(cmd - before) / safety.step_max(robot, sp, ts))
         acc_ratio = jnp.where(stall, 0, acc_ratio)
         p_base_world, R_base_world = kinematics.base_pose(robot, c.qb)
-        objs = distance.to_base(robot.objects, R_base_world, p_base_world)
-        dist = distance.contacts(objs, kinematics.tcp_pose(robot, c.q)[0], radius).distance
+        objs = geometry.to_base(robot.objects, R_base_world, p_base_world)
+        dist = geometry.contacts(objs, kinematics.tcp_pose(robot, c.q)[0], radius).distance
         closest = jnp.min(dist - d_min, initial=jnp.inf)
         past = limited & ((c.q > hi + 1e-9) | (c.q < lo - 1e-9))
         n_ = c.counts

@@ -188,7 +188,7 @@ def instants(name, traj, t, T_deact, config):
         return {"t_arm_moves_again": None if at is None else _first(ev["deactivations"], at)}
     if name == "operator":
         start = ev["t_activation"]
-        own = find_events(traj, ts, T_deact, config.constraints.index("distance"))
+        own = find_events(traj, ts, T_deact, config.names.index("distance"))
         push = _first(own["activations"], start)
         return {
             "t_local_work_end": start,
@@ -228,7 +228,7 @@ def summary(result: Result):
             "deactivation_start": r.config.deactivation_start,
             "deactivation_confirm_s": r.config.deactivation_confirm,
             "a_max_jump": a_max_jump(r),
-            "constraints": list(r.config.constraints),
+            "constraints": list(r.config.names),
             "parameters": flat,
             "base_period_s": preset.base_period,
             "duration_s": float(r.t[-1] + r.config.ts),
@@ -257,13 +257,12 @@ def save(result: Result, out_dir, extension: Result | None = None):
         p_tcp_world=tr.p_tcp_world,
         sigma_m=d.sigma_m,
         lambda2=d.lambda2,
-        m=d.m,
-        distance=d.distance,
-        dtheta=d.dtheta,
         a_each=d.a_each,
         ramping=d.ramping,
-        dx=figures.distance_x(d),
     )
+    for c in r.config.constraints:  # "NAME/KEY": each constraint's diagnostics and series
+        m = d.measures[c.name]
+        series |= {f"{c.name}/{k}": v for k, v in (dict(m) | c.series(m)).items()}
     np.savez_compressed(out_dir / f"{r.name}.npz", **series)
     figures.plot(r, out_dir / f"{r.name}.png", extension)
     out = summary(r)

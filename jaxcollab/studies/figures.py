@@ -4,46 +4,37 @@ measure, the constraints, the base's twist, and a top view of the paths)."""
 
 import numpy as np
 
-from jaxcollab import presets
+from jaxcollab import bounds, presets
 
-# Per measure: label with units, the series from the diagnostics, threshold names.
-MEASURES = {
-    "singularity": ("σm, λ [-]", lambda d: d.sigma_m, ("eps",)),
-    "manipulability": ("m [-]", lambda d: d.m, ("m_th", "m_min")),
-    "distance": ("dx [m]", None, ("d_th", "d_min")),
-    "angular": ("Δθz [rad]", lambda d: d.dtheta[:, 2], ("dtheta_th", "dtheta_max")),
-}
-SYMBOL = {
-    "eps": "ε",
-    "m_th": "m_th",
-    "m_min": "m_min",
-    "d_th": "d_th",
-    "d_min": "d_min",
-    "dtheta_th": "Δθ_th",
-    "dtheta_max": "Δθ_max",
-}
 PHASES = "abcde"  # Fig. 7's phases, split at the operator's four instants
 FONT = 9
 
 
-def distance_x(d):
-    """Fig. 4's dx: |Δp_x| between the TCP sphere and the base body (object 0) [m]."""
-    return np.abs(d.p_obj[:, 0, 0] - d.p_sphere[:, 0, 0])
+def symbols(params) -> dict:
+    """``{leaf: how a threshold line names it}`` (its ``symbol``, else its name)."""
+    return {
+        n: meta["symbol"] or n
+        for g in params.groups().values()
+        for n, meta in bounds.fields(g).items()
+    }
 
 
-def measure(name, d):
-    return distance_x(d) if name == "distance" else MEASURES[name][1](d)
+def panel(ax, t, c, diag, flat, symbol):
+    """One constraint's measure (``c.series`` of its labels) and its threshold lines."""
+    series = c.series(diag.measures[c.name])
+    names = [c.labels[k].split(" [")[0] for k in series]
+    for j, (y, name) in enumerate(zip(series.values(), names)):
+        ax.plot(t, y, color=("C0", "C3", "C1", "C2")[j % 4], label=name)
+    for j, th in enumerate(c.thresholds):
+        ax.axhline(flat[th], color="0.3", ls=("--", ":")[j % 2], lw=0.9, label=symbol[th])
+    unit = next(iter(c.labels.values())).partition(" [")[2]
+    ax.set_ylabel(", ".join(names) + (f" [{unit}" if unit else ""))
 
 
 def _style(plt):
     plt.rcParams.update(
         {"font.size": FONT, "legend.fontsize": FONT - 1, "axes.titlesize": FONT + 1}
     )
-
-
-def _thresholds(ax, flat, names, color):
-    for j, th in enumerate(names):
-        ax.axhline(flat[th], color=color, ls=("--", ":")[j], lw=0.9, label=SYMBOL[th])
 
 
 def _events(ax, ev):
@@ -61,17 +52,10 @@ def _column(ax, r):
     preset = presets.get(r.name)
     d, tr, t = r.traj.out.diag, r.traj, r.t
     flat = {k: float(np.max(v)) for k, v in r.params.flat().items() if np.ndim(v) == 0}
-    label, _, ths = MEASURES[r.name]
-    if r.name == "singularity":
-        ax[0].plot(t, d.sigma_m, color="C0", label="σm")
-        ax[0].plot(t, np.sqrt(np.maximum(d.lambda2, 0)), color="C3", label="λ")
-    else:
-        ax[0].plot(t, measure(r.name, d), color="C0", label=label.split(" [")[0])
-    _thresholds(ax[0], flat, ths, "0.3")
-    ax[0].set_ylabel(label)
+    k = r.config.names.index(r.name)
+    panel(ax[0], t, r.config.constraints[k], d, flat, symbols(r.params))
     ax[0].legend(loc="best")
     i = preset.direction
-    k = r.config.constraints.index(r.name)
     sub = r.name[0]
     ax[1].plot(t, d.a_each[:, k, 0], color="C0", lw=1.5, label=f"a_{sub},vx")
     ax[1].plot(t, d.a_each[:, k, 1], color="C1", ls="-.", label=f"a_{sub},vy")
@@ -117,7 +101,7 @@ def plot(result, path, extension=None):
         preset = presets.get(result.name)
         fig.suptitle(
             f"{preset.section} {result.name} ({preset.figure}), {result.plant} plant, "
-            f"C = {{{', '.join(result.config.constraints)}}}"
+            f"C = {{{', '.join(result.config.names)}}}"
         )
         fig.tight_layout()
     fig.savefig(path, dpi=90)
@@ -134,15 +118,8 @@ def _operator(plt, r):
     axes += [fig.add_subplot(grid[i, 0], sharex=axes[0]) for i in range(1, 7)]
     bounds = [0.0] + [r.instants.get(k) for k in presets.get("operator").paper_instants]
     bounds = [b for b in bounds if b is not None] + [float(t[-1])]
-    for ax, name in zip(axes, MEASURES):
-        label, _, ths = MEASURES[name]
-        if name == "singularity":
-            ax.plot(t, d.sigma_m, color="C0", label="σm")
-            ax.plot(t, np.sqrt(np.maximum(d.lambda2, 0)), color="C3", label="λ")
-        else:
-            ax.plot(t, measure(name, d), color="C0", label=label.split(" [")[0])
-        _thresholds(ax, flat, ths, "0.3")
-        ax.set_ylabel(label)
+    for ax, c in zip(axes, r.config.constraints):  # one panel per constraint (four)
+        panel(ax, t, c, d, flat, symbols(r.params))
         ax.legend(loc="upper right", ncol=3)
     if axes[2].get_ylim()[1] > 0.6:
         axes[2].set_ylim(-0.02, 0.6)  # the band near the base body, not the far field

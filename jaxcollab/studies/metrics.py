@@ -55,13 +55,16 @@ class Metrics(NamedTuple):
     ok: jax.Array  # every sample had valid inputs and parameters (else commands were 0)
 
 
-_DIAG_KEPT = ("xdot", "sigma_m", "m", "distance", "ramping")
+_DIAG_KEPT = ("xdot", "sigma_m", "ramping")
+_MEASURES_KEPT = {"manipulability": "m", "distance": "distance"}  # (constraint, diagnostic)
 
 
 def record(traj: Trajectory) -> Trajectory:
     """Keep only what the metrics read (pass as ``make_rollout(record=...)``)."""
     d = traj.out.diag
     diag = Diagnostics(**{f: getattr(d, f) if f in _DIAG_KEPT else None for f in d._fields})
+    kept = {c: {k: d.measures[c][k]} for c, k in _MEASURES_KEPT.items() if c in d.measures}
+    diag = diag._replace(measures=kept)
     out = traj.out._replace(diag=diag)
     return traj._replace(out=out, h_ext=None)
 
@@ -159,6 +162,9 @@ def evaluate(robot: Robot, traj: Trajectory, ts, local=None, target=None, hold=1
             controller asks (Eq. 2), so a stiffer damping ``B`` that barely moves scores
             well on it: weight ``target_gap_rms`` whenever ``B`` is tuned.
         hold: samples per base command (the rollout's ``base_period / ts``).
+
+    ``manipulability_min`` and ``distance_min`` read those constraints' diagnostics:
+    a config without them raises :class:`~jaxcollab.errors.InvalidConfig` naming them.
     """
     n = traj.q.shape[0]
     local = jnp.zeros(n, traj.q.dtype) if local is None else local
@@ -182,8 +188,8 @@ def evaluate(robot: Robot, traj: Trajectory, ts, local=None, target=None, hold=1
         if target is None
         else _rms(traj.p_tcp_world - target),
         sigma_min=jnp.min(d.sigma_m),
-        manipulability_min=jnp.min(d.m),
-        distance_min=jnp.min(d.distance, axis=0),
+        manipulability_min=jnp.min(d.measure("manipulability", "m")),
+        distance_min=jnp.min(d.measure("distance", "distance"), axis=0),
         joint_margin=joint_margin(robot, traj.q),
         base_acc_rms=acc,
         base_jerk_rms=jerk,

@@ -331,7 +331,9 @@ def reach_problem(
     robot = robot.astype(dtype)
     options = {"axis_distance": "ray", **(controller or {})}
     config = ControllerConfig.paper(experiment, **options)
-    p = ControllerParams.paper(experiment, dtype=dtype, **(params or {}))
+    p = ControllerParams.paper(
+        experiment, dtype=dtype, constraints=config.constraints, **(params or {})
+    )
     spec = generator
     if not isinstance(spec, scenario_generator.ScenarioSpec):
         spec = scenario_generator.ScenarioSpec.create(**(spec or {}))

@@ -299,7 +299,9 @@ def run_tune(cfg, out=None, *, progress=print):
         chunk=_chunk(t.get("chunk", "auto")),
     )
     best = prob.params.replace(**result["best_params"])
-    paper = ControllerParams.paper(cfg["problem"].get("experiment", "operator"))
+    paper = ControllerParams.paper(
+        cfg["problem"].get("experiment", "operator"), constraints=prob.config.constraints
+    )
     paper = prob.params.replace(**{n: paper.flat()[n] for n in names})
     axes = evaluation.scan_axes(
         train, result["best_params"], t.get("scan", {}), cfg.get("sweep", {}).get("grid", {})

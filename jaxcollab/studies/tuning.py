@@ -32,22 +32,25 @@ import numpy as np
 import optax
 
 from jaxcollab import linalg
-from jaxcollab.params import BOUNDS, ControllerParams, InvalidParams, validate
+from jaxcollab.params import ControllerParams, InvalidParams, validate
 from jaxcollab.studies import sweep
 from jaxcollab.studies.problem import Problem, operator_problem, reach_problem  # noqa: F401
 
-# The orderings and the unit interval, read off the one bounds table (params.BOUNDS).
-LOWER = {name: b.above for name, b in BOUNDS.items() if b.above}  # must exceed that leaf
-UPPER = {low: high for high, low in LOWER.items()}
-UNIT = tuple(n for n, b in BOUNDS.items() if (b.low, b.high) == (0.0, 1.0))  # in [0, 1]
+
+def orderings(bounds: dict):
+    """``(lower, upper, unit)`` read off a bounds table (``params.bounds()``): the leaf
+    each must exceed, the leaf each is exceeded by, and the leaves in [0, 1]."""
+    lower = {name: b.above for name, b in bounds.items() if b.above}
+    unit = tuple(n for n, b in bounds.items() if (b.low, b.high) == (0.0, 1.0))
+    return lower, {low: high for high, low in lower.items()}, unit
 
 
 @dataclasses.dataclass(frozen=True)
 class Reparam:
     """Unconstrained coordinates ``u`` of the tuned leaves ``names`` (the rest frozen
     at ``params``): ``value = lower + scale * softplus(u)``, with ``lower`` the leaf it
-    must exceed (``LOWER``; 0 otherwise) and ``scale`` its initial gap. ``alpha`` =
-    sigmoid(u); a lower leaf whose upper one is frozen (``m_min`` with ``m_th`` not
+    must exceed (``params.bounds()``'s ``above``; 0 otherwise) and ``scale`` its
+    initial gap. ``alpha`` = sigmoid(u); a lower leaf whose upper one is frozen (``m_min`` with ``m_th`` not
     tuned) is ``upper * sigmoid(u)``. Every ``u`` gives admissible orderings."""
 
     names: tuple
@@ -62,12 +65,13 @@ class Reparam:
         if unknown or not names:
             raise InvalidParams(f"tune some of {sorted(flat)}, got {sorted(unknown) or 'none'}")
         validate(params)
+        lower_of, upper_of, unit = orderings(params.bounds())
         scale = {}
         for name in names:
-            if name in UNIT or (name in UPPER and UPPER[name] not in names):
+            if name in unit or (name in upper_of and upper_of[name] not in names):
                 scale[name] = None  # a sigmoid: bounded on both sides
                 continue
-            lower = flat[LOWER[name]] if name in LOWER else 0.0
+            lower = flat[lower_of[name]] if name in lower_of else 0.0
             scale[name] = jnp.asarray(flat[name] - lower)
             if not np.all(np.asarray(scale[name]) > 0):
                 raise InvalidParams(
@@ -78,22 +82,25 @@ class Reparam:
 
     def _upper(self, name, values):
         """The frozen upper leaf bounding ``name``, or None (then bounded below only)."""
-        if name in UPPER and UPPER[name] not in self.names:
-            return values[UPPER[name]]
-        return 1.0 if name in UNIT else None
+        _, upper_of, unit = orderings(self.params.bounds())
+        if name in upper_of and upper_of[name] not in self.names:
+            return values[upper_of[name]]
+        return 1.0 if name in unit else None
 
     def to_params(self, u: dict) -> ControllerParams:
+        lower_of = orderings(self.params.bounds())[0]
         values = dict(self.params.flat())
-        for name in sorted(self.names, key=lambda n: n in LOWER):  # lowers first
+        for name in sorted(self.names, key=lambda n: n in lower_of):  # lowers first
             upper = self._upper(name, values)
             if upper is not None:
                 values[name] = upper * jax.nn.sigmoid(u[name])
             else:
-                lower = values[LOWER[name]] if name in LOWER else 0.0
+                lower = values[lower_of[name]] if name in lower_of else 0.0
                 values[name] = lower + self.scale[name] * jax.nn.softplus(u[name])
         return self.params.replace(**{n: values[n] for n in self.names})
 
     def from_params(self, params: ControllerParams) -> dict:
+        lower_of = orderings(self.params.bounds())[0]
         flat, u = params.flat(), {}
         for name in self.names:
             upper = self._upper(name, flat)
@@ -101,7 +108,7 @@ class Reparam:
                 x = flat[name] / upper
                 u[name] = jnp.log(x) - jnp.log1p(-x)
             else:
-                lower = flat[LOWER[name]] if name in LOWER else 0.0
+                lower = flat[lower_of[name]] if name in lower_of else 0.0
                 x = (flat[name] - lower) / self.scale[name]
                 u[name] = x + jnp.log(-jnp.expm1(-x))  # softplus^-1
         return u

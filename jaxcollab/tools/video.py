@@ -122,7 +122,7 @@ def frames(result, model, *, fps=25, speed=1.0, size=(480, 360), targets=None):
     d = at.reset(m, mujoco.MjData(m))
     arm, base = at.arm_qpos, at.base_qpos
     m = _fast_visuals(m)
-    tr, names = result.traj, result.config.constraints
+    tr, names = result.traj, result.config.names
     step = max(1, int(round(speed / fps / result.config.ts)))
     # A still camera over the whole path, so that the base is seen to move.
     ends = np.concatenate([tr.p_tcp_world, np.c_[tr.q_base[:, :2], tr.p_tcp_world[:, 2]]])

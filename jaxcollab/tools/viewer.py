@@ -108,7 +108,7 @@ class ControlPath:
         qdot, ctrl_base, a, a_min, ramp, h, xb = np.split(np.asarray(y, float), self._slices)
         d.ctrl[self.at.arm_act] = qdot
         d.ctrl[self.at.base_act] = ctrl_base
-        names = self.config.constraints
+        names = self.config.names
         return Readout(
             a=a,
             active=tuple(c for c, v in zip(names, a_min) if v < 1),
