@@ -18,26 +18,27 @@ from pathlib import Path
 import numpy as np
 
 import jaxcollab as jc
-from jaxcollab import presets
+from jaxcollab import bounds, presets
 
 METHOD = Path(__file__).resolve().parent / "method.md"
 
-# Unit and equation of each parameter leaf. A leaf missing here is an error: a new
-# parameter must be documented before the table can be regenerated.
-LEAVES = {
-    "B": ("N s/m ×3, N m s/rad ×3", "(1)"),
-    "eps": ("–", "(9)"),
-    "lambda_max": ("–", "(9)"),
-    "m_min": ("–", "(15)"),
-    "m_th": ("–", "(15)"),
-    "alpha": ("–", "(14)"),
-    "d_min": ("m", "Alg. 1"),
-    "d_th": ("m", "Alg. 1"),
-    "radius": ("m", "Alg. 1"),
-    "axis_tol": ("m", "Alg. 1"),
-    "dtheta_th": ("rad", "(17)"),
-    "dtheta_max": ("rad", "(17)"),
-    "T_deact": ("s", "(21)"),
+# The equation of each parameter leaf (its unit is declared on the leaf). A leaf missing
+# here is an error: a new parameter must be documented before the table can be
+# regenerated.
+EQUATION = {
+    "B": "(1)",
+    "eps": "(9)",
+    "lambda_max": "(9)",
+    "m_min": "(15)",
+    "m_th": "(15)",
+    "alpha": "(14)",
+    "d_min": "Alg. 1",
+    "d_th": "Alg. 1",
+    "radius": "Alg. 1",
+    "axis_tol": "Alg. 1",
+    "dtheta_th": "(17)",
+    "dtheta_max": "(17)",
+    "T_deact": "(21)",
 }
 AXES = ("vx", "vy", "vz", "wx", "wy", "wz")
 SHORT = {"singularity": "s", "manipulability": "m", "distance": "d", "angular": "a"}
@@ -93,11 +94,16 @@ def params_table():
     configs = {n: jc.ControllerConfig.paper(n) for n in names}
     flats = {n: jc.ControllerParams.paper(n).flat() for n in names}
     leaves = list(flats[names[0]])
-    missing = [k for k in leaves if k not in LEAVES]
+    missing = [k for k in leaves if k not in EQUATION]
     if missing:
-        raise KeyError(f"document the unit and equation of {missing} in docs/gen_tables.py")
+        raise KeyError(f"document the equation of {missing} in docs/gen_tables.py")
+    units = {
+        k: m["unit"]
+        for g in jc.ControllerParams.paper().groups().values()
+        for k, m in bounds.fields(g).items()
+    }
     for leaf in leaves:
-        unit, eq = LEAVES[leaf]
+        unit, eq = units[leaf].replace("-", "–"), EQUATION[leaf]
         cells = []
         for n, p in zip(names, head):
             text = _leaf(flats[n][leaf])

@@ -131,10 +131,11 @@ class ControllerConfig:
     @classmethod
     def paper(cls, experiment="operator", **fields):
         """The constraint set and deactivation rule of one of the paper's experiments
-        (``jaxcollab.presets``, docs/method.md §10)."""
+        (``jaxcollab.presets``, docs/method.md §10); ``fields`` override them."""
         preset = presets.get(experiment)  # UnknownExperiment if not one of presets.NAMES
         fields.setdefault("deactivation_start", preset.deactivation_start)
-        return cls(constraints=preset.constraints, **fields)
+        fields.setdefault("constraints", preset.constraints)
+        return cls(**fields)
 
 
 #: The fields that change what parameter values mean (marked ``rule`` in their

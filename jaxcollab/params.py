@@ -27,7 +27,7 @@ class DampingParams:
     B: jax.Array = leaf(
         (50.0, 50.0, 50.0, 5.0, 5.0, 5.0),
         Bound(low=0.0, source="Eq. 1", label="damping B", note="in every direction"),
-        unit="N s/m x3, N m s/rad x3",
+        unit="N s/m ×3, N m s/rad ×3",
         doc="diagonal of B; not given in the paper: 10 N -> 0.2 m/s",
     )
 
@@ -230,9 +230,7 @@ class ControllerParams:
         any that differs is named in a :class:`~jaxcollab.errors.RulesMismatch` warning:
         values tuned under one rule may not carry over to another.
         """
-        cs = constraints.BUILTINS + tuple(
-            c for c in (config.constraints if config else ()) if c.name not in constraints.NAMES
-        )
+        cs = constraints.with_builtins(config.constraints if config else ())
         values, rules = read(path, cs)
         if rules is not None and config is not None:
             try:

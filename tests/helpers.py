@@ -67,3 +67,13 @@ PLANAR_2R = f"""
   </actuator>
 </mujoco>
 """
+
+
+def sphere_distances(robot, radius, q, q_base):
+    """The TCP sphere's signed distance to each object at one sample, from its poses
+    (what the distance constraint measures, for configs without it)."""
+    from jaxcollab import geometry, kinematics
+
+    p_world_base, R_world_base = kinematics.base_pose(robot, q_base)
+    objects = geometry.to_base(robot.objects, R_world_base, p_world_base)
+    return geometry.contacts(objects, kinematics.tcp_pose(robot, q)[0], radius).distance

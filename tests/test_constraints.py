@@ -102,7 +102,7 @@ def test_a_config_needs_its_constraints_parameters(lwr, reach):
         jc.init(lwr, jc.ControllerParams.paper(dtype=DTYPE), lwr.q_home, config)
 
 
-def test_the_worked_example_runs_and_tunes(lwr, reach):
+def test_the_worked_example_runs_and_tunes(lwr, reach, tmp_path):
     builtins = constraints.BUILTINS
     config = jc.ControllerConfig(constraints=(*builtins, reach.Reach()), ts=5e-3)  # the line
     params = jc.ControllerParams.paper(dtype=DTYPE, constraints=config.constraints)
@@ -156,3 +156,6 @@ def test_the_worked_example_runs_and_tunes(lwr, reach):
     tuned = reparam.to_params(u)
     jc.validate(tuned)
     assert 0.95 < float(tuned.reach.r_th) < float(tuned.reach.r_max) == pytest.approx(1.10)
+    path = tuned.save(tmp_path / "reach.params.json", config)  # and back, by its names
+    loaded = jc.ControllerParams.load(path, dtype=DTYPE, config=config)
+    assert float(loaded.reach.r_th) == pytest.approx(float(tuned.reach.r_th), rel=1e-6)

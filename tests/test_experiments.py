@@ -12,13 +12,15 @@ import functools
 import json
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from jaxcollab import errors, presets
 from jaxcollab.studies import experiments, metrics
 
-from helpers import DTYPE
+from helpers import DTYPE, sphere_distances
 
 PLANTS = ["kinematic", "mjx"]
 SWEEPS = ["singularity", "manipulability", "distance", "angular"]
@@ -99,7 +101,10 @@ def _common_properties(r, name):
         "the arm never leaves its joint limits"
     )
     d_min = float(r.params.distance.d_min)
-    box = tr.out.diag.measures["distance"]["distance"][:, 0]  # the base body is object 0
+    radius = r.params.distance.radius  # (the distance constraint may not be in C)
+    box = jax.jit(jax.vmap(lambda q, qb: sphere_distances(robot, radius, q, qb)[0]))(
+        jnp.asarray(tr.q), jnp.asarray(tr.q_base)
+    )  # the base body is object 0
     assert box.min() > -d_min, "the TCP sphere never enters the base box beyond d_min"
     assert all(np.isfinite(x).all() for x in (tr.q, tr.q_base, tr.out.qdot, tr.out.xdot_base))
 
@@ -216,7 +221,7 @@ def test_saved_files(tmp_path):
     other = result("manipulability", "kinematic", "last")
     summary = experiments.save(r, tmp_path, other)
     data = np.load(tmp_path / "manipulability.npz")
-    for key in ("t", "q", "base_pose", "xdot", "xdot_arm", "xdot_base", "a", "m"):
+    for key in ("t", "q", "base_pose", "xdot", "xdot_arm", "xdot_base", "a", "manipulability/m"):
         assert key in data and data[key].shape[0] == r.t.size, key
     assert data["xdot"].shape[1] == 6 and data["xdot_base"].shape[1] == 3
     on_disk = json.loads((tmp_path / "manipulability.json").read_text())

@@ -27,8 +27,10 @@ def synthetic(n, *, xdot_base=None, a=None, qdot=None, q=None, ramping=None, nj=
     diag = jc.Diagnostics(**{f: None for f in jc.Diagnostics._fields})._replace(
         xdot=z((n, 6)),
         sigma_m=jnp.ones(n, DTYPE),
-        m=jnp.ones(n, DTYPE),
-        distance=jnp.ones((n, 1), DTYPE),
+        measures={
+            "manipulability": {"m": jnp.ones(n, DTYPE)},
+            "distance": {"distance": jnp.ones((n, 1), DTYPE)},
+        },
         ramping=jnp.zeros((n, 2, 6), bool) if ramping is None else ramping,
     )
     out = jc.ControllerOutputs(
@@ -130,6 +132,8 @@ def test_record_keeps_what_the_metrics_read(reach):
     full = sim.make_rollout(robot, config)(params, scenario, q0, qb0)
     trimmed = sim.make_rollout(robot, config, record=metrics.record)(params, scenario, q0, qb0)
     assert trimmed.out.diag.sigma is None and trimmed.h_ext is None
+    assert trimmed.out.diag.measures.keys() == {"manipulability", "distance"}
+    assert trimmed.out.diag.measures["distance"].keys() == {"distance"}
     m_full = metrics.evaluate(robot, full, TS, local)
     m_trim = metrics.evaluate(robot, trimmed, TS, local)
     jax.tree.map(lambda a, b: np.testing.assert_array_equal(a, b), m_full, m_trim)

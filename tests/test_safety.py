@@ -4,8 +4,6 @@ bound, the velocity limits, the speed caps at the TCP and at the points, the joi
 limits, on every command sent. The measurement side: tests/test_sensing.py; the tick
 through the compiled step, every fault and the random-fault sweep: tests/test_hardware.py."""
 
-import functools
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -17,7 +15,7 @@ from jaxcollab import safety
 from jaxcollab.sim import operators
 from jaxcollab.sim.rollout import make_rollout
 
-from helpers import DTYPE, MODELS, X64, tol
+from helpers import DTYPE, MODELS, X64, sphere_distances, tol
 
 LWR = MODELS / "mobile_lwr4.xml"
 EPS = float(jnp.finfo(DTYPE).eps)
@@ -203,15 +201,6 @@ def test_object_bound_keeps_the_approach_speed_under_its_braking_curve():
         np.testing.assert_allclose(out, float(scale) * np.asarray(qdot), **tol(f32=1e-6))
 
 
-def sphere_distance(robot, params, s):
-    """The smallest TCP-sphere distance of one sample, from its poses (the config has
-    no distance constraint, so the diagnostics hold none)."""
-    p_world_base, R_world_base = jc.base_pose(robot, s.q_base)
-    objects = jc.geometry.to_base(robot.objects, R_world_base, p_world_base)
-    radius = params.distance.radius
-    return jc.geometry.contacts(objects, s.out.diag.p_tcp, radius).distance.min()
-
-
 def test_object_bound_stops_the_sphere_at_d_min_where_the_constraint_is_off(lwr):
     """Push the TCP toward the base body with the distance constraint off: the arm
     runs the sphere into the body, unless the object bound (the robot's) is on."""
@@ -219,11 +208,13 @@ def test_object_bound_stops_the_sphere_at_d_min_where_the_constraint_is_off(lwr)
     q0 = jnp.asarray(lwr.q_home, DTYPE)
     n = 12000
     scenario = operators.twist_profile(n, 1e-3, axis=0, speed=-0.1, t_reverse=100.0)
-    d_min = float(params.distance.d_min)
+    d_min, radius = float(params.distance.d_min), params.distance.radius
     closest = {}
     for on in (False, True):
         config = jc.ControllerConfig(constraints=("singularity",), object_limits=on)
-        rollout = make_rollout(lwr, config, record=functools.partial(sphere_distance, lwr, params))
+        rollout = make_rollout(
+            lwr, config, record=lambda s: sphere_distances(lwr, radius, s.q, s.q_base).min()
+        )
         closest[on] = float(np.min(rollout(params, scenario, q0, jnp.zeros(3, DTYPE))))
     assert closest[False] < d_min - 0.01, "without the bound the sphere enters the body"
     assert closest[True] >= d_min - TOL, closest

@@ -224,10 +224,12 @@ def test_params_save_load(tmp_path):
 
 CONFIG = """
 [problem]
-experiment = "manipulability"  # one constraint: the plumbing, quick to compile
+experiment = "manipulability"  # the plumbing, quick to compile
 scenarios = 2
 duration = 0.3
 dtype = "{dtype}"
+[problem.controller]
+constraints = ["manipulability", "distance"]  # d_th is tuned, distance_min constrained
 [problem.params]
 m_th = 0.09
 d_th = 0.2
@@ -266,7 +268,7 @@ def test_cli_sweep_and_tune(tmp_path, capsys):
     tuned = jc.ControllerParams.load(tmp_path / "tu.params.json")
     doc = json.loads((tmp_path / "tu.params.json").read_text())
     assert doc["rules"] == {  # the rules it was tuned under (the robot's, but the ray)
-        "constraints": ["manipulability"],
+        "constraints": ["manipulability", "distance"],
         "merge": "product",
         "axis_distance": "ray",
         "deactivation": True,

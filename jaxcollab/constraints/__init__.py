@@ -40,6 +40,14 @@ def resolve(constraints) -> tuple[Constraint, ...]:
     return tuple(out)
 
 
+def with_builtins(constraints) -> tuple[Constraint, ...]:
+    """The built-ins, then those of ``constraints`` that are not one of them (by name):
+    the set whose parameters a study or a parameter file holds, so that values of
+    built-ins outside the config still load."""
+    extra = tuple(c for c in resolve(constraints) if c.name not in NAMES)
+    return BUILTINS + extra
+
+
 __all__ = [
     "BUILTINS",
     "NAMES",
@@ -51,4 +59,5 @@ __all__ = [
     "Singularity",
     "merge",
     "resolve",
+    "with_builtins",
 ]

@@ -43,8 +43,8 @@ class Metrics(NamedTuple):
     )  # RMS jerk of the base's commands outside local work [m/s^3, rad/s^3]
     target_gap_rms: jax.Array  # RMS |p_tcp - p_target| to the hand's target [m] (0: none)
     sigma_min: jax.Array  # smallest sigma_m, Eq. (9)
-    manipulability_min: jax.Array  # smallest m, Eq. (14)
-    distance_min: jax.Array  # (n_objects,) smallest TCP-sphere distance, Alg. 1 [m]
+    manipulability_min: jax.Array  # smallest m, Eq. (14) (NaN: no such constraint, NEEDS)
+    distance_min: jax.Array  # (n_objects,) smallest TCP-sphere distance, Alg. 1 [m] (or NaN)
     joint_margin: jax.Array  # smallest joint-limit margin, fraction of the range [-]
     base_acc_rms: jax.Array  # RMS base acceleration [m/s^2 and rad/s^2 together]
     base_jerk_rms: jax.Array  # RMS base jerk [m/s^3 and rad/s^3 together]
@@ -56,14 +56,37 @@ class Metrics(NamedTuple):
 
 
 _DIAG_KEPT = ("xdot", "sigma_m", "ramping")
-_MEASURES_KEPT = {"manipulability": "m", "distance": "distance"}  # (constraint, diagnostic)
+#: The metrics that read a constraint's diagnostics, (constraint, key): NaN where the
+#: controller's config lacks that constraint (:func:`check_needs` refuses to weight them).
+NEEDS = {"manipulability_min": ("manipulability", "m"), "distance_min": ("distance", "distance")}
+
+
+def check_needs(names, config):
+    """Raise :class:`InvalidStudy` if one of the metrics ``names`` reads the diagnostics
+    of a constraint that ``config`` does not hold (it would be NaN)."""
+    for name in names:
+        c = NEEDS.get(name, (None,))[0]
+        if c is not None and c not in config.names:
+            raise InvalidStudy(
+                f"metric {name} reads the {c!r} constraint's diagnostics, but the controller's "
+                f"config holds no {c!r} (its constraints: {config.names}); add it or drop {name}"
+            )
+
+
+def _smallest(diag, name, shape, dtype):
+    """The smallest value of metric ``name``'s diagnostic over the samples, or NaN."""
+    c, key = NEEDS[name]
+    if c not in diag.measures:
+        return jnp.full(shape, jnp.nan, dtype)
+    x = diag.measures[c][key]
+    return jnp.min(x, axis=0) if shape else jnp.min(x)
 
 
 def record(traj: Trajectory) -> Trajectory:
     """Keep only what the metrics read (pass as ``make_rollout(record=...)``)."""
     d = traj.out.diag
     diag = Diagnostics(**{f: getattr(d, f) if f in _DIAG_KEPT else None for f in d._fields})
-    kept = {c: {k: d.measures[c][k]} for c, k in _MEASURES_KEPT.items() if c in d.measures}
+    kept = {c: {k: d.measures[c][k]} for c, k in NEEDS.values() if c in d.measures}
     diag = diag._replace(measures=kept)
     out = traj.out._replace(diag=diag)
     return traj._replace(out=out, h_ext=None)
@@ -163,8 +186,8 @@ def evaluate(robot: Robot, traj: Trajectory, ts, local=None, target=None, hold=1
             well on it: weight ``target_gap_rms`` whenever ``B`` is tuned.
         hold: samples per base command (the rollout's ``base_period / ts``).
 
-    ``manipulability_min`` and ``distance_min`` read those constraints' diagnostics:
-    a config without them raises :class:`~jaxcollab.errors.InvalidConfig` naming them.
+    ``manipulability_min`` and ``distance_min`` read those constraints' diagnostics
+    (:data:`NEEDS`): NaN where the config lacks the constraint.
     """
     n = traj.q.shape[0]
     local = jnp.zeros(n, traj.q.dtype) if local is None else local
@@ -188,8 +211,8 @@ def evaluate(robot: Robot, traj: Trajectory, ts, local=None, target=None, hold=1
         if target is None
         else _rms(traj.p_tcp_world - target),
         sigma_min=jnp.min(d.sigma_m),
-        manipulability_min=jnp.min(d.measure("manipulability", "m")),
-        distance_min=jnp.min(d.measure("distance", "distance"), axis=0),
+        manipulability_min=_smallest(d, "manipulability_min", (), traj.q.dtype),
+        distance_min=_smallest(d, "distance_min", (len(robot.objects),), traj.q.dtype),
         joint_margin=joint_margin(robot, traj.q),
         base_acc_rms=acc,
         base_jerk_rms=jerk,

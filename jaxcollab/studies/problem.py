@@ -19,6 +19,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxcollab import kinematics, linalg, models, presets, sim
 from jaxcollab.config import ControllerConfig
+from jaxcollab.constraints import with_builtins
 from jaxcollab.errors import InvalidStudy
 from jaxcollab.params import ControllerParams
 from jaxcollab.robot import Robot, load_robot
@@ -332,7 +333,7 @@ def reach_problem(
     options = {"axis_distance": "ray", **(controller or {})}
     config = ControllerConfig.paper(experiment, **options)
     p = ControllerParams.paper(
-        experiment, dtype=dtype, constraints=config.constraints, **(params or {})
+        experiment, dtype=dtype, constraints=with_builtins(config.constraints), **(params or {})
     )
     spec = generator
     if not isinstance(spec, scenario_generator.ScenarioSpec):
@@ -343,6 +344,7 @@ def reach_problem(
     )
     cast = lambda x: jnp.asarray(x, dtype)
     weights = metrics.check_weights(weights)
+    metrics.check_needs([*weights, *(constraints or {})], config)
     return Problem(
         robot,
         config,

@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxcollab.constraints import with_builtins
 from jaxcollab.errors import InvalidStudy, read_file
 from jaxcollab.params import ControllerParams, validate
 from jaxcollab.studies import evaluation, metrics, sweep, tuning
@@ -300,7 +301,8 @@ def run_tune(cfg, out=None, *, progress=print):
     )
     best = prob.params.replace(**result["best_params"])
     paper = ControllerParams.paper(
-        cfg["problem"].get("experiment", "operator"), constraints=prob.config.constraints
+        cfg["problem"].get("experiment", "operator"),
+        constraints=with_builtins(prob.config.constraints),
     )
     paper = prob.params.replace(**{n: paper.flat()[n] for n in names})
     axes = evaluation.scan_axes(
