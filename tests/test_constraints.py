@@ -2,6 +2,7 @@
 constraints are measured, and docs/constraints.md's worked example, run as written:
 added with one line, simulated and tuned."""
 
+import dataclasses
 import importlib.util
 import re
 import sys
@@ -74,6 +75,25 @@ def test_unknown_or_repeated_constraints_are_refused():
         jc.ControllerConfig(constraints=("reach",))
     with pytest.raises(jc.InvalidConfig, match="distinct names"):
         jc.ControllerConfig(constraints=("distance", constraints.Distance()))
+
+
+def test_a_constraints_leaves_may_not_shadow_another_groups():
+    from jaxcollab.bounds import group, leaf
+
+    @dataclasses.dataclass(frozen=True)
+    class Sphere(constraints.Constraint):
+        name = "sphere"
+
+        @group
+        class Params:
+            radius: jax.Array = leaf(0.1)
+
+    with pytest.raises(jc.InvalidConfig, match="'radius' of 'sphere' is already one of 'distance'"):
+        jc.ControllerParams.paper(constraints=(*constraints.BUILTINS, Sphere()))
+    taken = dataclasses.make_dataclass("Dls", [], bases=(Sphere,), frozen=True)
+    taken.name = "dls"
+    with pytest.raises(jc.InvalidConfig, match="'dls' is taken by a core parameter group"):
+        jc.ControllerParams.paper(constraints=(taken(),))
 
 
 def test_only_the_configs_constraints_are_measured(lwr, monkeypatch):

@@ -190,3 +190,17 @@ def test_weighted_rejects_unknown_metrics():
     assert float(metrics.weighted(m, {"base_travel": 2.0, "tracking_rms": 3.0})) == 5.0
     with pytest.raises(jc.InvalidStudy, match="unknown metric.*base_travle"):
         metrics.weighted(m, {"base_travle": 1.0})
+
+
+def test_a_metric_of_a_constraint_outside_the_config_is_nan_and_refused(lwr):
+    config = jc.ControllerConfig(constraints=("manipulability",))
+    with pytest.raises(jc.InvalidStudy, match="distance_min reads the 'distance' constraint.*"):
+        metrics.check_needs(["tracking_rms", "distance_min"], config)
+    metrics.check_needs(["manipulability_min"], config)
+    traj = synthetic(50)
+    diag = traj.out.diag._replace(
+        measures={"manipulability": traj.out.diag.measures["manipulability"]}
+    )
+    m = metrics.evaluate(lwr, traj._replace(out=traj.out._replace(diag=diag)), TS)
+    assert float(m.manipulability_min) == 1 and m.distance_min.shape == (len(lwr.objects),)
+    assert np.all(np.isnan(m.distance_min))
