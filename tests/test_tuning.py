@@ -192,7 +192,7 @@ def test_held_out_scenarios_never_come_from_the_training_seed(problem, tmp_path)
 def test_the_paper_rules_are_the_papers_and_change_the_result(problem, compiled):
     """Every ControllerConfig field is either a rule the paper fixes or structure;
     under the paper's rules (Algorithm 1's |dp_i|, no limits) the same values give
-    another result where the rules act: here a light damping (B / 20) asks for more
+    another result where the rules act: here a light damping (B / 5) asks for more
     than the joints' velocity limits, which only the study's rules enforce."""
     from jaxcollab.studies import problem as problem_module
 
@@ -203,7 +203,10 @@ def test_the_paper_rules_are_the_papers_and_change_the_result(problem, compiled)
     for k, v in problem_module.PAPER_RULES.items():
         assert getattr(paper.config, k) == v, k
     assert paper.config != problem.config
-    light = problem.params.replace(B=problem.params.damping.B / 20)
+    # B / 5: without the limits the arm runs away (joint margins of -2e6 by the end);
+    # B / 20 ran away so far (-1e20) that float32 overflowed to inf, or not, with the
+    # compilation: the check must not rest on that.
+    light = problem.params.replace(B=problem.params.damping.B / 5)
     a = float(compiled["loss"](light)[0])
     b = float(jax.jit(paper.loss)(light)[0])
     assert np.isfinite(a) and np.isfinite(b)
