@@ -27,8 +27,10 @@ def synthetic(n, *, xdot_base=None, a=None, qdot=None, q=None, ramping=None, nj=
     diag = jc.Diagnostics(**{f: None for f in jc.Diagnostics._fields})._replace(
         xdot=z((n, 6)),
         sigma_m=jnp.ones(n, DTYPE),
-        m=jnp.ones(n, DTYPE),
-        distance=jnp.ones((n, 1), DTYPE),
+        measures={
+            "manipulability": {"m": jnp.ones(n, DTYPE)},
+            "distance": {"distance": jnp.ones((n, 1), DTYPE)},
+        },
         ramping=jnp.zeros((n, 2, 6), bool) if ramping is None else ramping,
     )
     out = jc.ControllerOutputs(
@@ -130,6 +132,8 @@ def test_record_keeps_what_the_metrics_read(reach):
     full = sim.make_rollout(robot, config)(params, scenario, q0, qb0)
     trimmed = sim.make_rollout(robot, config, record=metrics.record)(params, scenario, q0, qb0)
     assert trimmed.out.diag.sigma is None and trimmed.h_ext is None
+    assert trimmed.out.diag.measures.keys() == {"manipulability", "distance"}
+    assert trimmed.out.diag.measures["distance"].keys() == {"distance"}
     m_full = metrics.evaluate(robot, full, TS, local)
     m_trim = metrics.evaluate(robot, trimmed, TS, local)
     jax.tree.map(lambda a, b: np.testing.assert_array_equal(a, b), m_full, m_trim)
@@ -186,3 +190,17 @@ def test_weighted_rejects_unknown_metrics():
     assert float(metrics.weighted(m, {"base_travel": 2.0, "tracking_rms": 3.0})) == 5.0
     with pytest.raises(jc.InvalidStudy, match="unknown metric.*base_travle"):
         metrics.weighted(m, {"base_travle": 1.0})
+
+
+def test_a_metric_of_a_constraint_outside_the_config_is_nan_and_refused(lwr):
+    config = jc.ControllerConfig(constraints=("manipulability",))
+    with pytest.raises(jc.InvalidStudy, match="distance_min reads the 'distance' constraint.*"):
+        metrics.check_needs(["tracking_rms", "distance_min"], config)
+    metrics.check_needs(["manipulability_min"], config)
+    traj = synthetic(50)
+    diag = traj.out.diag._replace(
+        measures={"manipulability": traj.out.diag.measures["manipulability"]}
+    )
+    m = metrics.evaluate(lwr, traj._replace(out=traj.out._replace(diag=diag)), TS)
+    assert float(m.manipulability_min) == 1 and m.distance_min.shape == (len(lwr.objects),)
+    assert np.all(np.isnan(m.distance_min))

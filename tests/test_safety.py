@@ -15,7 +15,7 @@ from jaxcollab import safety
 from jaxcollab.sim import operators
 from jaxcollab.sim.rollout import make_rollout
 
-from helpers import DTYPE, MODELS, X64, tol
+from helpers import DTYPE, MODELS, X64, sphere_distances, tol
 
 LWR = MODELS / "mobile_lwr4.xml"
 EPS = float(jnp.finfo(DTYPE).eps)
@@ -208,11 +208,13 @@ def test_object_bound_stops_the_sphere_at_d_min_where_the_constraint_is_off(lwr)
     q0 = jnp.asarray(lwr.q_home, DTYPE)
     n = 12000
     scenario = operators.twist_profile(n, 1e-3, axis=0, speed=-0.1, t_reverse=100.0)
-    d_min = float(params.distance.d_min)
+    d_min, radius = float(params.distance.d_min), params.distance.radius
     closest = {}
     for on in (False, True):
         config = jc.ControllerConfig(constraints=("singularity",), object_limits=on)
-        rollout = make_rollout(lwr, config, record=lambda s: s.out.diag.distance.min())
+        rollout = make_rollout(
+            lwr, config, record=lambda s: sphere_distances(lwr, radius, s.q, s.q_base).min()
+        )
         closest[on] = float(np.min(rollout(params, scenario, q0, jnp.zeros(3, DTYPE))))
     assert closest[False] < d_min - 0.01, "without the bound the sphere enters the body"
     assert closest[True] >= d_min - TOL, closest

@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxcollab.constraints import with_builtins
 from jaxcollab.errors import InvalidStudy, read_file
 from jaxcollab.params import ControllerParams, validate
 from jaxcollab.studies import evaluation, metrics, sweep, tuning
@@ -299,7 +300,10 @@ def run_tune(cfg, out=None, *, progress=print):
         chunk=_chunk(t.get("chunk", "auto")),
     )
     best = prob.params.replace(**result["best_params"])
-    paper = ControllerParams.paper(cfg["problem"].get("experiment", "operator"))
+    paper = ControllerParams.paper(
+        cfg["problem"].get("experiment", "operator"),
+        constraints=with_builtins(prob.config.constraints),
+    )
     paper = prob.params.replace(**{n: paper.flat()[n] for n in names})
     axes = evaluation.scan_axes(
         train, result["best_params"], t.get("scan", {}), cfg.get("sweep", {}).get("grid", {})
