@@ -209,10 +209,10 @@ def test_the_paper_rules_are_the_papers_and_change_the_result(problem, compiled)
     light = problem.params.replace(B=problem.params.damping.B / 5)
     a = float(compiled["loss"](light)[0])
     b = float(jax.jit(paper.loss)(light)[0])
-    # Without the velocity limits the arm runs away: the loss explodes (seen: 7.6e2
-    # against 2.8e24 in float64; in float32 the paper's overflows to inf).
+    # The loss explodes with it (seen: 4.0e2 against 1.0e12 in float64, 3.6e2 against
+    # 5.9e11 in float32).
     assert np.isfinite(a) and a < 1e4, a
-    assert np.isinf(b) or b > 1e3 * a, f"the paper's rules gave {b}, the study's {a}: not applied"
+    assert b > 1e3 * a, f"the paper's rules gave {b}, the study's {a}: not applied"
 
 
 def test_params_save_load(tmp_path):
