@@ -137,8 +137,11 @@ def test_float32_gradient_agrees_with_float64(problem, compiled):
     np.testing.assert_allclose(np.asarray(g32, float), g64, rtol=1e-2)
 
 
+@pytest.mark.once
 def test_checkpointed_gradient_is_the_same_and_finite(problem, compiled):
-    """jax.checkpoint changes memory, not values; float32 gradients are finite."""
+    """jax.checkpoint changes memory, not values (float64 pass only: its two gradient
+    programs took 266 s of the float32 pass; float32 gradients are the float32 tuner's,
+    checked by test_tune_reaches_the_feasible_set_and_keeps_orderings)."""
     x0, lam = jnp.asarray(X0, DTYPE), multipliers(problem, 0.5)
     g = compiled["grad"](x0, lam)
     g_ckpt = jax.jit(jax.grad(merit_fn(problem.replace(checkpoint=64))))(x0, lam)
