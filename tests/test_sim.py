@@ -47,8 +47,16 @@ def test_vmap_over_params_scenarios_and_states_equals_loop(setup):
         # float32: the batched and the single program round differently, and the closed
         # loop carries that on past the constraint's onset (seen on AMD EPYC: 4.4e-4 in
         # a TCP twist of 0.12, 2.6e-3 relative, 874 of 21,000 values, after 2.6 s).
+        # Its events may start a sample early or late (seen: an Eq. 21 ramp starting at
+        # 2.299 s in one, 2.300 s in the other): the event leaves may differ there.
         t32 = dict(rtol=1e-2, atol=2e-3)
-        for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(other)):
+        events = ("ramping", "t_start", "t_end")
+        for (path, a), b in zip(jax.tree_util.tree_leaves_with_path(one), jax.tree.leaves(other)):
+            if not X64 and getattr(path[-1], "name", None) in events:
+                # a few samples apart, and flags flipped for at most a few samples
+                differ = (a != b) if a.dtype == bool else (np.abs(a - b) > 5 * config.ts)
+                assert np.mean(np.any(differ, axis=tuple(range(1, a.ndim)))) <= 2e-3, path
+                continue
             np.testing.assert_allclose(a, b, **(dict(rtol=1e-9, atol=1e-9) if X64 else t32))
 
 
