@@ -29,7 +29,10 @@ def pytest_collection_modifyitems(config, items):
     """``@pytest.mark.once``: the float64 pass runs it, the float32 pass skips it."""
     if X64:
         return
-    skip = pytest.mark.skip(reason="marked once: the float64 pass runs it (pyproject.toml)")
+    skip = pytest.mark.skip(
+        reason="marked once: dtype-independent plumbing, or it compares float32 with "
+        "float64 itself; the float64 pass runs it"
+    )
     for item in items:
         if item.get_closest_marker("once"):
             item.add_marker(skip)
