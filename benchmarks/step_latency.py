@@ -3,7 +3,7 @@
 In one run: >= 100,000 calls of ``compiled_step.CompiledStep`` (float64, with the
 safety layer, as ``jaxcollab run``; the process set up by
 ``compiled_step.configure_cpu``: pinned to one core, inline dispatch, no Eigen pool)
-beside the same step in plain NumPy float64 (``tests/reference.py``); where the time
+beside the same step in plain NumPy float64 (``jaxcollab.reference``); where the time
 goes (an empty AOT call, the same arguments through an identity, the step inside
 ``lax.scan``); the same compiled step in a child process left at JAX's defaults; the
 loop at 1 kHz for 60 s against the loopback robot (a separate process pinned to the
@@ -144,8 +144,7 @@ def _scan_per_step(compiled, X):
 
 def numpy_step(robot, params, config):
     """The same step in plain NumPy float64 (the test oracle), as ``f(x)``."""
-    sys.path.insert(0, str(ROOT / "tests"))
-    from scenarios import reference_for
+    from jaxcollab.reference import reference_for
 
     ref = reference_for(MODEL, robot, params, config, np.asarray(robot.q_home))
     nj = robot.nj

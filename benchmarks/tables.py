@@ -76,7 +76,7 @@ def step_latency():
         f"| {r['p999_us']:.0f} | {r['max_us']:.0f} |",
         f"| same, JAX defaults (child process) | {d['calls']:,} | {d['median_us']:.1f} "
         f"| {d['p99_us']:.0f} | {d['p999_us']:.0f} | {d['max_us']:.0f} |",
-        f"| same step, plain NumPy float64 (`tests/reference.py`) | {r['numpy_calls']:,} "
+        f"| same step, plain NumPy float64 (`jaxcollab.reference`) | {r['numpy_calls']:,} "
         f"| {r['numpy_median_us']:.0f} | | | |",
         "",
         f"NumPy / compiled: **{r['numpy_over_compiled']:.1f}x**. Breakdown of the median: an empty",

@@ -7,47 +7,6 @@ import numpy as np
 import jaxcollab as jc
 
 from helpers import DTYPE
-from reference import ReferenceController
-
-
-def object_dicts(robot):
-    """The robot's constraint objects in the reference controller's format."""
-    out = []
-    for o in robot.objects:
-        d = {k: np.asarray(v, float) for k, v in vars(o).items() if k != "frame"}
-        kind = {
-            jc.geometry.Sphere: "sphere",
-            jc.geometry.Box: "box",
-            jc.geometry.HalfSpace: "halfspace",
-            jc.geometry.Capsule: "capsule",
-        }[type(o)]
-        out.append({"type": kind, "frame": o.frame, **d})
-    return out
-
-
-def reference_for(mjcf, robot, params, config, q0):
-    flat = {k: np.asarray(v, float) for k, v in params.flat().items()}
-    axis_tol = float(flat.pop("axis_tol"))
-    return ReferenceController(
-        mjcf,
-        params=flat,
-        constraints=config.names,
-        tcp_site=robot.tcp_site,
-        arm_joints=list(robot.joint_names),
-        base_joints=robot.base_joint_names,
-        merge=config.merge,
-        axis_distance=config.axis_distance,
-        axis_tol=axis_tol,
-        ts=config.ts,
-        compensate_base_rotation=config.compensate_base_rotation,
-        limit_velocities=config.limit_velocities,
-        deactivation=config.deactivation,
-        deactivation_start=config.deactivation_start,
-        deactivation_confirm=config.deactivation_confirm,
-        joint_limit_decel=config.joint_limit_decel if config.joint_limits else None,
-        objects=object_dicts(robot),
-        q0=q0,
-    )
 
 
 def rollout(robot, params, config, q0, twists, q_base=None):

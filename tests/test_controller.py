@@ -9,9 +9,10 @@ import pytest
 
 import jaxcollab as jc
 from jaxcollab import geometry
+from jaxcollab.reference import reference_for
 
 from helpers import DTYPE, MODELS, X64, count_compilations, tol
-from scenarios import extend_then_retract, out_at, reference_for, rollout
+from scenarios import extend_then_retract, out_at, rollout
 
 LWR = MODELS / "mobile_lwr4.xml"
 UR = MODELS / "ur_offset6.xml"

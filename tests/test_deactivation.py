@@ -5,10 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxcollab import deactivation
+from jaxcollab import deactivation, reference
 from jaxcollab.params import DeactivationParams
 
-import reference
 from helpers import DTYPE
 
 TS = 1e-3

@@ -5,10 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxcollab import dls
+from jaxcollab import dls, reference
 from jaxcollab.params import DlsParams
 
-import reference
 from helpers import DTYPE, tol
 
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from jaxcollab import quintic
+from jaxcollab.reference import interpolate
 
 from helpers import DTYPE, tol
-from reference import interpolate
 
 
 @pytest.mark.parametrize("seed", range(20))

@@ -17,7 +17,12 @@ ALLOWED = {
     "realtime": {"core", "realtime"},
     "tools": {"core", "sim", "studies", "tools"},
     "cli": {"core", "sim", "studies", "realtime", "tools", "cli"},
+    # The NumPy transcription of the paper, the tests' oracle: it imports nothing of the
+    # controller, and nothing of the package imports it (only tests and benchmarks).
+    "reference": {"reference"},
 }
+# What the reference layer may import besides itself: no JAX, nothing it is checked on.
+REFERENCE_IMPORTS = {"math", "numpy", "mujoco", "coal"}
 
 
 def _module_name(path: Path) -> str:
@@ -27,13 +32,13 @@ def _module_name(path: Path) -> str:
 
 def _layer(module: str) -> str:
     parts = module.split(".")
-    if len(parts) > 1 and parts[1] in ("sim", "studies", "realtime", "tools", "cli"):
+    if len(parts) > 1 and parts[1] in ("sim", "studies", "realtime", "tools", "cli", "reference"):
         return parts[1]
     return "core"  # jaxcollab/*.py, constraints/, models
 
 
-def _imports(path: Path, module: str):
-    """Every jaxcollab module ``path`` imports (at any depth of the file)."""
+def _all_imports(path: Path):
+    """Every module ``path`` imports (at any depth of the file), with its line."""
     tree = ast.parse(path.read_text())
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -44,8 +49,14 @@ def _imports(path: Path, module: str):
         else:
             continue
         for name in names:
-            if name.split(".")[0] == "jaxcollab":
-                yield name, node.lineno
+            yield name, node.lineno
+
+
+def _imports(path: Path, module: str):
+    """Every jaxcollab module ``path`` imports (at any depth of the file)."""
+    for name, line in _all_imports(path):
+        if name.split(".")[0] == "jaxcollab":
+            yield name, line
 
 
 MODULES = {_module_name(p): p for p in sorted(PACKAGE.rglob("*.py"))}
@@ -67,6 +78,14 @@ def test_imports_respect_the_layers(module):
             f"{module}:{line} imports {name} ({there} layer); the {here} layer may import "
             f"only from {sorted(ALLOWED[here])}"
         )
+
+
+@pytest.mark.parametrize("module", sorted(m for m in MODULES if _layer(m) == "reference"))
+def test_the_reference_imports_no_jax(module):
+    """The oracle computes nothing with what it checks: numpy, mujoco, coal only."""
+    for name, line in _all_imports(MODULES[module]):
+        top = name.split(".")[0]
+        assert top in REFERENCE_IMPORTS or top == "jaxcollab", f"{module}:{line} imports {name}"
 
 
 def test_no_import_cycles_at_module_level():
@@ -111,3 +130,10 @@ def test_the_layering_test_can_fail(tmp_path):
     bad.write_text("from jaxcollab.sim import rollout\n")
     layers = {_layer(_resolve(name)) for name, _ in _imports(bad, "jaxcollab.bad")}
     assert layers == {"sim"} and not layers <= ALLOWED["core"]
+    # ... and so is the oracle importing the controller, or the controller the oracle.
+    bad.write_text("from jaxcollab import dls\n")
+    layers = {_layer(_resolve(name)) for name, _ in _imports(bad, "jaxcollab.reference.bad")}
+    assert layers == {"core"} and not layers <= ALLOWED["reference"]
+    bad.write_text("from jaxcollab.reference import dls\n")
+    layers = {_layer(_resolve(name)) for name, _ in _imports(bad, "jaxcollab.bad")}
+    assert layers == {"reference"} and not layers <= ALLOWED["core"]

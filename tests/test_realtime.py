@@ -7,9 +7,10 @@ import pytest
 
 import jaxcollab as jc
 from jaxcollab.realtime import compiled_step
+from jaxcollab.reference import reference_for
 
 from helpers import DTYPE, MODELS, X64, count_compilations, tol
-from scenarios import extend_then_retract, reference_for
+from scenarios import extend_then_retract
 
 LWR = MODELS / "mobile_lwr4.xml"
 # Thresholds wide enough that every constraint and a deactivation ramp run in 400 samples.

@@ -1,10 +1,12 @@
 # ruff: noqa: E501, E731
-"""Checks of the NumPy oracle itself (tests/reference.py) against closed forms."""
+"""Checks of the NumPy oracle itself (jaxcollab.reference) against closed forms."""
+
+import sys
 
 import numpy as np
 import pytest
 
-from tests import reference as ref
+from jaxcollab import reference as ref
 
 L1, L2 = 0.5, 0.4
 
@@ -258,6 +260,14 @@ def test_coal_other_primitives_closed_form():
     d, p_obj, _, _ = ref.sphere_object_distance(c, r, cap)
     assert d == pytest.approx(np.linalg.norm(c - foot) - 0.25, abs=1e-9)
     np.testing.assert_allclose(p_obj, foot + 0.1 * (c - foot) / np.linalg.norm(c - foot), atol=1e-9)
+
+
+def test_without_coal_the_distances_name_the_extra(monkeypatch):
+    """coal is a test extra: the oracle imports it at first use, and says where it is."""
+    monkeypatch.setitem(sys.modules, "coal", None)  # import coal fails
+    sph = dict(type="sphere", frame="base", center=np.zeros(3), radius=0.2)
+    with pytest.raises(ImportError, match=r"coal.*pip install 'jaxcollab\[test\]'"):
+        ref.sphere_object_distance(np.ones(3), 0.1, sph)
 
 
 def test_distance_constraint_paper_ray_and_penetration():
