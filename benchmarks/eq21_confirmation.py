@@ -49,8 +49,10 @@ def one(plant, confirm):
 
 
 def main(argv=None):
+    from jaxcollab.studies.experiments import PLANTS
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--plant", nargs="+", choices=["kinematic", "mjx"], default=["kinematic"])
+    parser.add_argument("--plant", nargs="+", choices=list(PLANTS), default=["kinematic"])
     args = parser.parse_args(argv)
     path = RESULTS / "eq21_confirmation.json"
     rows = json.loads(path.read_text())["plants"] if path.exists() else {}

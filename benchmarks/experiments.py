@@ -53,8 +53,10 @@ def run(plant, names=None):
 
 
 def main(argv=None):
+    from jaxcollab.studies.experiments import PLANTS
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--plant", nargs="+", choices=["kinematic", "mjx"], default=["kinematic"])
+    parser.add_argument("--plant", nargs="+", choices=list(PLANTS), default=["kinematic"])
     parser.add_argument("--names", nargs="+", default=None, help="rerun only these")
     args = parser.parse_args(argv)
     for plant in args.plant:

@@ -104,13 +104,14 @@ def _experiment(args):
     from jaxcollab.studies import experiments
 
     names = presets.NAMES if args.name == "all" else (args.name,)
+    plant = experiments.make_plant(args.plant)  # --plant mapped once: one plant for every run
     for name in names:
         start = time.perf_counter()
         rule = args.deactivation_start or presets.get(name).deactivation_start
         params = _params(
             args, name, experiments.ControllerConfig.paper(name, deactivation_start=rule)
         )
-        kw = dict(plant=args.plant, params=params)
+        kw = dict(plant=plant, params=params)
         result = experiments.run(name, deactivation_start=args.deactivation_start, **kw)
         other = experiments.extension_for(result, **kw)
         summary = experiments.save(result, args.out, other)
@@ -128,7 +129,7 @@ def _experiment(args):
             for k, v in summary["instants"].items()
         )
         print(
-            f"{name:>15} ({args.plant}, {summary['deactivation_start']!r}): activation "
+            f"{name:>15} ({summary['plant']}, {summary['deactivation_start']!r}): activation "
             f"{fmt(summary['t_activation'])}, deactivation {fmt(summary['t_deactivation_start'])}"
             f"{'; ' + found if found else ''}; {time.perf_counter() - start:.1f} s -> "
             f"{args.out / name}.png/.npz/.json"
@@ -225,7 +226,13 @@ def main(argv=None):
 
     exp.add_argument("name", choices=[*presets.NAMES, "all"])
     exp.add_argument("--out", type=Path, default=Path("results"))
-    exp.add_argument("--plant", choices=["kinematic", "mjx"], default="kinematic")
+    exp.add_argument(
+        "--plant",
+        default="kinematic",
+        metavar="NAME",
+        help="the simulated robot: kinematic (the default: the commands integrated) or mjx "
+        "(MuJoCo MJX physics)",
+    )
     exp.add_argument(
         "--deactivation-start",
         choices=["real", "last"],

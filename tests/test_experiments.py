@@ -10,6 +10,7 @@ but the check that the README's table is generated from it.
 
 import functools
 import json
+import re
 from pathlib import Path
 
 import jax
@@ -17,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxcollab import errors, presets
+from jaxcollab import errors, presets, sim
 from jaxcollab.studies import experiments, metrics
 
 from helpers import DTYPE, sphere_distances
@@ -238,3 +239,40 @@ def test_params_argument_reaches_the_run():
     assert r.events["t_activation"] < result("distance", "kinematic").events["t_activation"]
     with pytest.raises(errors.InvalidParams):
         experiments.run("distance", params=p.replace(d_th=0.0), duration=0.1)
+
+
+def test_a_plant_object_runs_as_its_name():
+    """``run`` takes a plant or its name: the same run, and the summary names it."""
+    kw = dict(dtype=DTYPE, duration=0.8)  # the reference starts at 0.5 s
+    by_name = experiments.run("singularity", plant="kinematic", **kw)
+    by_object = experiments.run("singularity", plant=sim.KinematicPlant(), **kw)
+    assert np.ptp(by_object.traj.q, axis=0).max() > 1e-3  # the arm moved [rad]
+    np.testing.assert_array_equal(by_object.traj.q, by_name.traj.q)
+    np.testing.assert_array_equal(by_object.traj.out.a, by_name.traj.out.a)
+    assert experiments.summary(by_object) == experiments.summary(by_name)
+    assert experiments.summary(by_object)["plant"] == "kinematic"
+
+
+def test_each_name_stands_for_its_plant():
+    for name, kind in (("kinematic", sim.KinematicPlant), ("mjx", sim.MjxPlant)):
+        plant = experiments.make_plant(name)
+        assert type(plant) is kind and experiments.plant_name(plant) == name
+        assert experiments.make_plant(plant) is plant
+    assert list(experiments.PLANTS) == ["kinematic", "mjx"]
+
+
+@pytest.mark.parametrize(
+    "plant, message",
+    [
+        ("mujoco", "unknown plant 'mujoco'; the names are 'kinematic', 'mjx'"),
+        (
+            3,
+            "plant must be a sim.Plant (an object with init, observe and apply) or a name "
+            "('kinematic', 'mjx'), got type int",
+        ),
+    ],
+)
+def test_an_unknown_plant_is_refused_by_name(plant, message):
+    for call in (experiments.run, experiments.setup):
+        with pytest.raises(errors.InvalidConfig, match=re.escape(message)):
+            call("singularity", plant=plant)

@@ -68,13 +68,8 @@ def test_rollout_runs_at_full_precision(setup, plant):
     qb = jnp.zeros(3, DTYPE)
     with jax.default_matmul_precision("tensorfloat32"):
         text = rollout.lower(params, scenario, q0, qb).as_text()
-        # also composed inside the user's own jit and differentiated
-        inner = sim.make_rollout(robot, config, plant, jit=False)
-        loss = lambda p: jnp.sum(inner(p, scenario, q0, qb).q[-1])
-        grad_text = jax.jit(jax.grad(loss)).lower(params).as_text() if plant == "kinematic" else ""
+    # Its gradient, inside a jit of the user's: test_tuning_step_runs_at_full_precision.
     assert reduced_dots(text) == []
-    if grad_text:
-        assert reduced_dots(grad_text) == []
 
 
 def test_compiled_step_runs_at_full_precision(setup, monkeypatch):

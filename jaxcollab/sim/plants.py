@@ -9,7 +9,7 @@
 
 import copy
 import dataclasses
-from typing import NamedTuple, Protocol, runtime_checkable
+from typing import ClassVar, NamedTuple, Protocol, runtime_checkable
 
 import jax
 import jax.numpy as jnp
@@ -37,7 +37,8 @@ class Plant(Protocol):
     ``observe`` (the joints the controller measures), then ``apply`` (the commands
     and the operator's wrench, for one sample). Implementations: :class:`KinematicPlant`
     and :class:`MjxPlant`; write your own (a delay line, a low-level joint servo, an
-    identified model) with the same methods.
+    identified model) with the same methods. A plant may carry a ``name``, what the
+    experiments' summaries record (else its class name).
     """
 
     def init(self, robot: Robot, q0: jax.Array, q_base0: jax.Array):
@@ -55,6 +56,8 @@ class Plant(Protocol):
 @dataclasses.dataclass(frozen=True)
 class KinematicPlant:
     """Joint and base positions integrated from the commands (explicit Euler)."""
+
+    name: ClassVar[str] = "kinematic"
 
     def init(self, robot, q0, q_base0):
         return (q0, q_base0)
@@ -97,6 +100,8 @@ class MjxPlant:
         dtype: float dtype of the MJX model and data (default: JAX's default).
         position_gain: that loop's gain [1/s]; 0: velocity servos alone.
     """
+
+    name = "mjx"
 
     def __init__(
         self,

@@ -38,13 +38,38 @@ class Result(NamedTuple):
     plant: str = "kinematic"
 
 
-def _plant(plant, model, robot, dtype):
-    if plant == "kinematic":
-        return sim.KinematicPlant()
-    if plant == "mjx":
-        m = model if isinstance(model, mujoco.MjModel) else mujoco.MjModel.from_xml_path(str(model))
-        return sim.MjxPlant(m, robot, joint_limits=False, dtype=dtype)
-    raise InvalidConfig(f"plant must be 'kinematic' or 'mjx', got {plant!r}")
+def _mjx(model, robot, dtype):
+    m = model if isinstance(model, mujoco.MjModel) else mujoco.MjModel.from_xml_path(str(model))
+    return sim.MjxPlant(
+        m, load_robot(m) if robot is None else robot, joint_limits=False, dtype=dtype
+    )
+
+
+# The plants a name stands for (the command line's --plant, study files): MJX without
+# joint limits, as the paper's experiments run.
+PLANTS = {"kinematic": lambda model, robot, dtype: sim.KinematicPlant(), "mjx": _mjx}
+
+
+def make_plant(plant, model=MODEL, robot=None, dtype=None):
+    """``plant`` itself if it is a :class:`sim.Plant` (``sim.KinematicPlant()``,
+    ``sim.MjxPlant(...)``, your own); else the plant of :data:`PLANTS` its name stands
+    for, on ``model`` (``robot``: its :class:`Robot`, loaded if None) in ``dtype``."""
+    if isinstance(plant, str) and plant in PLANTS:
+        return PLANTS[plant](model, robot, dtype)
+    names = ", ".join(map(repr, PLANTS))
+    if isinstance(plant, str):
+        raise InvalidConfig(f"unknown plant {plant!r}; the names are {names}")
+    if not isinstance(plant, sim.Plant):
+        raise InvalidConfig(
+            f"plant must be a sim.Plant (an object with init, observe and apply) or a "
+            f"name ({names}), got type {type(plant).__name__}"
+        )
+    return plant
+
+
+def plant_name(plant):
+    """What summaries record for a plant: its ``name``, else its class name."""
+    return getattr(plant, "name", type(plant).__name__)
 
 
 def setup(
@@ -62,6 +87,9 @@ def setup(
     experiment (``presets.get(name)``).
 
     Args:
+        plant: a :class:`sim.Plant` on ``model`` (``sim.KinematicPlant()``,
+            ``sim.MjxPlant(...)``) or the name of one in :data:`PLANTS`
+            (:func:`make_plant`).
         deactivation_start: Eq. (21)'s rule, ``"real"`` or ``"last"`` (None: the
             preset's, the default ``"real"``).
         deactivation_confirm: Eq. (21)'s confirmation time [s] (None: the default;
@@ -73,6 +101,7 @@ def setup(
     """
     preset = presets.get(name)  # UnknownExperiment for any other name
     robot = load_robot(model)
+    plant = make_plant(plant, model, robot, dtype)
     if params is None:
         params = ControllerParams.paper(name, dtype=dtype)
     else:
@@ -90,9 +119,7 @@ def setup(
         robot, jnp.asarray(start_pose(name, robot, model)), jnp.zeros(3)
     )
     scenario = operators.from_preset(preset, n, config.ts, np.asarray(p_start))
-    rollout = sim.make_rollout(
-        robot, config, _plant(plant, model, robot, dtype), base_period=preset.base_period
-    )
+    rollout = sim.make_rollout(robot, config, plant, base_period=preset.base_period)
     return robot, params, config, rollout, scenario
 
 
@@ -118,6 +145,7 @@ def run(
 ):
     """Run one experiment; returns its trajectory, events and instants (arguments as
     :func:`setup`)."""
+    plant = make_plant(plant, model, dtype=dtype)
     robot, params, config, rollout, scenario = setup(
         name,
         plant=plant,
@@ -137,7 +165,8 @@ def run(
     t = np.arange(traj.q.shape[0]) * config.ts
     T = float(np.max(params.deactivation.T_deact))
     found = instants(name, traj, t, T, config)
-    return Result(name, params, config, traj, t, find_events(traj, config.ts, T), found, plant)
+    ev = find_events(traj, config.ts, T)
+    return Result(name, params, config, traj, t, ev, found, plant_name(plant))
 
 
 def extension_for(result: Result, **kwargs):

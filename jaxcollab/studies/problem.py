@@ -322,13 +322,14 @@ def reach_problem(
         generator: a :class:`ScenarioSpec` or a dict of its fields (default: the spec's
             defaults).
         constraints: ``{metric: {"max" or "min": bound[, "scale": s]}}`` (:class:`Constraint`).
-        plant: ``"kinematic"`` or ``"mjx"`` (MJX physics of the model, without joint
-            limits as in the experiments; forward only: reverse mode through MJX's
-            solver fails).
+        plant: a :class:`sim.Plant` or the name of one (``"kinematic"`` or ``"mjx"``:
+            MJX physics of the model, without joint limits as in the experiments;
+            :func:`experiments.make_plant`). MJX is forward only: reverse mode through
+            its solver fails.
     """
     robot = load_robot(model)
     dtype = jnp.dtype(dtype) if dtype is not None else jnp.result_type(float)
-    plant = experiments._plant(plant, models.resolve(model), robot, dtype)  # the experiments'
+    plant = experiments.make_plant(plant, models.resolve(model), robot, dtype)
     robot = robot.astype(dtype)
     options = {"axis_distance": "ray", **(controller or {})}
     config = ControllerConfig.paper(experiment, **options)
