@@ -29,6 +29,20 @@ def _per_platform(cpu, other, *args):
     return jax.lax.platform_dependent(*args, cpu=cpu, default=other)
 
 
+def for_backend(method, backend=None):
+    """``method`` with ``"auto"`` replaced by what it stands for on ``backend``
+    (default: JAX's default backend): ``"gram"`` on the CPU, ``"jacobi"`` elsewhere.
+
+    For programs that run where they are traced (rollouts, tuning). ``"auto"`` itself
+    keeps both branches under ``platform_dependent`` so that one trace lowers for any
+    platform (``jax.export``), but tracing, differentiating and batching the unused
+    plain-jnp branch took half the tracing time of a tuning step on the CPU."""
+    method = _check(method)
+    if method != "auto":
+        return method
+    return "gram" if (backend or jax.default_backend()) == "cpu" else "jacobi"
+
+
 def singular_values(J, method="auto"):
     """The ``min(6, nj)`` singular values of ``J``, descending (see :data:`METHODS`).
 

@@ -87,9 +87,12 @@ SHARDED = textwrap.dedent(
     jax.config.update("jax_enable_x64", {x64})
     from jaxcollab.studies import study_file, sweep, tuning
     assert len(jax.devices()) == 4, jax.devices()
+    # One constraint (manipulability): a small program, quick to compile; the sharding
+    # does not depend on which constraints run.
     prob = tuning.reach_problem(dict(base_travel_local=20.0, tracking_rms=10.0, base_jerk_rms=2e-4),
-                                scenarios=2, duration=0.15)
-    points = sweep.grid(m_th=np.linspace(0.05, 0.1, 3), d_th=np.linspace(0.15, 0.3, 3))
+                                experiment="manipulability", scenarios=2, duration=0.15,
+                                params=dict(m_th=0.09))
+    points = sweep.grid(m_th=np.linspace(0.05, 0.1, 3), alpha=np.linspace(0.1, 0.5, 3))
     ev = study_file.evaluator(prob)
     one = sweep.run(ev, points, chunk=2, devices=jax.devices()[:1], progress=False)
     four = sweep.run(ev, points, chunk=2, progress=False)

@@ -4,12 +4,13 @@ The plant is any :class:`jaxcollab.sim.plants.Plant`. The base command is held f
 ``base_period`` (the paper's base took one every 25 ms).
 """
 
+import dataclasses
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from jaxcollab import controller, kinematics, linalg, spatial
+from jaxcollab import controller, dls, kinematics, linalg, spatial
 from jaxcollab.config import ControllerConfig
 from jaxcollab.errors import InvalidConfig
 from jaxcollab.robot import Robot
@@ -82,6 +83,8 @@ def make_rollout(
             (``L ~ sqrt(n)`` is best). ``None``: no rematerialization.
         jit: return the function jitted (``False`` to compose it inside your own jit).
     """
+    # "auto" decided here, for the backend that runs the rollout (dls.for_backend).
+    config = dataclasses.replace(config, singular_values=dls.for_backend(config.singular_values))
     hold = max(1, int(round(base_period / config.ts)))
     if checkpoint is not None and not (isinstance(checkpoint, int) and checkpoint > 0):
         raise InvalidConfig(f"checkpoint must be a positive number of samples, got {checkpoint!r}")

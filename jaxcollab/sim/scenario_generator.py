@@ -35,6 +35,7 @@ The base must stay still there; the metrics weigh the samples by it.
 """
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -196,6 +197,12 @@ def batch(seed, count, n, ts, p_start, spec: ScenarioSpec = ScenarioSpec()):
     target's corner cycles through the box's 8 corners over the batch (stratified):
     any 8 consecutive scenarios reach every corner of the local work, so a small
     training set holds the extremes a large held-out one reaches."""
+    return _batch(seed, count, n, ts, jnp.asarray(p_start), spec)
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2, 3, 5))
+def _batch(seed, count, n, ts, p_start, spec):
+    """:func:`batch` as one program (op by op, it dispatched hundreds of small ones)."""
     keys = jax.random.split(jax.random.key(seed), count)
     corners = jnp.arange(count) % 8
     return jax.vmap(lambda key, c: generate(key, n, ts, p_start, spec, c))(keys, corners)
