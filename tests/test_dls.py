@@ -94,3 +94,19 @@ def test_singular_value_and_operator_gradients_match_finite_differences(method):
     np.testing.assert_allclose(jvp, fd, rtol=1e-6, atol=1e-8)
     g = jax.grad(lambda J: f(J) @ jnp.arange(13.0))(jnp.asarray(J))  # reverse mode too
     np.testing.assert_allclose(jnp.sum(g * dJ), jvp @ jnp.arange(13.0), rtol=1e-9)
+
+
+def test_auto_is_decided_for_the_backend_that_runs_it():
+    """Rollouts decide "auto" when traced (one branch traced, not both); the CPU's is
+    the LAPACK path, the GPU's the plain-jnp one; named methods pass unchanged."""
+    assert dls.for_backend("auto", "cpu") == "gram"
+    assert dls.for_backend("auto", "gpu") == "jacobi"
+    assert dls.for_backend("svd", "gpu") == "svd"
+    assert dls.for_backend("auto") == dls.for_backend("auto", jax.default_backend())
+    J = jax.random.normal(jax.random.key(0), (6, 7), DTYPE)
+    np.testing.assert_array_equal(  # on the CPU, "auto" lowers the "gram" branch
+        jax.jit(lambda J: dls.singular_values(J, "auto"))(J),
+        jax.jit(lambda J: dls.singular_values(J, dls.for_backend("auto", "cpu")))(J),
+    )
+    with pytest.raises(Exception, match="method must be one of"):
+        dls.for_backend("qr")
