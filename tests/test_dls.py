@@ -104,9 +104,9 @@ def test_auto_is_decided_for_the_backend_that_runs_it():
     assert dls.for_backend("svd", "gpu") == "svd"
     assert dls.for_backend("auto") == dls.for_backend("auto", jax.default_backend())
     J = jax.random.normal(jax.random.key(0), (6, 7), DTYPE)
-    np.testing.assert_array_equal(  # on the CPU, "auto" lowers the "gram" branch
+    np.testing.assert_array_equal(  # "auto" lowers the branch for_backend names
         jax.jit(lambda J: dls.singular_values(J, "auto"))(J),
-        jax.jit(lambda J: dls.singular_values(J, dls.for_backend("auto", "cpu")))(J),
+        jax.jit(lambda J: dls.singular_values(J, dls.for_backend("auto")))(J),
     )
     with pytest.raises(Exception, match="method must be one of"):
         dls.for_backend("qr")
