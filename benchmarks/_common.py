@@ -33,11 +33,23 @@ def is_gpu(record_or_device):
     return str(name).startswith(("gpu", "cuda"))
 
 
+def cpu_model():
+    """The CPU's model name (``/proc/cpuinfo``), else the architecture: timings on two
+    x86 machines differ by several times."""
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.machine()
+
+
 def machine():
-    """One line: architecture, cores, JAX's devices and version, load average."""
+    """One line: CPU, cores, JAX's devices and version, load average."""
     load = "/".join(f"{x:.1f}" for x in os.getloadavg())
     return (
-        f"{platform.machine()}, {os.cpu_count()} cores, {jax.device_count()} "
+        f"{cpu_model()}, {os.cpu_count()} cores, {jax.device_count()} "
         f"{jax.default_backend()} device(s), jax {jax.__version__}, load {load} (1/5/15 min)"
     )
 

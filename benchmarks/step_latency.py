@@ -22,7 +22,6 @@ import gc
 import json
 import logging
 import os
-import platform
 import subprocess
 import sys
 import time
@@ -30,7 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
+# isort: off
 from jaxcollab.realtime import compiled_step  # imports jax without starting its backend
+import _common  # benchmarks/, beside this script
+# isort: on
 
 ROOT = Path(__file__).resolve().parent.parent
 MODEL = ROOT / "models" / "mobile_lwr4.xml"
@@ -273,7 +275,7 @@ def main():
         **applied,
         "loadavg_before": load_before,
         "loadavg_after": os.getloadavg(),
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}",
+        "machine": f"{_common.cpu_model()}, {os.cpu_count()} cores, jax {jax.__version__}",
         "runtime_s": time.perf_counter() - began,
     }
     print(json.dumps(result, indent=2))
