@@ -10,7 +10,10 @@ import jaxcollab as jc
 
 from helpers import DTYPE, X64
 
-CONFIG = jc.ControllerConfig(ts=1e-2)
+# The method "auto" lowers to on this backend, traced alone: "auto" itself traces and
+# differentiates both platform branches for one program (docs/gpu.md, dls.for_backend).
+METHOD = jc.dls.for_backend("auto")
+CONFIG = jc.ControllerConfig(ts=1e-2, singular_values=METHOD)
 N = 12  # samples of the short closed-loop rollout
 
 
@@ -106,7 +109,8 @@ def test_gradients_finite_at_degenerate_points(lwr, where):
     state = jc.init(robot, params, q, R_ref=R_ref)
     q0 = jnp.asarray(q, DTYPE)
     zero = jnp.zeros(6, DTYPE)
-    for config in (jc.ControllerConfig(), jc.ControllerConfig(axis_distance="ray")):
+    for rule in ("paper", "ray"):
+        config = jc.ControllerConfig(axis_distance=rule, singular_values=METHOD)
         g = jax.grad(rollout_loss)(params, robot, state, q0, zero, zero, config)
         for name, v in g.flat().items():
             assert np.all(np.isfinite(np.asarray(v))), f"{name} at {where}"
