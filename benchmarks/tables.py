@@ -299,6 +299,37 @@ def sharded_sweep():
     return lines + [""]
 
 
+def tuner_comparison():
+    d = _load(RESULTS / "tuner_comparison.json")
+    if not d:
+        return []
+    fmt = lambda x: "none feasible" if x is None else f"{x:.4f}"
+    g, c = d["gradient"], d["cma_es"]
+    lines = [
+        "## Gradient tuning against CMA-ES (`benchmarks/tuner_comparison.py`)",
+        "",
+        f"`{d['study']}` ({', '.join(d['params'])}; {d['scenarios']} scenarios of "
+        f"{d['horizon_s']:g} s): the best feasible objective after the budget, "
+        f"{d['budget_rollouts']} rollouts. A gradient rollout runs forward and backward.",
+        f"{d['device']}; {d['machine']}; load {d['load_average_1min_at_end']:.1f} at the end.",
+        "",
+        "| tuner | best feasible objective | rollouts | wall [s] |",
+        "|---|---|---|---|",
+        f"| gradient (Adam, augmented Lagrangian; {g['starts']} starts x {g['steps']} steps) "
+        f"| {fmt(g['best_loss'])} | {g['rollouts'][-1]} | {g['seconds']:.0f} |",
+    ]
+    lines += [
+        f"| CMA-ES (evosax), seed {r['seed']} ({c['population']} x {c['generations']}) "
+        f"| {fmt(r['best_loss'])} | {r['rollouts'][-1]} | {r['seconds']:.0f} |"
+        for r in c["runs"]
+    ]
+    return lines + [
+        "",
+        "![best feasible objective against rollouts](benchmarks/results/tuner_comparison.png)",
+        "",
+    ]
+
+
 def render():
     """BENCHMARKS.md's text, from the results files alone."""
     lines = [
@@ -316,6 +347,7 @@ def render():
         tuning_step,
         grid_vs_gradient,
         tuning_generalize,
+        tuner_comparison,
         step_timing,
         step_latency,
         sharded_sweep,
