@@ -6,16 +6,8 @@ import math
 import mujoco
 import numpy as np
 
+from jaxcollab.reference import equations as eq
 from jaxcollab.reference.distance import object_in_base, sphere_object_distance
-from jaxcollab.reference.equations import (
-    base_velocity_scale,
-    damping_factor,
-    deactivation_update,
-    dls,
-    interpolate,
-    rotation_vector,
-    velocity_scale,
-)
 
 
 class ReferenceController:
@@ -140,7 +132,7 @@ class ReferenceController:
         p, R, J, R_WB, p_WB = self._kinematics(q, base_pose)
         sigma = np.linalg.svd(J, compute_uv=False)  # min(6, j) values
         info = {"p": p, "R": R, "J": J, "sigma_m": float(sigma.min())}
-        info["lambda2"] = damping_factor(info["sigma_m"], P["eps"], P["lambda_max"])
+        info["lambda2"] = eq.damping_factor(info["sigma_m"], P["eps"], P["lambda_max"])
         info["s"] = 1.0 - info["lambda2"] / P["lambda_max"] ** 2  # Eq. (11)
         info["mu"] = float(np.prod(sigma))  # Eq. (12)
         beta = 1.0
@@ -169,21 +161,21 @@ class ReferenceController:
                         depth[i] += dist - P["d_min"]
                 elif abs(dp[i]) > self.axis_tol:
                     c = abs(dp[i]) if self.axis_distance == "paper" else (dp @ dp) / abs(dp[i])
-                    d_i = interpolate(c, P["d_min"], P["d_th"], 0.0, 1.0)
+                    d_i = eq.interpolate(c, P["d_min"], P["d_th"], 0.0, 1.0)
                     depth[i] += min(c - P["d_min"], 0.0)
                 else:
                     d_i = 1.0
                 a_dist[i] *= d_i  # Eq. (16)
-        info["dtheta"] = np.abs(rotation_vector(R @ self.R_ref.T))
+        info["dtheta"] = np.abs(eq.rotation_vector(R @ self.R_ref.T))
         rows, order = [], []
         for name in self.constraints:
             # order: the value, or where it is saturated at 0, how deep the measure is
             # past its lower threshold (<= 0), so that a locked direction can be released.
             if name == "singularity":
-                rows.append([interpolate(info["s"], 0.0, 1.0, 0.0, 1.0)] * 6)
+                rows.append([eq.interpolate(info["s"], 0.0, 1.0, 0.0, 1.0)] * 6)
                 order.append(rows[-1])
             elif name == "manipulability":
-                a = interpolate(info["m"], P["m_min"], P["m_th"], 0.0, 1.0)
+                a = eq.interpolate(info["m"], P["m_min"], P["m_th"], 0.0, 1.0)
                 rows.append([a] * 6)
                 order.append([a if a > 0 else min(info["m"] - P["m_min"], 0.0)] * 6)
             elif name == "distance":
@@ -193,7 +185,7 @@ class ReferenceController:
                 )
             elif name == "angular":
                 a = [
-                    interpolate(dt, P["dtheta_th"], P["dtheta_max"], 1.0, 0.0)
+                    eq.interpolate(dt, P["dtheta_th"], P["dtheta_max"], 1.0, 0.0)
                     for dt in info["dtheta"]
                 ]
                 rows.append([1.0, 1.0, 1.0] + a)
@@ -240,7 +232,7 @@ class ReferenceController:
         xdot_tool = h_ext / P["B"] + xdot_ref_tool  # Eq. (1)
         xdot = np.concatenate([R @ xdot_tool[:3], R @ xdot_tool[3:]]) + xdot_ref_base  # Eq. (2)
 
-        q_virtual = q + dls(J, lambda2, xdot) * self.ts  # Eq. (18): full twist, real lambda2
+        q_virtual = q + eq.dls(J, lambda2, xdot) * self.ts  # Eq. (18): full twist, real lambda2
         a_virt, info_v = self._values(q_virtual, base_pose)  # Eqs. (19)-(20)
         order_virt = info_v["order"]
 
@@ -259,7 +251,7 @@ class ReferenceController:
                     self.n_lag[c, i],
                 )
                 a_last = self.a_last[c, i] if self.deactivation_start == "last" else None
-                a_each[c, i], st = deactivation_update(
+                a_each[c, i], st = eq.deactivation_update(
                     st,
                     a_real[c, i],
                     a_virt[c, i],
@@ -291,9 +283,11 @@ class ReferenceController:
             xdot_base[0] += xdot_base[2] * r[1]
             xdot_base[1] -= xdot_base[2] * r[0]
 
-        qdot = dls(J, lambda2, xdot_arm)  # Eq. (7)
-        qdot_scale = velocity_scale(qdot, self.qdot_max) if self.limit_velocities else 1.0
-        base_scale = base_velocity_scale(xdot_base, self.base_max) if self.limit_velocities else 1.0
+        qdot = eq.dls(J, lambda2, xdot_arm)  # Eq. (7)
+        qdot_scale = eq.velocity_scale(qdot, self.qdot_max) if self.limit_velocities else 1.0
+        base_scale = (
+            eq.base_velocity_scale(xdot_base, self.base_max) if self.limit_velocities else 1.0
+        )
 
         qdot = qdot * qdot_scale
         scale = 1.0  # no joint past its limit: uniform scaling (docs/safety.md)
