@@ -68,8 +68,9 @@ def make_plant(plant, model=MODEL, robot=None, dtype=None):
 
 
 def plant_name(plant):
-    """What summaries record for a plant: its ``name``, else its class name."""
-    return getattr(plant, "name", type(plant).__name__)
+    """What summaries record for a plant (or a name of :data:`PLANTS`): its ``name``,
+    else its class name."""
+    return plant if isinstance(plant, str) else getattr(plant, "name", type(plant).__name__)
 
 
 def setup(
@@ -145,7 +146,6 @@ def run(
 ):
     """Run one experiment; returns its trajectory, events and instants (arguments as
     :func:`setup`)."""
-    plant = make_plant(plant, model, dtype=dtype)
     robot, params, config, rollout, scenario = setup(
         name,
         plant=plant,
