@@ -34,6 +34,12 @@ def _state(d):
     return "" if d.get("complete", True) else " **(incomplete: the run was cut short)**"
 
 
+def _feasible_points(r):
+    """The grid's feasible count, where its script recorded the best among them."""
+    n = r.get("grid_feasible_points")
+    return "" if n is None else f" (best of {n} feasible)"
+
+
 def step_timing():
     r = _load(RESULTS / "step_timing.json")
     if r is None:
@@ -205,7 +211,7 @@ def grid_vs_gradient():
         if "grad_best_loss" not in r:
             continue
         for way, label in (
-            ("grid", f"grid {r['grid']}"),
+            ("grid", f"grid {r['grid']}" + _feasible_points(r)),
             ("grad", f"gradient, {r['starts']} starts × {r['steps']} steps"),
         ):
             p = r[f"{way}_best_params"]

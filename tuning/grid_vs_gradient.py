@@ -3,9 +3,9 @@ sweep and the gradient tuner from several starts (issue 4's study).
 
     python tuning/grid_vs_gradient.py [--grid 32] [--json benchmarks/results/grid_vs_gradient.json]
 
-Reports the best loss each reaches, the rollouts each needed (grid: points x
-scenarios; gradient: steps x starts x scenarios, each a forward and a backward pass)
-and the wall time of each (compilation included; on a GPU the grid a second time,
+Reports the best loss each reaches (among the feasible points, as the tuner picks:
+``tuning.best_point``), the rollouts each needed (grid: points x scenarios; gradient:
+steps x starts x scenarios, each a forward and a backward pass) and the wall time of each (compilation included; on a GPU the grid a second time,
 compiled), then checks both optima on the paper's Algorithm 1
 (``axis_distance="paper"``). On a GPU the same grid is also timed on the machine's own
 CPU, in a child process running meanwhile (``cpu_grid``: the speedup's denominator,
@@ -93,11 +93,13 @@ def main():
         child = subprocess.Popen(command, env=dict(os.environ, JAX_PLATFORMS="cpu"))
 
     results, seconds, load = timed_grid(prob, points, chunk)
-    i = int(np.nanargmin(results["loss"]))
-    grid_best = {k: float(v[i]) for k, v in points.items()}
+    best = tuning.best_point(results["loss"], results["violation"], points)  # as the tuner's
+    grid_best = best["best_params"]
     out.set(
-        grid_best_loss=float(results["loss"][i]),
+        grid_best_loss=best["best_loss"],
         grid_best_params=grid_best,
+        grid_best_violation=best["best_violation"],
+        grid_feasible_points=int((results["violation"] <= 0).sum()),
         grid_rollouts=int(len(results["loss"]) * prob.n_scenarios),
         grid_seconds=seconds,
         grid_load_average=load,
@@ -121,6 +123,7 @@ def main():
     out.set(
         grad_best_loss=res["best_loss"],
         grad_best_params=res["best_params"],
+        grad_best_violation=res["best_violation"],
         grad_rollouts=int(res["rollouts"]),
         grad_seconds=res["seconds"],
         grad_loss_per_step=res["loss"].min(axis=1).tolist(),
