@@ -77,3 +77,38 @@ def sphere_distances(robot, radius, q, q_base):
     p_world_base, R_world_base = kinematics.base_pose(robot, q_base)
     objects = geometry.to_base(robot.objects, R_world_base, p_world_base)
     return geometry.contacts(objects, kinematics.tcp_pose(robot, q)[0], radius).distance
+
+
+# The command line's study (tests/test_multiprocess.py): a small program, quick to
+# compile, that tunes two thresholds under a constraint each.
+CLI_STUDY = """
+[problem]
+experiment = "manipulability"  # the plumbing, quick to compile
+scenarios = 2
+duration = 0.3
+dtype = "{dtype}"
+[problem.controller]
+constraints = ["manipulability", "distance"]  # d_th is tuned, distance_min constrained
+[problem.params]
+m_th = 0.09
+d_th = 0.2
+[loss]
+tracking_transport = 20.0
+base_jerk_transport = 0.5
+[constraints]
+base_travel_local = {{ max = 0.001 }}
+distance_min = {{ min = 0.001 }}
+[sweep]
+chunk = 4
+[sweep.grid]
+m_th = {{ start = 0.05, stop = 0.1, num = 3 }}
+d_th = [0.15, 0.3]
+[tune]
+params = ["m_th", "d_th"]
+steps = 2
+held_out = 2
+operator = false
+[tune.starts]
+m_th = [0.09]
+d_th = [0.2]
+"""

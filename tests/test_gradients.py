@@ -93,25 +93,28 @@ def test_rollout_gradients_match_finite_differences(lwr):
         np.testing.assert_allclose(g, fd, rtol=1e-4, atol=1e-6, err_msg=name)
 
 
+# One program per rule for the three points (the same robot structure: one sphere
+# object, far away but where it touches): compiled once, not once per point.
+_grad = jax.jit(jax.grad(rollout_loss), static_argnums=6)
+
+
 @pytest.mark.parametrize("where", ["singular", "touching", "identity_rotation"])
 def test_gradients_finite_at_degenerate_points(lwr, where):
     params = jc.ControllerParams.paper(dtype=DTYPE)
-    q = np.asarray(lwr.q_home)
-    R_ref = None
-    robot = lwr
-    if where == "singular":
-        q = np.zeros(lwr.nj)  # arm stretched straight: sigma_m = 0, repeated values
-    elif where == "touching":
-        # A sphere object placed so the TCP sphere touches it exactly.
-        p_tcp = np.asarray(jc.tcp_pose(lwr, jnp.asarray(q))[0])
-        ball = jc.geometry.Sphere(center=p_tcp + np.array([0.25, 0, 0]), radius=np.array(0.1))
-        robot = lwr.with_objects((ball,))
-    state = jc.init(robot, params, q, R_ref=R_ref)
+    q = np.zeros(lwr.nj) if where == "singular" else np.asarray(lwr.q_home)
+    # singular: the arm stretched straight (sigma_m = 0, repeated values); touching: a
+    # sphere object placed so that the TCP sphere touches it exactly; identity_rotation:
+    # R_ref = R (the angular deviation's arccos at 1).
+    p_tcp = np.asarray(jc.tcp_pose(lwr, jnp.asarray(q))[0])
+    offset = [0.25, 0, 0] if where == "touching" else [10.0, 0, 0]
+    ball = jc.geometry.Sphere(center=p_tcp + np.array(offset), radius=np.array(0.1))
+    robot = lwr.with_objects((ball,))
+    state = jc.init(robot, params, q)
     q0 = jnp.asarray(q, DTYPE)
     zero = jnp.zeros(6, DTYPE)
     for rule in ("paper", "ray"):
         config = jc.ControllerConfig(axis_distance=rule, singular_values=METHOD)
-        g = jax.grad(rollout_loss)(params, robot, state, q0, zero, zero, config)
+        g = _grad(params, robot, state, q0, zero, zero, config)
         for name, v in g.flat().items():
             assert np.all(np.isfinite(np.asarray(v))), f"{name} at {where}"
 

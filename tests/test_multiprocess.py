@@ -1,8 +1,8 @@
-"""JAX's multi-process runtime: two processes on localhost (``jax.distributed``, a
-coordinator on 127.0.0.1, gloo collectives on CPU), two forced CPU devices each, run
-``jaxcollab sweep`` and ``jaxcollab tune``; their results equal a single process's
-with the same four devices (bitwise, or within 1 ulp). (One device against four differs
-by round-off only: tests/test_sweep.py.)"""
+"""``jaxcollab sweep`` and ``jaxcollab tune`` as a user runs them: here, in one process,
+with every file and figure they must write; and on JAX's multi-process runtime, two
+processes on localhost (``jax.distributed``, a coordinator on 127.0.0.1, gloo
+collectives on CPU, one CPU device each) whose results equal this process's to
+round-off. (Devices against devices, in one process: tests/test_sweep.py.)"""
 
 import json
 import os
@@ -10,34 +10,16 @@ import socket
 import subprocess
 import sys
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from helpers import X64
+import jaxcollab as jc
+from jaxcollab import cli
+from jaxcollab.studies import sweep
 
-STUDY = """
-[problem]
-experiment = "manipulability"  # one constraint: a small program, quick to compile
-scenarios = 4
-duration = 0.12
-dtype = "{dtype}"
-[problem.params]
-m_th = 0.09
-[loss]
-base_travel_local = 20.0
-tracking_rms = 10.0
-base_jerk_rms = 2e-4
-[sweep]
-[sweep.grid]
-m_th = [0.06, 0.07, 0.08, 0.09, 0.1]
-[tune]
-params = ["m_th"]
-steps = 2
-held_out = 0
-operator = false
-[tune.starts]
-m_th = [0.09, 0.07]
-"""
+from helpers import CLI_STUDY, DTYPE, X64
+
 TIMEOUT = 600  # [s] per process: generous, the CI machine may be busy
 
 
@@ -47,24 +29,22 @@ def _free_port():
         return s.getsockname()[1]
 
 
-def _env(devices, **extra):
+def _env(**extra):
     env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_")}
     env |= {
         "JAX_PLATFORMS": "cpu",
         "JAX_ENABLE_X64": "1" if X64 else "0",
-        "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}",
+        "XLA_FLAGS": "--xla_force_host_platform_device_count=1",
     }
     return env | extra
 
 
-def _cli(command, study, out, extra=()):
-    return [sys.executable, "-m", "jaxcollab.cli", command, str(study), "--out", str(out), *extra]
-
-
-def _run_both(study, tmp, tag, env, extra=()):
+def _both(study, out, env, extra=()):
     """``jaxcollab sweep`` then ``jaxcollab tune`` in one shell, as a user would."""
     cmd = " && ".join(
-        subprocess.list2cmdline(_cli(c, study, tmp / f"{tag}_{c}", extra))
+        subprocess.list2cmdline(
+            [sys.executable, "-m", "jaxcollab.cli", c, str(study), "--out", f"{out}_{c}", *extra]
+        )
         for c in ("sweep", "tune")
     )
     return subprocess.Popen(
@@ -86,58 +66,88 @@ def _wait(procs):
     return logs
 
 
-def _results(tmp, tag):
-    sweep = np.load(tmp / f"{tag}_sweep.npz")
-    tune = np.load(tmp / f"{tag}_tune.history.npz")
-    params = json.loads((tmp / f"{tag}_tune.params.json").read_text())
+def _results(sweep_out, tune_out):
+    s = np.load(sweep_out.with_suffix(".npz"))
+    t = np.load(tune_out.with_name(tune_out.name + ".history.npz"))
+    params = json.loads(tune_out.with_name(tune_out.name + ".params.json").read_text())
     return {
-        **{f"sweep/{k}": sweep[k] for k in sweep.files},
-        **{f"tune/{k}": tune[k] for k in tune.files},
-        "params": np.asarray(params["params"]["m_th"]),
+        **{f"sweep/{k}": s[k] for k in s.files},
+        **{f"tune/{k}": t[k] for k in t.files},
+        **{f"params/{k}": np.asarray(params["params"][k]) for k in ("m_th", "d_th")},
     }
 
 
-@pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    if not X64:
-        # Six processes compiling sweeps and tuning steps: run once per CI, in the
-        # float64 pass (the runtime path does not depend on the dtype; float32 sweeps
-        # and tuning are tested in-process in test_sweep.py and test_tuning.py).
-        pytest.skip(
-            "multi-process run: float64 pass only (six processes compiling; the float32 "
-            "sweep and tuning run in-process in test_sweep.py and test_tuning.py)"
-        )
-    tmp = tmp_path_factory.mktemp("multiprocess")
-    study = tmp / "study.toml"
-    study.write_text(STUDY.format(dtype="float64" if X64 else "float32"))
+@pytest.mark.once  # dtype-independent plumbing: the float64 pass runs it
+def test_cli_sweep_and_tune_here_and_on_two_processes(tmp_path, capsys):
+    study = tmp_path / "study.toml"
+    study.write_text(CLI_STUDY.format(dtype=jnp.dtype(DTYPE).name))
+    # Two processes, started first, run meanwhile: process 0 by flags, process 1 by
+    # JAX's environment variables (both ways work).
     port = _free_port()
-    # Process 0 by flags, process 1 by JAX's environment variables: both ways work.
     flags = ["--coordinator", f"127.0.0.1:{port}", "--num-processes", "2", "--process-id", "0"]
     procs = [
-        _run_both(study, tmp, "multi", _env(2), flags),
-        _run_both(
+        _both(study, tmp_path / "multi", _env(), flags),
+        _both(
             study,
-            tmp,
-            "multi1",
+            tmp_path / "multi1",
             _env(
-                2,
                 JAX_COORDINATOR_ADDRESS=f"127.0.0.1:{port}",
                 JAX_NUM_PROCESSES="2",
                 JAX_PROCESS_ID="1",
             ),
         ),
     ]
-    logs = _wait(procs)
-    _wait([_run_both(study, tmp, "single", _env(4))])
-    return tmp, logs
-
-
-def test_two_processes_equal_one_process_on_the_same_devices(runs):
-    tmp, logs = runs
+    try:
+        _here(study, tmp_path, capsys)
+    finally:
+        logs = _wait(procs)
     assert "tune: best loss" in logs[0] and "tune: best loss" in logs[1]
-    multi, single = _results(tmp, "multi"), _results(tmp, "single")
-    assert set(multi) == set(single)
-    for k in multi:
-        np.testing.assert_array_max_ulp(multi[k], single[k], maxulp=1)
-    assert not (tmp / "multi1_sweep.npz").exists()  # only process 0 writes
-    assert np.ptp(multi["sweep/metric/loss"]) > 0 and multi["tune/loss"].shape == (2, 2)
+    here = _results(tmp_path / "sw", tmp_path / "tu")
+    multi = _results(tmp_path / "multi_sweep", tmp_path / "multi_tune")
+    assert set(multi) == set(here)
+    for k in multi:  # one device here, two there: the reductions' order differs
+        np.testing.assert_allclose(multi[k], here[k], rtol=1e-9 if X64 else 1e-4, err_msg=k)
+    assert not (tmp_path / "multi1_sweep.npz").exists()  # only process 0 writes
+    assert np.ptp(multi["sweep/metric/loss"]) > 0 and multi["tune/loss"].shape == (2, 1)
+
+
+def _here(study, tmp_path, capsys):
+    """The sweep and the tune in this process, and everything they write."""
+    assert cli.main(["sweep", str(study), "--out", str(tmp_path / "sw")]) == 0
+    points, results, meta = sweep.load(tmp_path / "sw")
+    assert results["loss"].shape == (6,) and meta["rollouts"] == 12
+    assert set(meta["flatness"]["params"]) == {"m_th", "d_th"}
+    assert meta["feasible_points"] == int(np.sum(results["violation"] <= 0))
+    assert (tmp_path / "sw_loss.png").exists() and (tmp_path / "sw_violation.png").exists()
+    assert cli.main(["tune", str(study), "--out", str(tmp_path / "tu")]) == 0
+    tuned = jc.ControllerParams.load(tmp_path / "tu.params.json")
+    doc = json.loads((tmp_path / "tu.params.json").read_text())
+    assert doc["rules"] == {  # the rules it was tuned under (the robot's, but the ray)
+        "constraints": ["manipulability", "distance"],
+        "merge": "product",
+        "axis_distance": "ray",
+        "deactivation": True,
+        "deactivation_start": "real",
+        "deactivation_confirm": 0.05,
+        "object_limits": False,
+    }
+    summary = json.loads((tmp_path / "tu.summary.json").read_text())
+    ev = summary["evaluation"]
+    assert set(ev) == {"training", "held_out"} and summary["scenarios"]["held_out"] == 2
+    # The tuner's loss and the evaluation's come from two programs (the tuning step, a
+    # plain evaluation): float32 round-off, carried through the closed loop, shows
+    # (seen: 1.4e-3 relative).
+    assert summary["best_loss"] == pytest.approx(
+        ev["training"]["study"]["tuned"]["loss"], rel=1e-5 if X64 else 5e-3
+    )
+    tuned_train = ev["training"]["study"]["tuned"]
+    assert sum(tuned_train["terms"].values()) == pytest.approx(tuned_train["loss"], rel=1e-5)
+    assert tuned_train["feasible"] == summary["best_feasible"]
+    assert set(tuned_train["constraints"]) == {"base_travel_local", "distance_min"}
+    assert ev["held_out"]["paper_rules"]["paper"]["loss"] > 0
+    assert set(summary["flatness"]["params"]) == {"m_th", "d_th"}
+    assert float(tuned.manipulability.m_th) == pytest.approx(
+        summary["best_params"]["m_th"], rel=1e-6
+    )
+    assert (tmp_path / "tu.history.npz").exists() and (tmp_path / "tu.png").exists()
+    assert "tune: best loss" in capsys.readouterr().out

@@ -13,10 +13,9 @@ import numpy as np
 import pytest
 
 import jaxcollab as jc
-from jaxcollab import cli
 from jaxcollab.studies import study_file, tuning
 
-from helpers import DTYPE, X64
+from helpers import CLI_STUDY, DTYPE, X64
 
 WEIGHTS = dict(tracking_transport=20.0, base_jerk_transport=0.5)
 CONSTRAINTS = dict(
@@ -186,7 +185,7 @@ def test_held_out_scenarios_never_come_from_the_training_seed(problem, tmp_path)
     assert not np.allclose(other.scenarios.target_pos, problem.scenarios.target_pos)
     path = tmp_path / "s.toml"
     path.write_text(
-        CONFIG.format(dtype="float64").replace("held_out = 2", "held_out = 2\nheld_out_seed = 0")
+        CLI_STUDY.format(dtype="float64").replace("held_out = 2", "held_out = 2\nheld_out_seed = 0")
     )
     with pytest.raises(study_file.InvalidStudy, match="held_out_seed 0 equals"):
         study_file.load(path)
@@ -228,89 +227,6 @@ def test_params_save_load(tmp_path):
     (tmp_path / "broken.json").write_text("{")
     with pytest.raises(jc.InvalidParams, match="cannot read parameters"):
         jc.ControllerParams.load(tmp_path / "broken.json")
-
-
-CONFIG = """
-[problem]
-experiment = "manipulability"  # the plumbing, quick to compile
-scenarios = 2
-duration = 0.3
-dtype = "{dtype}"
-[problem.controller]
-constraints = ["manipulability", "distance"]  # d_th is tuned, distance_min constrained
-[problem.params]
-m_th = 0.09
-d_th = 0.2
-[loss]
-tracking_transport = 20.0
-base_jerk_transport = 0.5
-[constraints]
-base_travel_local = {{ max = 0.001 }}
-distance_min = {{ min = 0.001 }}
-[sweep]
-chunk = 4
-[sweep.grid]
-m_th = {{ start = 0.05, stop = 0.1, num = 3 }}
-d_th = [0.15, 0.3]
-[tune]
-params = ["m_th", "d_th"]
-steps = 2
-held_out = 2
-operator = false
-[tune.starts]
-m_th = [0.09]
-d_th = [0.2]
-"""
-
-
-@pytest.mark.once
-def test_cli_sweep_and_tune(tmp_path, capsys):
-    path = tmp_path / "study.toml"
-    path.write_text(CONFIG.format(dtype=jnp.dtype(DTYPE).name))
-    assert cli.main(["sweep", str(path), "--out", str(tmp_path / "sw")]) == 0
-    points, results, meta = jc_sweep_load(tmp_path / "sw")
-    assert results["loss"].shape == (6,) and meta["rollouts"] == 12
-    assert set(meta["flatness"]["params"]) == {"m_th", "d_th"}
-    assert meta["feasible_points"] == int(np.sum(results["violation"] <= 0))
-    assert (tmp_path / "sw_loss.png").exists() and (tmp_path / "sw_violation.png").exists()
-    assert cli.main(["tune", str(path), "--out", str(tmp_path / "tu")]) == 0
-    tuned = jc.ControllerParams.load(tmp_path / "tu.params.json")
-    doc = json.loads((tmp_path / "tu.params.json").read_text())
-    assert doc["rules"] == {  # the rules it was tuned under (the robot's, but the ray)
-        "constraints": ["manipulability", "distance"],
-        "merge": "product",
-        "axis_distance": "ray",
-        "deactivation": True,
-        "deactivation_start": "real",
-        "deactivation_confirm": 0.05,
-        "object_limits": False,
-    }
-    summary = json.loads((tmp_path / "tu.summary.json").read_text())
-    ev = summary["evaluation"]
-    assert set(ev) == {"training", "held_out"} and summary["scenarios"]["held_out"] == 2
-    # The tuner's loss and the evaluation's come from two programs (the tuning step, a
-    # plain evaluation): float32 round-off, carried through the closed loop, shows
-    # (seen: 1.4e-3 relative).
-    assert summary["best_loss"] == pytest.approx(
-        ev["training"]["study"]["tuned"]["loss"], rel=1e-5 if X64 else 5e-3
-    )
-    tuned_train = ev["training"]["study"]["tuned"]
-    assert sum(tuned_train["terms"].values()) == pytest.approx(tuned_train["loss"], rel=1e-5)
-    assert tuned_train["feasible"] == summary["best_feasible"]
-    assert set(tuned_train["constraints"]) == {"base_travel_local", "distance_min"}
-    assert ev["held_out"]["paper_rules"]["paper"]["loss"] > 0
-    assert set(summary["flatness"]["params"]) == {"m_th", "d_th"}
-    assert float(tuned.manipulability.m_th) == pytest.approx(
-        summary["best_params"]["m_th"], rel=1e-6
-    )
-    assert (tmp_path / "tu.history.npz").exists() and (tmp_path / "tu.png").exists()
-    assert "tune: best loss" in capsys.readouterr().out
-
-
-def jc_sweep_load(path):
-    from jaxcollab.studies import sweep
-
-    return sweep.load(path)
 
 
 def test_study_config_errors(tmp_path):

@@ -24,6 +24,7 @@ an instant would change; the rollout values themselves are exact.
 """
 
 import dataclasses
+import functools
 import time
 
 import jax
@@ -262,8 +263,7 @@ def tune(
         at = {n: _host(v) for n, v in jax.vmap(reparam.to_params)(u).flat().items()}
         u, opt_state, multipliers, loss, g, _, _ = run_step(u, opt_state, multipliers, problem.data)
         loss = _host(loss)
-        g = _host(g).reshape(K, -1)
-        violation = g.max(axis=1) if g.shape[1] else np.full(K, -np.inf)
+        violation = _host(_worst(g, K))  # over every scenario, of every process
         if not np.all(np.isfinite(loss)):
             bad = {n: at[n][~np.isfinite(loss)].tolist() for n in names}
             raise FloatingPointError(f"the loss is not finite at step {i} for {bad}")
@@ -319,6 +319,14 @@ def best_point(losses, worst, values):
         best_feasible=bool(feasible[i]),
         best_violation=float(worst[i]),
     )
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def _worst(g, K):
+    """The largest violation of each of K starts over scenarios and constraints (-inf
+    where there are none). Reduced on the devices: with the scenarios split over
+    processes, no process holds every scenario's ``g``."""
+    return jnp.max(jnp.reshape(g, (K, -1)), axis=1, initial=-jnp.inf)
 
 
 def _host(x):
