@@ -74,6 +74,12 @@ def test_cli_rejects_an_unknown_experiment(capsys):
 @pytest.mark.parametrize("name", SWEEPS + ["operator"])
 def test_experiment(name, plant):
     """One run of each experiment per plant, and everything it must show."""
+    if plant == "mjx" and name != "operator" and np.dtype(DTYPE) != np.float64:
+        # The float32 pass runs MJX on IV-C only (the longest run, and the one the
+        # tuning evaluates): the sweeps' float32 closed loops run on the kinematic
+        # plant, MJX's float32 physics is checked against MuJoCo C in test_sim.py, and
+        # each MJX sweep here is 20-30 s on 2 cores.
+        pytest.skip("float32 MJX: IV-C only; the float64 pass runs every experiment")
     r = result(name, plant)
     _common_properties(r, name)
     _instants_within_bound(r, name)
