@@ -82,13 +82,17 @@ def test_cli_sweep_and_tune_here_and_on_two_processes(tmp_path, capsys):
     study = tmp_path / "study.toml"
     study.write_text(CLI_STUDY.format(dtype=jnp.dtype(DTYPE).name))
     # Two processes, started first, run meanwhile: process 0 by flags, process 1 by
-    # JAX's environment variables (both ways work).
+    # JAX's environment variables (both ways work). Their study skips the held-out
+    # evaluation, which the comparison does not read (CPU time the CI shares).
+    pair = tmp_path / "pair.toml"
+    pair.write_text(study.read_text().replace("held_out = 2", "held_out = 0"))
+    assert pair.read_text() != study.read_text()
     port = _free_port()
     flags = ["--coordinator", f"127.0.0.1:{port}", "--num-processes", "2", "--process-id", "0"]
     procs = [
-        _both(study, tmp_path / "multi", _env(), flags),
+        _both(pair, tmp_path / "multi", _env(), flags),
         _both(
-            study,
+            pair,
             tmp_path / "multi1",
             _env(
                 JAX_COORDINATOR_ADDRESS=f"127.0.0.1:{port}",
