@@ -104,7 +104,8 @@ def test_gradients_finite_at_degenerate_points(lwr, where):
     q = np.zeros(lwr.nj) if where == "singular" else np.asarray(lwr.q_home)
     # singular: the arm stretched straight (sigma_m = 0, repeated values); touching: a
     # sphere object placed so that the TCP sphere touches it exactly; identity_rotation:
-    # R_ref = R (the angular deviation's arccos at 1).
+    # the home pose with R_ref = R (the angular deviation's arccos at 1; jc.init's
+    # default, so the other two start there too).
     p_tcp = np.asarray(jc.tcp_pose(lwr, jnp.asarray(q))[0])
     offset = [0.25, 0, 0] if where == "touching" else [10.0, 0, 0]
     ball = jc.geometry.Sphere(center=p_tcp + np.array(offset), radius=np.array(0.1))
