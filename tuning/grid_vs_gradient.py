@@ -6,11 +6,11 @@ sweep and the gradient tuner from several starts (issue 4's study).
 Reports the best loss each reaches (among the feasible points, as the tuner picks:
 ``tuning.best_point``), the rollouts each needed (grid: points x scenarios; gradient:
 steps x starts x scenarios, each a forward and a backward pass) and the wall time of
-each (compilation included; on a GPU the grid a second time, compiled), then checks
-both optima on the paper's Algorithm 1 (``axis_distance="paper"``). On a GPU the same grid is also timed on the machine's own
-CPU, in a child process running meanwhile (``cpu_grid``: the speedup's denominator,
-measured uncontended in the same run). The JSON is rewritten after every stage, with
-the load average around each grid timing.
+each (compilation included; on a GPU the grid a second time, compiled), then checks both
+optima on the paper's Algorithm 1 (``axis_distance="paper"``). On a GPU the same grid is
+also timed on the machine's own CPU, in a child process running meanwhile (``cpu_grid``:
+the speedup's denominator, measured uncontended in the same run). The JSON is rewritten
+after every stage, with the load average around each grid timing.
 """
 
 # isort: off
