@@ -84,7 +84,7 @@ def sphere_distances(robot, radius, q, q_base):
 CLI_STUDY = """
 [problem]
 experiment = "manipulability"  # the plumbing, quick to compile
-scenarios = 2
+scenarios = 4  # split over 2 processes x 2 devices (tests/test_multiprocess.py)
 duration = 0.3
 dtype = "{dtype}"
 [problem.controller]
@@ -99,7 +99,7 @@ base_jerk_transport = 0.5
 base_travel_local = {{ max = 0.001 }}
 distance_min = {{ min = 0.001 }}
 [sweep]
-chunk = 4
+chunk = 2  # points per device: one call shape on 1 or 4 devices, so bitwise equal
 [sweep.grid]
 m_th = {{ start = 0.05, stop = 0.1, num = 3 }}
 d_th = [0.15, 0.3]

@@ -1,8 +1,10 @@
-"""``jaxcollab sweep`` and ``jaxcollab tune`` as a user runs them: here, in one process,
-with every file and figure they must write; and on JAX's multi-process runtime, two
-processes on localhost (``jax.distributed``, a coordinator on 127.0.0.1, gloo
-collectives on CPU, one CPU device each) whose results equal this process's to
-round-off. (Devices against devices, in one process: tests/test_sweep.py.)"""
+"""``jaxcollab sweep`` and ``jaxcollab tune`` as a user runs them: here, in one process
+on one device, with every file and figure they must write; and on JAX's multi-process
+runtime, two processes on localhost (``jax.distributed``, a coordinator on 127.0.0.1,
+gloo collectives on CPU) of two CPU devices each. Over those four devices the sweep's
+points are split (its results bitwise this process's: every call has one shape per
+device) and so are the tuner's scenarios (its results this process's to round-off: the
+reductions' order differs)."""
 
 import json
 import os
@@ -34,7 +36,7 @@ def _env(**extra):
     env |= {
         "JAX_PLATFORMS": "cpu",
         "JAX_ENABLE_X64": "1" if X64 else "0",
-        "XLA_FLAGS": "--xla_force_host_platform_device_count=1",
+        "XLA_FLAGS": "--xla_force_host_platform_device_count=2",
     }
     return env | extra
 
@@ -109,8 +111,13 @@ def test_cli_sweep_and_tune_here_and_on_two_processes(tmp_path, capsys):
     here = _results(tmp_path / "sw", tmp_path / "tu")
     multi = _results(tmp_path / "multi_sweep", tmp_path / "multi_tune")
     assert set(multi) == set(here)
-    for k in multi:  # one device here, two there: the reductions' order differs
-        np.testing.assert_allclose(multi[k], here[k], rtol=1e-9 if X64 else 1e-4, err_msg=k)
+    for k in multi:
+        if k.startswith("sweep/"):  # each point on one device, in calls of one shape
+            np.testing.assert_array_equal(multi[k], here[k], err_msg=k)
+        else:  # the scenarios on one device here, four there: the sums' order differs
+            np.testing.assert_allclose(multi[k], here[k], rtol=1e-9 if X64 else 1e-4, err_msg=k)
+    devices = lambda out: json.loads((tmp_path / f"{out}.summary.json").read_text())["devices"]
+    assert (devices("tu"), devices("multi_tune")) == (1, 4)
     assert not (tmp_path / "multi1_sweep.npz").exists()  # only process 0 writes
     assert np.ptp(multi["sweep/metric/loss"]) > 0 and multi["tune/loss"].shape == (2, 1)
 
@@ -119,7 +126,7 @@ def _here(study, tmp_path, capsys):
     """The sweep and the tune in this process, and everything they write."""
     assert cli.main(["sweep", str(study), "--out", str(tmp_path / "sw")]) == 0
     points, results, meta = sweep.load(tmp_path / "sw")
-    assert results["loss"].shape == (6,) and meta["rollouts"] == 12
+    assert results["loss"].shape == (6,) and meta["rollouts"] == 24
     assert set(meta["flatness"]["params"]) == {"m_th", "d_th"}
     assert meta["feasible_points"] == int(np.sum(results["violation"] <= 0))
     assert (tmp_path / "sw_loss.png").exists() and (tmp_path / "sw_violation.png").exists()

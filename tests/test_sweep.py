@@ -1,10 +1,7 @@
 """Sweeps: grids and samples, chunked and sharded evaluation equal to a plain loop,
-identical on 1 and 4 (forced CPU) devices, files a notebook can open."""
+files a notebook can open. (Bitwise the same on 1 and 4 devices, over two processes:
+tests/test_multiprocess.py.)"""
 
-import os
-import subprocess
-import sys
-import textwrap
 
 import jax
 import jax.numpy as jnp
@@ -78,49 +75,6 @@ def test_save_load_and_heatmap(tmp_path):
     assert png.stat().st_size > 5000
     with pytest.raises(ValueError, match="full grid"):
         sweep.heatmap(tmp_path / "g.png", points, out["f"][:5], x="x", y="y")
-
-
-SHARDED = textwrap.dedent(
-    """
-    import jaxcollab
-    import jax, numpy as np
-    jax.config.update("jax_enable_x64", {x64})
-    from jaxcollab.studies import study_file, sweep, tuning
-    assert len(jax.devices()) == 4, jax.devices()
-    # One constraint (manipulability): a small program, quick to compile; the sharding
-    # does not depend on which constraints run.
-    prob = tuning.reach_problem(dict(base_travel_local=20.0, tracking_rms=10.0, base_jerk_rms=2e-4),
-                                experiment="manipulability", scenarios=2, duration=0.15,
-                                params=dict(m_th=0.09))
-    points = sweep.grid(m_th=np.linspace(0.05, 0.1, 3), alpha=np.linspace(0.1, 0.5, 3))
-    ev = study_file.evaluator(prob)
-    one = sweep.run(ev, points, chunk=2, devices=jax.devices()[:1], progress=False)
-    four = sweep.run(ev, points, chunk=2, progress=False)
-    for k in one:
-        np.testing.assert_array_equal(one[k], four[k], err_msg=k)
-    assert np.ptp(one["loss"]) > 0, one["loss"]
-    # The tuning step with the scenario batch split over two devices.
-    grad = lambda p: jax.jit(jax.value_and_grad(lambda x: p.loss(p.params.replace(m_th=x))[0]))
-    x = jax.numpy.asarray(0.09, prob.local.dtype)
-    (l1, g1), (l2, g2) = grad(prob)(x), grad(prob.shard(jax.devices()[:2]))(x)
-    np.testing.assert_allclose([l2, g2], [l1, g1], rtol={rtol})
-    assert abs(float(g1)) > 0
-    print("IDENTICAL", len(one["loss"]))
-    """
-)
-
-
-@pytest.mark.once
-def test_sweep_is_identical_on_one_and_four_devices_and_tuning_shards():
-    env = dict(
-        os.environ,
-        XLA_FLAGS=os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4",
-    )
-    code = SHARDED.format(x64=X64, rtol=1e-10 if X64 else 1e-4)
-    r = subprocess.run(
-        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600
-    )
-    assert r.returncode == 0 and "IDENTICAL 9" in r.stdout, r.stderr[-3000:]
 
 
 def test_near_best_reports_the_flat_set_and_what_does_not_matter():
