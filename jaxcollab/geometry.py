@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from jaxcollab import pytrees
 from jaxcollab.errors import InvalidModel
 from jaxcollab.spatial import safe_norm
 
@@ -35,7 +36,7 @@ def _pytree_dataclass(data_fields):
     # Frozen dataclass registered as a pytree; `frame` is static (hashable) metadata.
     def wrap(cls):
         cls = dataclasses.dataclass(frozen=True)(cls)
-        return jax.tree_util.register_dataclass(cls, data_fields=data_fields, meta_fields=["frame"])
+        return pytrees.register(cls, data_fields, meta_fields=["frame"])
 
     return wrap
 

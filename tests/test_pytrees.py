@@ -1,0 +1,78 @@
+"""Pytree structures know their type: jit's cache, which looks programs up by
+structure, cannot run one class's program for another of the same fields
+(jaxcollab/pytrees.py: seen in this suite, a half-space's distance computed as a
+sphere's on a hash-table collision)."""
+
+import dataclasses
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxcollab as jc
+from jaxcollab import geometry, pytrees
+
+from helpers import DTYPE
+
+
+def same_structure(a, b):
+    return jax.tree.structure(a) == jax.tree.structure(b)
+
+
+def _two(register):
+    """Two classes of the same fields (one leaf, one static), registered by ``register``."""
+    out = []
+    for name in ("A", "B"):
+        cls = dataclasses.make_dataclass(name, [("x", object), ("frame", str)], frozen=True)
+        out.append(register(cls, data_fields=["x"], meta_fields=["frame"])(1.0, "base"))
+    return out
+
+
+def test_the_check_can_fail():
+    """jax's own registration (0.10.2) gives two such classes equal structures, which
+    is why pytrees.register exists; ours does not."""
+    a, b = _two(jax.tree_util.register_dataclass)
+    assert same_structure(a, b), "jax fixed it: pytrees.register could go back to jax's"
+    a, b = _two(pytrees.register)
+    assert not same_structure(a, b) and same_structure(a, type(a)(2.0, "base"))
+    assert not same_structure(a, type(a)(1.0, "world")), "the static field is structure"
+
+
+def test_obstacles_of_equal_leaves_have_unequal_structures():
+    v, s, m = jnp.ones(3, DTYPE), jnp.asarray(0.5, DTYPE), jnp.eye(3, dtype=DTYPE)
+    objects = [
+        geometry.Sphere(v, s),
+        geometry.HalfSpace(v / jnp.sqrt(3.0), s),  # the same leaves as the sphere
+        geometry.Box(v, m, v),
+        geometry.Capsule(v, 2 * v, s),
+    ]
+    for a, b in itertools.combinations(objects, 2):
+        assert not same_structure(a, b), (type(a).__name__, type(b).__name__)
+
+
+def test_jit_runs_each_obstacles_own_program():
+    """One jitted function, a sphere then a half-space of the same leaves: each its
+    own closed form (a wrong cache hit would give the sphere's distance twice)."""
+    closest = jax.jit(geometry.closest_points)
+    n, off = jnp.asarray([0.0, 0.0, 1.0], DTYPE), jnp.asarray(0.2, DTYPE)
+    c, r = jnp.asarray([0.3, 0.0, 0.5], DTYPE), jnp.asarray(0.1, DTYPE)
+    d_sphere = float(closest(geometry.Sphere(n, off), c, r).distance)
+    d_plane = float(closest(geometry.HalfSpace(n, off), c, r).distance)
+    assert d_sphere == pytest.approx(np.hypot(0.3, 0.5) - 0.2 - 0.1, rel=1e-6)
+    assert d_plane == pytest.approx(0.5 - 0.2 - 0.1, rel=1e-6)
+
+
+def test_parameter_groups_keep_their_types_and_key_paths(lwr):
+    params = jc.ControllerParams.paper(dtype=DTYPE)
+    groups = [params.damping, params.dls, params.deactivation, *params.constraints.values()]
+    for a, b in itertools.combinations(groups, 2):
+        if len(jax.tree.leaves(a)) == len(jax.tree.leaves(b)):
+            assert not same_structure(a, b), (type(a).__name__, type(b).__name__)
+    # Round trips and key paths as jax's dataclass registration gave them.
+    for tree in (params, lwr):
+        leaves, treedef = jax.tree.flatten(tree)
+        assert jax.tree.structure(jax.tree.unflatten(treedef, leaves)) == treedef
+    paths = [jax.tree_util.keystr(p) for p, _ in jax.tree_util.tree_flatten_with_path(params)[0]]
+    assert ".deactivation.T_deact" in paths, paths
