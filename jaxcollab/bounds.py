@@ -11,7 +11,7 @@ read the bounds from there.
 import dataclasses
 from typing import NamedTuple
 
-from jaxcollab import pytrees
+import jax
 
 
 class Bound(NamedTuple):
@@ -43,7 +43,7 @@ def group(cls):
     """``cls`` as a frozen dataclass registered as a pytree whose fields are all leaves."""
     cls = dataclasses.dataclass(frozen=True)(cls)
     names = [f.name for f in dataclasses.fields(cls)]
-    return pytrees.register(cls, names)
+    return jax.tree_util.register_dataclass(cls, data_fields=names, meta_fields=[])
 
 
 def fields(cls) -> dict:

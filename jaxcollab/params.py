@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcollab import bounds, constraints, presets, pytrees
+from jaxcollab import bounds, constraints, presets
 from jaxcollab.bounds import Bound, group, leaf
 from jaxcollab.errors import InvalidConfig, InvalidParams, RulesMismatch, read_file
 
@@ -108,7 +108,11 @@ def _table(spec, key) -> dict:
     return {n: meta[key] for cls in spec.values() for n, meta in bounds.fields(cls).items()}
 
 
-@functools.partial(pytrees.register, data_fields=["damping", "dls", "constraints", "deactivation"])
+@functools.partial(
+    jax.tree_util.register_dataclass,
+    data_fields=["damping", "dls", "constraints", "deactivation"],
+    meta_fields=[],
+)
 @dataclasses.dataclass(frozen=True)
 class ControllerParams:
     """Every tunable number of the controller: the core groups, and each constraint's

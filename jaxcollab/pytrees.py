@@ -6,7 +6,9 @@ fields structures that compare *equal* while their hashes differ:
 programs up by structure, so on a hash-table collision it ran the sphere's distance
 for a half-space (seen in the test suite: 1.79 m for 0.01 m). :func:`register` uses a
 per-type custom node instead, whose structures compare unequal across types
-(``tests/test_pytrees.py``).
+(``tests/test_pytrees.py``). Used where classes of the same fields stand in one place
+(the obstacles of ``Robot.objects``); elsewhere each place holds one class, and jax's
+registration flattens faster (C++).
 """
 
 import jax

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from jaxcollab import geometry, pytrees
+from jaxcollab import geometry
 from jaxcollab import mjcf as mjcf_io
 from jaxcollab.errors import InvalidModel
 
@@ -34,7 +34,9 @@ class Chain:
         return len(self.slide)
 
 
-pytrees.register(Chain, data_fields=["R_fixed", "p_fixed", "axis", "qpos0"], meta_fields=["slide"])
+jax.tree_util.register_dataclass(
+    Chain, data_fields=["R_fixed", "p_fixed", "axis", "qpos0"], meta_fields=["slide"]
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,7 +86,7 @@ class Robot:
         return dataclasses.replace(self, objects=objects, object_names=names)
 
 
-pytrees.register(
+jax.tree_util.register_dataclass(
     Robot,
     data_fields=[
         "arm",

@@ -11,7 +11,6 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import jaxcollab as jc
 from jaxcollab import geometry, pytrees
 
 from helpers import DTYPE
@@ -64,15 +63,12 @@ def test_jit_runs_each_obstacles_own_program():
     assert d_plane == pytest.approx(0.5 - 0.2 - 0.1, rel=1e-6)
 
 
-def test_parameter_groups_keep_their_types_and_key_paths(lwr):
-    params = jc.ControllerParams.paper(dtype=DTYPE)
-    groups = [params.damping, params.dls, params.deactivation, *params.constraints.values()]
-    for a, b in itertools.combinations(groups, 2):
-        if len(jax.tree.leaves(a)) == len(jax.tree.leaves(b)):
-            assert not same_structure(a, b), (type(a).__name__, type(b).__name__)
-    # Round trips and key paths as jax's dataclass registration gave them.
-    for tree in (params, lwr):
-        leaves, treedef = jax.tree.flatten(tree)
-        assert jax.tree.structure(jax.tree.unflatten(treedef, leaves)) == treedef
-    paths = [jax.tree_util.keystr(p) for p, _ in jax.tree_util.tree_flatten_with_path(params)[0]]
-    assert ".deactivation.T_deact" in paths, paths
+def test_robots_that_differ_in_an_obstacles_type_differ_in_structure(lwr):
+    """jc.step jitted with the robot as an argument: a robot whose sphere became a
+    half-space of the same leaves is another program."""
+    sphere = geometry.Sphere(jnp.asarray([0.0, 0.0, 1.0], DTYPE), jnp.asarray(0.2, DTYPE))
+    plane = geometry.HalfSpace(sphere.center, sphere.radius)
+    a, b = (lwr.with_objects((o,), ("thing",)) for o in (sphere, plane))
+    assert not same_structure(a, b)
+    leaves, treedef = jax.tree.flatten(b)
+    assert type(jax.tree.unflatten(treedef, leaves).objects[0]) is geometry.HalfSpace
