@@ -2,7 +2,6 @@
 files a notebook can open. (Bitwise the same on 1 and 4 devices, over two processes:
 tests/test_multiprocess.py.)"""
 
-
 import jax
 import jax.numpy as jnp
 import numpy as np
