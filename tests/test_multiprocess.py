@@ -36,7 +36,8 @@ def _env(**extra):
     env |= {
         "JAX_PLATFORMS": "cpu",
         "JAX_ENABLE_X64": "1" if X64 else "0",
-        "XLA_FLAGS": "--xla_force_host_platform_device_count=2",
+        # The user's flags (an ISA cap, say) as here, so that the sweeps compare bitwise.
+        "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=2",
     }
     return env | extra
 
