@@ -11,6 +11,8 @@ per-type custom node instead, whose structures compare unequal across types
 registration flattens faster (C++).
 """
 
+import dataclasses
+
 import jax
 from jax.tree_util import GetAttrKey
 
@@ -20,6 +22,9 @@ def register(cls, data_fields, meta_fields=()):
     (traced), ``meta_fields`` static (hashable) data of the structure. Rebuilt by
     ``cls(**fields)``, as ``jax.tree_util.register_dataclass`` does. Returns ``cls``."""
     data_fields, meta_fields = tuple(data_fields), tuple(meta_fields)
+    fields = {f.name for f in dataclasses.fields(cls)}
+    if set(data_fields) | set(meta_fields) != fields or set(data_fields) & set(meta_fields):
+        raise TypeError(f"{cls.__name__}: data and meta fields must split {sorted(fields)}")
 
     def flatten_with_keys(x):
         children = [(GetAttrKey(n), getattr(x, n)) for n in data_fields]

@@ -113,12 +113,15 @@ def test_cli_sweep_and_tune_here_and_on_two_processes(tmp_path, capsys):
     multi = _results(tmp_path / "multi_sweep", tmp_path / "multi_tune")
     assert set(multi) == set(here)
     for k in multi:
+        assert np.all(np.isfinite(here[k])), k  # (NaN would compare equal to NaN)
         if k.startswith("sweep/"):  # each point on one device, in calls of one shape
             np.testing.assert_array_equal(multi[k], here[k], err_msg=k)
         else:  # the scenarios on one device here, four there: the sums' order differs
             np.testing.assert_allclose(multi[k], here[k], rtol=1e-9 if X64 else 1e-4, err_msg=k)
-    devices = lambda out: json.loads((tmp_path / f"{out}.summary.json").read_text())["devices"]
-    assert (devices("tu"), devices("multi_tune")) == (1, 4)
+    summary = lambda out: json.loads((tmp_path / f"{out}.summary.json").read_text())
+    assert (summary("tu")["devices"], summary("multi_tune")["devices"]) == (1, 4)
+    # Scenarios per device per pass: the four split over the four devices there.
+    assert (summary("tu")["chunk"], summary("multi_tune")["chunk"]) == (4, 1)
     assert not (tmp_path / "multi1_sweep.npz").exists()  # only process 0 writes
     assert np.ptp(multi["sweep/metric/loss"]) > 0 and multi["tune/loss"].shape == (2, 1)
 

@@ -33,10 +33,13 @@ def test_the_check_can_fail():
     """jax's own registration (0.10.2) gives two such classes equal structures, which
     is why pytrees.register exists; ours does not."""
     a, b = _two(jax.tree_util.register_dataclass)
-    assert same_structure(a, b), "jax fixed it: pytrees.register could go back to jax's"
+    if not same_structure(a, b):
+        pytest.skip("jax's registration is fixed here: pytrees.register could go back to it")
     a, b = _two(pytrees.register)
     assert not same_structure(a, b) and same_structure(a, type(a)(2.0, "base"))
     assert not same_structure(a, type(a)(1.0, "world")), "the static field is structure"
+    with pytest.raises(TypeError, match="must split"):
+        pytrees.register(type(a), data_fields=["x"])  # frame forgotten
 
 
 def test_obstacles_of_equal_leaves_have_unequal_structures():
@@ -53,7 +56,8 @@ def test_obstacles_of_equal_leaves_have_unequal_structures():
 
 def test_jit_runs_each_obstacles_own_program():
     """One jitted function, a sphere then a half-space of the same leaves: each its
-    own closed form (a wrong cache hit would give the sphere's distance twice)."""
+    own closed form. (A wrong cache hit needs a hash collision, so this rarely fails
+    with jax's registration; the structure tests above are what catch a revert.)"""
     closest = jax.jit(geometry.closest_points)
     n, off = jnp.asarray([0.0, 0.0, 1.0], DTYPE), jnp.asarray(0.2, DTYPE)
     c, r = jnp.asarray([0.3, 0.0, 0.5], DTYPE), jnp.asarray(0.1, DTYPE)
