@@ -99,7 +99,7 @@ base_jerk_transport = 0.5
 base_travel_local = {{ max = 0.001 }}
 distance_min = {{ min = 0.001 }}
 [sweep]
-chunk = 2  # points per device: one call shape on 1 or 4 devices, so bitwise equal
+chunk = 1  # per device: one call shape on 1 or 4 devices; on 4, two calls, the last padded
 [sweep.grid]
 m_th = {{ start = 0.05, stop = 0.1, num = 3 }}
 d_th = [0.15, 0.3]
