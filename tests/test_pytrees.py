@@ -29,17 +29,21 @@ def _two(register):
     return out
 
 
-def test_the_check_can_fail():
-    """jax's own registration (0.10.2) gives two such classes equal structures, which
-    is why pytrees.register exists; ours does not."""
-    a, b = _two(jax.tree_util.register_dataclass)
-    if not same_structure(a, b):
-        pytest.skip("jax's registration is fixed here: pytrees.register could go back to it")
+def test_register_gives_each_type_its_own_structure():
     a, b = _two(pytrees.register)
     assert not same_structure(a, b) and same_structure(a, type(a)(2.0, "base"))
     assert not same_structure(a, type(a)(1.0, "world")), "the static field is structure"
     with pytest.raises(TypeError, match="must split"):
         pytrees.register(type(a), data_fields=["x"])  # frame forgotten
+
+
+def test_the_check_can_fail():
+    """jax's own registration (0.10.2) gives two such classes equal structures: the
+    check above sees it, and it is why pytrees.register exists."""
+    a, b = _two(jax.tree_util.register_dataclass)
+    if not same_structure(a, b):
+        pytest.skip("this jax's register_dataclass keeps types apart: pytrees.register could go")
+    assert jax.tree.structure(a) != jax.tree.structure(_two(pytrees.register)[0])
 
 
 def test_obstacles_of_equal_leaves_have_unequal_structures():
