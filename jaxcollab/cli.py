@@ -142,6 +142,7 @@ def _sweep(args):
 
     study_file.distributed(args.coordinator, args.num_processes, args.process_id)
     cfg = study_file.override(study_file.load(args.config), args.set)
+    study_file.use_dtype(cfg)
     path, meta, plots = study_file.run_sweep(cfg, args.out)
     best = ", ".join(f"{k}={v:.4g}" for k, v in meta["best"].items())
     print(
@@ -158,6 +159,7 @@ def _tune(args):
 
     study_file.distributed(args.coordinator, args.num_processes, args.process_id)
     cfg = study_file.override(study_file.load(args.config), args.set)
+    study_file.use_dtype(cfg)
     out, summary = study_file.run_tune(cfg, args.out)
     best = ", ".join(f"{k}={v:.4g}" for k, v in summary["best_params"].items())
     print(
@@ -176,6 +178,7 @@ def _analyze(args):
     from jaxcollab.studies import analysis, study_file
 
     cfg = study_file.override(study_file.load(args.config), args.set)
+    study_file.use_dtype(cfg)
     prob = study_file.problem(cfg)
     params = prob.params
     if args.params is not None:

@@ -316,3 +316,21 @@ def test_cma_es_baseline_runs_on_the_same_problem_and_budget(problem):
     m = jax.jit(problem.loss)(best)[1]
     assert float(jnp.max(m.base_travel_local)) <= 1e-3
     assert np.all(res["params"]["m_th"] > float(problem.params.manipulability.m_min))
+
+
+@pytest.mark.skipif(X64, reason="the refusal needs JAX's float64 off (the float32 pass)")
+def test_a_float64_study_without_jax_float64_is_refused():
+    """Not silently made float32 (JAX truncates with a warning): a clear error."""
+    with pytest.raises(jc.errors.InvalidStudy, match="dtype float64 needs JAX's float64"):
+        small_problem(jnp.float64)
+
+
+def test_a_float64_study_turns_on_jax_float64(monkeypatch):
+    """What the CLI calls before it makes an array, on the study's ``[problem] dtype``."""
+    calls = []
+    monkeypatch.setattr(jax.config, "update", lambda *a: calls.append(a))
+    study_file.use_dtype({"problem": {"dtype": "float32"}})
+    study_file.use_dtype({"problem": {}})
+    assert calls == []
+    study_file.use_dtype({"problem": {"dtype": "float64"}})
+    assert calls == [("jax_enable_x64", True)]

@@ -329,6 +329,11 @@ def reach_problem(
     """
     robot = load_robot(model)
     dtype = jnp.dtype(dtype) if dtype is not None else jnp.result_type(float)
+    if dtype == jnp.float64 and not jax.config.jax_enable_x64:
+        raise InvalidStudy(
+            "dtype float64 needs JAX's float64: set JAX_ENABLE_X64=1 or call "
+            "jax.config.update('jax_enable_x64', True) first (the CLI does for a float64 study)"
+        )
     plant = experiments.make_plant(plant, models.resolve(model), robot, dtype)
     robot = robot.astype(dtype)
     options = {"axis_distance": "ray", **(controller or {})}

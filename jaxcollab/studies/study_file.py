@@ -161,6 +161,13 @@ def _broadcast(prob, points):
     return prob.params.replace(**flat)
 
 
+def use_dtype(cfg):
+    """Turn on JAX's float64 if the study's ``[problem] dtype`` asks for it (the CLI
+    calls this before it makes any array; in your own code, enable it yourself)."""
+    if cfg["problem"].get("dtype") == "float64":
+        jax.config.update("jax_enable_x64", True)
+
+
 def problem(cfg) -> tuning.Problem:
     """The :class:`jaxcollab.studies.tuning.Problem` of a config's ``[problem]`` and ``[loss]``."""
     try:
