@@ -1,0 +1,124 @@
+"""What float32 round-off does to the study's objective on the Sec. IV-C operator: the
+objective and its terms for the paper's and the tuned values in float32 and float64,
+each in two programs that compute the same thing (one evaluator call, and a sweep of
+4 copies of the point), and the 1 kHz second differences of the signals from the TCP's
+position to the base's command in both precisions (the paper's values). Writes
+``benchmarks/results/float32_noise.json``.
+
+    python benchmarks/float32_noise.py [--study tuning/mth_dth.toml]
+"""
+
+# isort: off
+import jaxcollab  # noqa: F401  (first: it sets the CPU XLA flag before jax is imported)
+
+# isort: on
+import argparse
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from _common import RESULTS, machine, write_json
+
+jax.config.update("jax_enable_x64", True)
+
+
+def problems(study, dtype):
+    from jaxcollab.studies import study_file, tuning
+
+    cfg = study_file.load(study)
+    cfg["problem"]["dtype"] = dtype
+    return tuning.operator_problem(study_file.problem(cfg))
+
+
+def objectives(op, values):
+    """``{name: {program: {loss, terms...}}}`` at each ``{name: {param: value}}``."""
+    from jaxcollab.studies import evaluation, study_file, sweep
+
+    ev = evaluation.evaluator(op)
+    out = {}
+    for name, v in values.items():
+        loss, _, m = ev(op.params.replace(**v), op.data)
+        rows = {
+            "evaluator": {"loss": float(loss), **{k: float(getattr(m, k)[0]) for k in op.weights}}
+        }
+        points = {k: np.full(4, x) for k, x in v.items()}
+        r = sweep.run(study_file.evaluator(op), points, chunk=4, data=op.data, progress=False)
+        rows["sweep of 4"] = {k: float(np.ravel(r[k])[0]) for k in ("loss", *op.weights)}
+        out[name] = rows
+    return out
+
+
+def signals(op):
+    """1 kHz second-difference RMS, outside local work, of the chain from the TCP's
+    position to the base's command (the paper's values)."""
+    from jaxcollab import sim
+
+    scenario, local = op.data
+    rollout = sim.make_rollout(op.robot, op.config, op.plant, base_period=op.base_period)
+    dtype = local.dtype
+    q0, qb0 = jnp.asarray(op.robot.q_home, dtype), jnp.zeros(3, dtype)
+    t = rollout(op.params, jax.tree.map(lambda x: x[0], scenario), q0, qb0)
+    d = t.out.diag
+    chain = {
+        "p_tcp_world [m]": t.p_tcp_world,
+        "hand's TCP velocity (difference of positions) [m/s]": t.twist_tcp_world[:, :3],
+        "hand's force [N]": t.h_ext[:, :3],
+        "xdot, Eq. 2 [m/s]": d.xdot[:, :3],
+        "sigma_m, Eq. 9": d.sigma_m,
+        "a [-]": t.out.a,
+        "xdot_base [m/s]": t.out.xdot_base,
+    }
+    w = np.asarray(1 - local[0])[1:-1] > 0
+    p = np.asarray(t.p_tcp_world, float)
+    rounded = np.diff(p.astype(np.float32).astype(float), axis=0) - np.diff(p, axis=0)
+    out = {
+        "hand's TCP velocity error from positions in float32 [m/s] (RMS)": float(
+            np.sqrt(np.mean(np.sum((rounded[1:] / op.config.ts) ** 2, axis=1)[w]))
+        )
+    }
+    for k, x in chain.items():
+        x = np.asarray(x, float).reshape(x.shape[0], -1)
+        out[k] = float(np.sqrt(np.mean(np.sum(np.diff(x, 2, axis=0)[w] ** 2, axis=1))))
+    return out
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--study", default="tuning/mth_dth.toml")
+    args = parser.parse_args(argv)
+    from jaxcollab.studies import study_file
+
+    out = study_file.load(args.study)["tune"]["out"]
+    tuned = json.loads(Path(out + ".summary.json").read_text())["best_params"]
+    result = {"study": args.study, "tuned": out + ".summary.json", "machine": machine()}
+    result["dtypes"] = {}
+    for dtype in ("float32", "float64"):
+        op = problems(args.study, dtype)
+        paper = {k: float(op.params.flat()[k]) for k in tuned}
+        result["dtypes"][dtype] = {
+            "objective": objectives(op, {"paper": paper, "tuned": tuned}),
+            "second_difference_rms": signals(op),
+        }
+    result["paper"] = paper
+    write_json(RESULTS / "float32_noise.json", result)
+    print(machine())
+    print(f"IV-C objective (paper {paper}, tuned {tuned}):")
+    print(f"{'dtype':8s} {'program':12s} {'paper':>8s} {'tuned':>8s}")
+    for dtype, r in result["dtypes"].items():
+        for prog in ("evaluator", "sweep of 4"):
+            o = r["objective"]
+            print(
+                f"{dtype:8s} {prog:12s} {o['paper'][prog]['loss']:8.4f} {o['tuned'][prog]['loss']:8.4f}"
+            )
+    print("1 kHz second differences (RMS outside local work), paper's values:")
+    r32, r64 = (result["dtypes"][d]["second_difference_rms"] for d in ("float32", "float64"))
+    print(f"{'signal':55s} {'float32':>10s} {'float64':>10s} {'ratio':>6s}")
+    for k in r32:
+        print(f"{k:55s} {r32[k]:10.3g} {r64[k]:10.3g} {r32[k] / r64[k]:6.2f}")
+    print(f"wrote {RESULTS / 'float32_noise.json'}")
+
+
+if __name__ == "__main__":
+    main()
