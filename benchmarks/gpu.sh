@@ -66,6 +66,8 @@ else
     GRID=()
     GEN=(--set problem.scenarios=1024 --set tune.held_out=256)
 fi
+# The GPU tunes in float32, for throughput (the study's float64 is the CPU's reference).
+F32=(--set problem.dtype=float32)
 
 run() {  # the part's command under its time limit, logged
     echo "== $PART (at most $LIMIT s): $*" | tee -a "$LOG"
@@ -88,10 +90,10 @@ throughput)
 step)
     run python3 benchmarks/tuning_step.py "${STEP[@]}" --json "$OUT/tuning_step.json" ;;
 grid)
-    run python3 tuning/grid_vs_gradient.py "${GRID[@]}" --json "$OUT/grid_vs_gradient.json" \
+    run python3 tuning/grid_vs_gradient.py "${GRID[@]}" "${F32[@]}" --json "$OUT/grid_vs_gradient.json" \
         --grid-out "$EXTRA/grid_vs_gradient_grid" ;;
 generalize)
-    run python3 benchmarks/tune_generalize.py "${GEN[@]}" --out "$EXTRA/tuning_generalize" \
+    run python3 benchmarks/tune_generalize.py "${GEN[@]}" "${F32[@]}" --out "$EXTRA/tuning_generalize" \
         --json "$OUT/tuning_generalize.json" ;;
 *)
     echo "unknown part $PART" | tee -a "$LOG"

@@ -47,7 +47,8 @@ def main():
     from jaxcollab.studies import study_file, sweep
 
     cfg = study_file.load(args.config)
-    cfg = dict(cfg, problem=dict(cfg["problem"], duration=args.duration))
+    # float32, what a GPU sweeps in (the study itself is float64, the CPU's reference).
+    cfg = dict(cfg, problem=dict(cfg["problem"], duration=args.duration, dtype="float32"))
     prob = study_file.problem(cfg)
     evaluate = study_file.evaluator(prob)
     devices = jax.local_devices()

@@ -30,6 +30,7 @@ def main():
     ap.add_argument("--json", type=Path, required=True)
     args = ap.parse_args()
     cfg = study_file.override(study_file.load(args.config), args.set)
+    study_file.use_dtype(cfg)
     results = _common.Results(args.json, config=str(args.config), settings=args.set)
     t0 = time.perf_counter()
 

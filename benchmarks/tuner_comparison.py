@@ -54,6 +54,7 @@ def main():
     ap.add_argument("--json", type=Path, default=RESULTS / "tuner_comparison.json")
     args = ap.parse_args()
     cfg = study_file.override(study_file.load(args.config), args.set)
+    study_file.use_dtype(cfg)
     t = cfg["tune"]
     prob = study_file.problem(cfg)
     names = tuple(t["params"])

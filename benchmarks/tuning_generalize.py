@@ -95,6 +95,8 @@ def main():
     ap.add_argument("--json", type=Path, default=RESULTS / "tuning_generalize.json")
     args = ap.parse_args()
     cfgs = {s.stem: study_file.override(study_file.load(s), args.set) for s in args.studies}
+    for c in cfgs.values():
+        study_file.use_dtype(c)
     first = next(iter(cfgs.values()))
     files = {k: Path(c["tune"]["out"] + ".params.json") for k, c in cfgs.items()}
     files |= {k: Path(v) for k, v in (t.split("=", 1) for t in args.tuned)}

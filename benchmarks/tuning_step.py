@@ -35,7 +35,8 @@ SMALL = ((2, 2), (8, 4))
 
 
 def measure(cfg, scenarios, starts, horizon, calls):
-    problem = dict(cfg["problem"], duration=horizon, scenarios=scenarios)
+    # float32, what a GPU tunes in (the study itself is float64, the CPU's reference).
+    problem = dict(cfg["problem"], duration=horizon, scenarios=scenarios, dtype="float32")
     prob = study_file.problem(dict(cfg, problem=problem))
     if jax.device_count() > 1 and scenarios % jax.device_count() == 0:
         prob = prob.shard()

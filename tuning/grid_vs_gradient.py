@@ -67,6 +67,7 @@ def main():
     ap.add_argument("--grid-only", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     cfg = study_file.override(study_file.load(args.config), args.set)
+    study_file.use_dtype(cfg)
     prob = study_file.problem(cfg)
     t_cfg, g_cfg = cfg["tune"], cfg["sweep"]["grid"]
     axes = {k: np.linspace(v["start"], v["stop"], args.grid) for k, v in g_cfg.items()}  # denser
