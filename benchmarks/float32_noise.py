@@ -14,7 +14,6 @@ import jaxcollab  # noqa: F401  (first: it sets the CPU XLA flag before jax is i
 # isort: on
 import argparse
 import json
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -33,19 +32,21 @@ def problems(study, dtype):
 
 
 def objectives(op, values):
-    """``{name: {program: {loss, terms...}}}`` at each ``{name: {param: value}}``."""
+    """``{name: {program: {"loss", "metrics": {metric: scenario mean}}}}`` at each
+    ``{name: {param: value}}`` (the metrics unweighted: ``summary.json``'s terms are
+    weight x metric)."""
     from jaxcollab.studies import evaluation, study_file, sweep
 
     ev = evaluation.evaluator(op)
     out = {}
     for name, v in values.items():
         loss, _, m = ev(op.params.replace(**v), op.data)
-        rows = {
-            "evaluator": {"loss": float(loss), **{k: float(getattr(m, k)[0]) for k in op.weights}}
-        }
+        metrics = {k: float(getattr(m, k)[0]) for k in op.weights}
+        rows = {"evaluator": {"loss": float(loss), "metrics": metrics}}
         points = {k: np.full(4, x) for k, x in v.items()}
         r = sweep.run(study_file.evaluator(op), points, chunk=4, data=op.data, progress=False)
-        rows["sweep of 4"] = {k: float(np.ravel(r[k])[0]) for k in ("loss", *op.weights)}
+        metrics = {k: float(np.ravel(r[k])[0]) for k in op.weights}
+        rows["sweep of 4"] = {"loss": float(np.ravel(r["loss"])[0]), "metrics": metrics}
         out[name] = rows
     return out
 
@@ -70,14 +71,14 @@ def signals(op):
         "a [-]": t.out.a,
         "xdot_base [m/s]": t.out.xdot_base,
     }
-    w = np.asarray(1 - local[0])[1:-1] > 0
-    p = np.asarray(t.p_tcp_world, float)
-    rounded = np.diff(p.astype(np.float32).astype(float), axis=0) - np.diff(p, axis=0)
-    out = {
-        "hand's TCP velocity error from positions in float32 [m/s] (RMS)": float(
-            np.sqrt(np.mean(np.sum((rounded[1:] / op.config.ts) ** 2, axis=1)[w]))
-        )
-    }
+    w = np.asarray(1 - local[0])[1:-1] > 0  # sample j + 1: the centre of difference j
+    out = {}
+    if dtype == np.float64:  # what float32 positions would do to the hand's velocity
+        p = np.asarray(t.p_tcp_world, float)
+        rounded = np.diff(p.astype(np.float32).astype(float), axis=0) - np.diff(p, axis=0)
+        v = rounded[:-1] / op.config.ts  # the velocity at sample j + 1
+        key = "hand's TCP velocity error from positions rounded to float32 [m/s] (RMS)"
+        out[key] = float(np.sqrt(np.mean(np.sum(v**2, axis=1)[w])))
     for k, x in chain.items():
         x = np.asarray(x, float).reshape(x.shape[0], -1)
         out[k] = float(np.sqrt(np.mean(np.sum(np.diff(x, 2, axis=0)[w] ** 2, axis=1))))
@@ -90,12 +91,14 @@ def main(argv=None):
     args = parser.parse_args(argv)
     from jaxcollab.studies import study_file
 
-    out = study_file.load(args.study)["tune"]["out"]
-    tuned = json.loads(Path(out + ".summary.json").read_text())["best_params"]
-    result = {"study": args.study, "tuned": out + ".summary.json", "machine": machine()}
-    result["dtypes"] = {}
+    root = RESULTS.parent.parent  # the study's paths are the repository root's
+    study = root / args.study
+    out = study_file.load(study)["tune"]["out"]
+    tuned = json.loads((root / (out + ".summary.json")).read_text())["best_params"]
+    result = {"study": args.study, "tuned_from": out + ".summary.json", "tuned": tuned}
+    result |= {"machine": machine(), "dtypes": {}}
     for dtype in ("float32", "float64"):
-        op = problems(args.study, dtype)
+        op = problems(study, dtype)
         paper = {k: float(op.params.flat()[k]) for k in tuned}
         result["dtypes"][dtype] = {
             "objective": objectives(op, {"paper": paper, "tuned": tuned}),
@@ -115,8 +118,11 @@ def main(argv=None):
     print("1 kHz second differences (RMS outside local work), paper's values:")
     r32, r64 = (result["dtypes"][d]["second_difference_rms"] for d in ("float32", "float64"))
     print(f"{'signal':55s} {'float32':>10s} {'float64':>10s} {'ratio':>6s}")
-    for k in r32:
-        print(f"{k:55s} {r32[k]:10.3g} {r64[k]:10.3g} {r32[k] / r64[k]:6.2f}")
+    for k in r64:
+        if k in r32:
+            print(f"{k:55s} {r32[k]:10.3g} {r64[k]:10.3g} {r32[k] / r64[k]:6.2f}")
+        else:
+            print(f"{k:55s} {'-':>10s} {r64[k]:10.3g}")
     print(f"wrote {RESULTS / 'float32_noise.json'}")
 
 

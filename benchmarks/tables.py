@@ -200,7 +200,9 @@ def grid_vs_gradient():
     lines = [
         "## Grid versus gradient (`tuning/grid_vs_gradient.py`)",
         "",
-        "`m_th` × `d_th` on the loss of `tuning/mth_dth.toml`; seconds include compilation",
+        "`m_th` × `d_th` on the loss of `tuning/mth_dth.toml` (in "
+        + ", ".join(sorted({r.get("dtype", "float32") for _, r in runs}))
+        + "); seconds include compilation",
         "(the GPU's grid also timed a second time, compiled). Load average: 1 min, before and",
         "after the grid.",
         "",
@@ -315,7 +317,8 @@ def tuner_comparison():
         "## Gradient tuning against CMA-ES (`benchmarks/tuner_comparison.py`)",
         "",
         f"`{d['study']}` ({', '.join(d['params'])}; {d['scenarios']} scenarios of "
-        f"{d['horizon_s']:g} s): the best feasible objective after the budget, "
+        f"{d['horizon_s']:g} s, {d.get('dtype', 'float32')}): the best feasible objective "
+        "after the budget, "
         f"{d['budget_rollouts']} rollouts. A gradient rollout runs forward and backward.",
         f"{d['device']}; {d['machine']}; load {d['load_average_1min_at_end']:.1f} at the end.",
         "",

@@ -100,6 +100,7 @@ def main():
         "params": list(names),
         "scenarios": S,
         "horizon_s": float(cfg["problem"]["duration"]),
+        "dtype": str(prob.local.dtype),
         "budget_rollouts": steps * K * S,
         "gradient": {
             "starts": K,

@@ -105,6 +105,7 @@ def main():
         "held_out": args.held_out,
         "held_out_plant": {k: int(v) for k, v in (t.split("=", 1) for t in args.held_out_plant)},
         "held_out_seed": int(first["tune"].get("held_out_seed", 1000)),
+        "dtype": first["problem"].get("dtype", "float32"),
         "operator_local_work_end": OPERATOR_LOCAL_WORK_END,
         "tuned": {},
         "plants": {},

@@ -334,3 +334,29 @@ def test_a_float64_study_turns_on_jax_float64(monkeypatch):
     assert calls == []
     study_file.use_dtype({"problem": {"dtype": "float64"}})
     assert calls == [("jax_enable_x64", True)]
+
+
+@pytest.mark.once
+def test_the_cli_runs_a_float64_study_in_float64(tmp_path):
+    """``jaxcollab analyze`` of a float64 study, in a process whose JAX float64 is off:
+    the CLI turns it on (``study_file.use_dtype``) and the values it writes are
+    float64's (``m_th`` = 0.09 exactly, not float32's 0.0900000036)."""
+    import os
+    import subprocess
+    import sys
+
+    study = tmp_path / "s.toml"
+    study.write_text(CLI_STUDY.format(dtype="float64"))
+    code = "import sys; from jaxcollab import cli; sys.exit(cli.main(sys.argv[1:]))"
+    settings = ["--set", "problem.scenarios=1", "--set", "problem.duration=0.05"]
+    run = subprocess.run(
+        [sys.executable, "-c", code, "analyze", str(study), *settings, "--out", str(tmp_path / "a")],
+        env={**os.environ, "JAX_ENABLE_X64": "0"},
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 0, run.stderr[-2000:]
+    result = json.loads((tmp_path / "a.json").read_text())
+    m_th = result["value"][result["params"].index("m_th")]
+    assert m_th == 0.09, m_th

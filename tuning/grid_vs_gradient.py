@@ -80,6 +80,7 @@ def main():
         grid=f"{args.grid}x{args.grid}",
         scenarios=prob.n_scenarios,
         horizon_s=float(cfg["problem"]["duration"]),
+        dtype=str(prob.local.dtype),
         starts=len(next(iter(t_cfg["starts"].values()))),
         steps=steps,
         targets={"loss_gap": 0.01, "rollout_ratio": 0.1, "grid_speedup_vs_cpu": 50},
