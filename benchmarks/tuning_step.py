@@ -51,13 +51,14 @@ def measure(cfg, scenarios, starts, horizon, calls):
     u = prob.replicated({n: np.asarray([np.asarray(x[n]) for x in us], dtype) for n in names})
     optimizer = optax.adam(0.1)
     opt_state = prob.replicated(jax.tree.map(np.asarray, optimizer.init(u)))
+    lam = prob.replicated(np.zeros((starts, prob.n_scenarios, prob.n_constraints), dtype))
     t0 = time.perf_counter()
-    sized, compiled = tuning.auto_chunk(prob, reparam, optimizer, u, opt_state)
+    sized, compiled = tuning.auto_chunk(prob, reparam, optimizer, u, opt_state, lam)
     step = tuning.make_tuning_step(sized, reparam, optimizer)
-    compiled = compiled or step.lower(u, opt_state).compile()
+    compiled = compiled or step.lower(u, opt_state, lam).compile()
     compile_s = time.perf_counter() - t0
     mem = compiled.memory_analysis()
-    run = lambda: compiled(u, opt_state, sized.data)
+    run = lambda: compiled(u, opt_state, lam, sized.data)
     out = jax.block_until_ready(run())
     step_s = _common.median_time(run, calls)
     stats = jax.local_devices()[0].memory_stats() or {}
@@ -73,7 +74,7 @@ def measure(cfg, scenarios, starts, horizon, calls):
         "temp_mb": mem.temp_size_in_bytes / 1e6,
         "argument_mb": mem.argument_size_in_bytes / 1e6,
         "peak_mb": None if peak is None else peak / 1e6,
-        "loss_finite": bool(np.all(np.isfinite(tuning._host(out[2])))),
+        "loss_finite": bool(np.all(np.isfinite(tuning._host(out[3])))),  # the objective
         "dtype": str(dtype),
     }
 
