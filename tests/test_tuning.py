@@ -338,9 +338,8 @@ def test_a_float64_study_turns_on_jax_float64(monkeypatch):
 
 @pytest.mark.once
 def test_the_cli_runs_a_float64_study_in_float64(tmp_path):
-    """``jaxcollab analyze`` of a float64 study, in a process whose JAX float64 is off:
-    the CLI turns it on (``study_file.use_dtype``) and the values it writes are
-    float64's (``m_th`` = 0.09 exactly, not float32's 0.0900000036)."""
+    """``jaxcollab sweep`` of a float64 study, in a process whose JAX float64 is off:
+    the CLI turns it on (``study_file.use_dtype``) and sweeps in float64."""
     import os
     import subprocess
     import sys
@@ -348,15 +347,16 @@ def test_the_cli_runs_a_float64_study_in_float64(tmp_path):
     study = tmp_path / "s.toml"
     study.write_text(CLI_STUDY.format(dtype="float64"))
     code = "import sys; from jaxcollab import cli; sys.exit(cli.main(sys.argv[1:]))"
-    settings = ["--set", "problem.scenarios=1", "--set", "problem.duration=0.05"]
+    settings = ["problem.scenarios=1", "problem.duration=0.05", "sweep.grid.m_th=[0.09]"]
+    settings += ["sweep.grid.d_th=[0.2]"]
     run = subprocess.run(
-        [sys.executable, "-c", code, "analyze", str(study), *settings, "--out", str(tmp_path / "a")],
+        [sys.executable, "-c", code, "sweep", str(study), "--out", str(tmp_path / "s")]
+        + [a for s in settings for a in ("--set", s)],
         env={**os.environ, "JAX_ENABLE_X64": "0"},
         capture_output=True,
         text=True,
         timeout=300,
     )
     assert run.returncode == 0, run.stderr[-2000:]
-    result = json.loads((tmp_path / "a.json").read_text())
-    m_th = result["value"][result["params"].index("m_th")]
-    assert m_th == 0.09, m_th
+    swept = np.load(tmp_path / "s.npz")
+    assert swept["param/m_th"].dtype == np.float64 and swept["metric/loss"].dtype == np.float64
