@@ -4,7 +4,8 @@ runtime, two processes on localhost (``jax.distributed``, a coordinator on 127.0
 gloo collectives on CPU) of two CPU devices each. Over those four devices the sweep's
 points are split (its results bitwise this process's: every call has one shape per
 device) and so are the tuner's scenarios (its results this process's to round-off: the
-reductions' order differs)."""
+reductions' order differs). The two processes start with JAX's float64 off: for the
+float64 pass's study the CLI turns it on (``study_file.use_dtype``), or they fail."""
 
 import json
 import os
@@ -35,7 +36,8 @@ def _env(**extra):
     env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_")}
     env |= {
         "JAX_PLATFORMS": "cpu",
-        "JAX_ENABLE_X64": "1" if X64 else "0",
+        # JAX's float64 off: for a float64 study the CLI turns it on (study_file.use_dtype).
+        "JAX_ENABLE_X64": "0",
         # The user's flags (an ISA cap, say) as here, so that the sweeps compare bitwise.
         "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=2",
     }

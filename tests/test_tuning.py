@@ -334,29 +334,3 @@ def test_a_float64_study_turns_on_jax_float64(monkeypatch):
     assert calls == []
     study_file.use_dtype({"problem": {"dtype": "float64"}})
     assert calls == [("jax_enable_x64", True)]
-
-
-@pytest.mark.once
-def test_the_cli_runs_a_float64_study_in_float64(tmp_path):
-    """``jaxcollab sweep`` of a float64 study, in a process whose JAX float64 is off:
-    the CLI turns it on (``study_file.use_dtype``) and sweeps in float64."""
-    import os
-    import subprocess
-    import sys
-
-    study = tmp_path / "s.toml"
-    study.write_text(CLI_STUDY.format(dtype="float64"))
-    code = "import sys; from jaxcollab import cli; sys.exit(cli.main(sys.argv[1:]))"
-    settings = ["problem.scenarios=1", "problem.duration=0.05", "sweep.grid.m_th=[0.09]"]
-    settings += ["sweep.grid.d_th=[0.2]"]
-    run = subprocess.run(
-        [sys.executable, "-c", code, "sweep", str(study), "--out", str(tmp_path / "s")]
-        + [a for s in settings for a in ("--set", s)],
-        env={**os.environ, "JAX_ENABLE_X64": "0"},
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert run.returncode == 0, run.stderr[-2000:]
-    swept = np.load(tmp_path / "s.npz")
-    assert swept["param/m_th"].dtype == np.float64 and swept["metric/loss"].dtype == np.float64
