@@ -166,12 +166,14 @@ class Problem:
             scenarios=jax.tree.map(put, self.scenarios), local=put(self.local), devices=devices
         ).with_chunk(None)
 
-    def replicated(self, tree):
-        """``tree`` (host values) replicated on this problem's devices (as jit arguments
-        beside the sharded scenarios; unchanged when not sharded)."""
+    def replicated(self, tree, spec=PartitionSpec()):
+        """``tree`` (host values) on this problem's devices as jit arguments beside the
+        sharded scenarios: replicated, or split as ``spec`` says (the multipliers' (K, S,
+        C) along S, as the step returns them: another sharding is another compilation);
+        unchanged when not sharded."""
         if self.devices is None:
             return tree
-        rep = NamedSharding(Mesh(np.asarray(self.devices), ("scenarios",)), PartitionSpec())
+        rep = NamedSharding(Mesh(np.asarray(self.devices), ("scenarios",)), spec)
         return jax.tree.map(lambda x: _put(x, rep), tree)
 
     def resample(self, seed, count):

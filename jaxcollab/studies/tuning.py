@@ -31,6 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from jax.sharding import PartitionSpec
 
 from jaxcollab import linalg
 from jaxcollab.params import ControllerParams, InvalidParams, validate
@@ -239,7 +240,8 @@ def tune(
     u = problem.replicated(u)
     opt_state = problem.replicated(jax.tree.map(np.asarray, optimizer.init(u)))
     multipliers = problem.replicated(
-        np.zeros((K, problem.n_scenarios, problem.n_constraints), dtype)
+        np.zeros((K, problem.n_scenarios, problem.n_constraints), dtype),
+        PartitionSpec(None, "scenarios"),
     )
     compiled = None
     if chunk == "auto":
