@@ -25,12 +25,13 @@ jax.config.update("jax_enable_x64", X64)
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
 
-#: Appended to ``XLA_FLAGS`` for the README's parallel passes (``-m "not realtime"``):
-#: most tests compile a closed loop to run it for a few hundred samples, and LLVM's
-#: optimization off compiles them about a fifth faster (docs/testing.md). The XLA
-#: passes are the same, and the compared outputs are robust to the machine code (as to
-#: an ISA cap). The realtime passes, which time the compiled step, and a run without
-#: ``-m`` keep the optimized code users run.
+#: Appended to ``XLA_FLAGS`` for the README's parallel float64 pass (``-m "not
+#: realtime"``): most tests compile a closed loop to run it for a few hundred samples,
+#: and LLVM's optimization off compiles them faster (that pass: 544 s against 754 s, cold;
+#: docs/testing.md). The XLA passes are the same and float64 results hold to round-off.
+#: The float32 pass keeps the optimized machine code users run: its closed loops carry
+#: another program's round-off (seen: 2 % in a jerk metric), and so do the realtime
+#: passes, which time the compiled step, and a run without ``-m``.
 FAST_COMPILE = "--xla_backend_optimization_level=0"
 
 
@@ -38,7 +39,8 @@ def pytest_configure(config):
     """Before any test, so before JAX's CPU backend starts (it reads ``XLA_FLAGS``
     then); xdist's workers and every subprocess inherit the environment."""
     flags = os.environ.get("XLA_FLAGS", "")
-    if "not realtime" in (config.option.markexpr or "") and "optimization_level" not in flags:
+    markexpr = config.option.markexpr or ""
+    if X64 and "not realtime" in markexpr and "optimization_level" not in flags:
         os.environ["XLA_FLAGS"] = f"{flags} {FAST_COMPILE}".strip()
 
 

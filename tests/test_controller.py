@@ -368,8 +368,13 @@ def test_reversing_again_cancels_the_ramp(lwr):
     # (50 ms): about 7.1 s in float64, a few ms later in float32 (seen: 7.103 s).
     later = (t > 7.2) & (t < 8.0)
     assert not np.any(ramping[later])
-    np.testing.assert_array_equal(
-        np.asarray(d.a_each[later, 0, 0]), np.asarray(d.a_real[later, 0, 0])
+    # (float64 to round-off: the diagnostics' a_real is computed apart, and under the
+    # float64 pass's unoptimized machine code, conftest.FAST_COMPILE, it may differ in
+    # the last bit; float32, optimized: bitwise.)
+    np.testing.assert_allclose(
+        np.asarray(d.a_each[later, 0, 0]),
+        np.asarray(d.a_real[later, 0, 0]),
+        **tol(f64=1e-14, f32=0),
     )
     np.testing.assert_array_equal(
         np.asarray(d.t_end[later, 0, 0]), np.asarray(d.t_start[later, 0, 0])

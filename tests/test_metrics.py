@@ -136,7 +136,11 @@ def test_record_keeps_what_the_metrics_read(reach):
     assert trimmed.out.diag.measures["distance"].keys() == {"distance"}
     m_full = metrics.evaluate(robot, full, TS, local)
     m_trim = metrics.evaluate(robot, trimmed, TS, local)
-    jax.tree.map(lambda a, b: np.testing.assert_array_equal(a, b), m_full, m_trim)
+    # The same arithmetic in two programs: bitwise where optimized (the float32 pass); to
+    # round-off under the float64 pass's unoptimized machine code (conftest.FAST_COMPILE;
+    # seen: 1e-11 relative).
+    same = lambda a, b: np.testing.assert_allclose(a, b, **tol(f64=1e-9, f32=0))
+    jax.tree.map(same, m_full, m_trim)
     # The base takes over (the target is out of reach), after the local work.
     assert m_full.base_travel > 0.05 and m_full.n_activations >= 1
     assert 0.3 * n_seconds(scenario) < m_full.t_activation
