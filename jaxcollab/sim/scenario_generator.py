@@ -195,8 +195,10 @@ def batch(seed, count, n, ts, p_start, spec: ScenarioSpec = ScenarioSpec()):
     """``count`` scenarios from ``seed``: ``(scenarios, local)`` with a leading axis.
     Different seeds give independent sets (training vs held-out). The first local
     target's corner cycles through the box's 8 corners over the batch (stratified):
-    any 8 consecutive scenarios reach every corner of the local work, so a small
-    training set holds the extremes a large held-out one reaches."""
+    any 8 consecutive scenarios reach every corner of the local work. Whether a
+    scenario is local work only is drawn, not stratified: a small set may hold none
+    (seed 0's first 8 do not), and then not the corners held for the whole horizon
+    (docs/tuning.md, Measurements)."""
     return _batch(seed, count, n, ts, jnp.asarray(p_start), spec)
 
 
