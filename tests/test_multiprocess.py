@@ -40,6 +40,7 @@ def _env(**extra):
         "JAX_ENABLE_X64": "0",
         # The user's flags (an ISA cap, say) as here, so that the sweeps compare bitwise.
         "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=2",
+        "JAX_LOG_COMPILES": "1",  # the tuning step must compile once (counted below)
     }
     return env | extra
 
@@ -111,6 +112,9 @@ def test_cli_sweep_and_tune_here_and_on_two_processes(tmp_path, capsys):
     finally:
         logs = _wait(procs)
     assert "tune: best loss" in logs[0] and "tune: best loss" in logs[1]
+    # Once for both steps: the multipliers come back sharded as they went in (they went
+    # in replicated and came back split over the scenarios: a second compilation).
+    assert [log.count("Finished XLA compilation of jit(jitted)") for log in logs] == [1, 1]
     here = _results(tmp_path / "sw", tmp_path / "tu")
     multi = _results(tmp_path / "multi_sweep", tmp_path / "multi_tune")
     assert set(multi) == set(here)
