@@ -114,7 +114,7 @@ def test_cli_sweep_and_tune_here_and_on_two_processes(tmp_path, capsys):
     assert "tune: best loss" in logs[0] and "tune: best loss" in logs[1]
     # Once for both steps: the multipliers come back sharded as they went in (they went
     # in replicated and came back split over the scenarios: a second compilation).
-    assert [log.count("Finished XLA compilation of jit(jitted)") for log in logs] == [1, 1]
+    assert [log.count("Finished XLA compilation of jit(tuning_step)") for log in logs] == [1, 1]
     here = _results(tmp_path / "sw", tmp_path / "tu")
     multi = _results(tmp_path / "multi_sweep", tmp_path / "multi_tune")
     assert set(multi) == set(here)

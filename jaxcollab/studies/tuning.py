@@ -129,7 +129,8 @@ def make_tuning_step(problem: Problem, reparam: Reparam, optimizer, rho=RHO):
     (:meth:`Problem.merit`), then the multiplier update ``max(0, lambda + rho g)`` at
     the point evaluated. ``u`` may carry a leading axis of K independent starts (Adam
     is elementwise; multipliers (K, S, C)). The scenarios are passed to the jitted
-    program as arguments (``step.jitted(u, opt_state, multipliers, problem.data)``;
+    program as arguments (``step.jitted(u, opt_state, multipliers, problem.data)``, XLA's
+    ``jit(tuning_step)``;
     ``step.lower(u, opt_state, multipliers)`` lowers it)."""
 
     def merit_u(u, multipliers, data):
@@ -139,7 +140,7 @@ def make_tuning_step(problem: Problem, reparam: Reparam, optimizer, rho=RHO):
 
     @jax.jit
     @linalg.full_precision
-    def jitted(u, opt_state, multipliers, data):
+    def tuning_step(u, opt_state, multipliers, data):
         batched = jnp.ndim(u[reparam.names[0]]) > jnp.ndim(reparam.params.flat()[reparam.names[0]])
         vg = jax.vmap(value_and_grad, in_axes=(0, 0, None)) if batched else value_and_grad
         (_, (f, g, m)), grad = vg(u, multipliers, data)
@@ -148,10 +149,10 @@ def make_tuning_step(problem: Problem, reparam: Reparam, optimizer, rho=RHO):
         return optax.apply_updates(u, updates), opt_state, multipliers, f, g, grad, m
 
     def step(u, opt_state, multipliers):
-        return jitted(u, opt_state, multipliers, problem.data)
+        return tuning_step(u, opt_state, multipliers, problem.data)
 
-    step.jitted = jitted
-    step.lower = lambda u, opt_state, multipliers: jitted.lower(
+    step.jitted = tuning_step
+    step.lower = lambda u, opt_state, multipliers: tuning_step.lower(
         u, opt_state, multipliers, problem.data
     )
     return step
