@@ -27,11 +27,9 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 
 #: Appended to ``XLA_FLAGS`` for the README's parallel float64 pass (``-m "not
 #: realtime"``): most tests compile a closed loop to run it for a few hundred samples,
-#: and LLVM's optimization off compiles them faster (that pass: 544 s against 754 s, cold;
-#: docs/testing.md). The XLA passes are the same and float64 results hold to round-off.
-#: The float32 pass keeps the optimized machine code users run: its closed loops carry
-#: another program's round-off (seen: 2 % in a jerk metric), and so do the realtime
-#: passes, which time the compiled step, and a run without ``-m``.
+#: and LLVM's optimization off compiles them faster (docs/testing.md has the figures).
+#: The float32 pass, the notebooks' kernels, the realtime passes and a run without
+#: ``-m`` keep the optimized machine code users run.
 FAST_COMPILE = "--xla_backend_optimization_level=0"
 
 

@@ -2,10 +2,12 @@
 without running anything); re-executed here, its text outputs (numbers, tables) must
 match the committed ones beyond round-off (float64 pass only)."""
 
+import os
 import re
 from pathlib import Path
 
 import pytest
+from conftest import FAST_COMPILE
 
 from helpers import X64
 
@@ -59,7 +61,11 @@ def test_round_off_rule():
 
 @pytest.mark.skipif(not X64, reason="notebooks run once, in the float64 pass")
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
-def test_notebook_reproduces_its_committed_outputs(path):
+def test_notebook_reproduces_its_committed_outputs(path, monkeypatch):
+    # The kernel runs the optimized code a user's does: two of the notebooks compute in
+    # float32, whose closed loops carry the machine code's round-off (conftest.FAST_COMPILE).
+    flags = os.environ.get("XLA_FLAGS", "").replace(FAST_COMPILE, "").strip()
+    monkeypatch.setenv("XLA_FLAGS", flags)
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")
     committed = nbformat.read(path, as_version=4)
