@@ -12,8 +12,9 @@ relative to its start, in the world frame, each reached by a quintic move:
    scenario alike (:func:`batch` cycles it through the 8 corners); the others are
    scaled toward the start by a fraction uniform in [``local_scale_min``, 1], each
    reached in half its share of the rest. Every scenario reaches the edge of the box
-   once, the same way, so 8 training scenarios already hold the extremes that any
-   number of held-out ones reach. The
+   once, the same way, so 8 training scenarios reach every corner; whether the local
+   work lasts the whole horizon (local work only) is drawn, not stratified
+   (:func:`batch`). The
    box reaches where the Sec. IV-C operator's local work does and a little beyond:
    forward (the manipulability falls to m = 0.035 and sigma_m to 0.11 at the far
    low corners; IV-C's local work reaches 0.040 and 0.13) and back toward the base
@@ -197,8 +198,8 @@ def batch(seed, count, n, ts, p_start, spec: ScenarioSpec = ScenarioSpec()):
     target's corner cycles through the box's 8 corners over the batch (stratified):
     any 8 consecutive scenarios reach every corner of the local work. Whether a
     scenario is local work only is drawn, not stratified: a small set may hold none
-    (seed 0's first 8 do not), and then not the corners held for the whole horizon
-    (docs/tuning.md, Measurements)."""
+    (seed 0's first 8 do not), and then no corner whose local work lasts the whole
+    horizon (docs/tuning.md, Measurements)."""
     return _batch(seed, count, n, ts, jnp.asarray(p_start), spec)
 
 
