@@ -26,7 +26,6 @@ import _common
 import jax
 import numpy as np
 import optax
-from jax.sharding import PartitionSpec
 
 from jaxcollab.studies import study_file, tuning
 
@@ -52,10 +51,7 @@ def measure(cfg, scenarios, starts, horizon, calls):
     u = prob.replicated({n: np.asarray([np.asarray(x[n]) for x in us], dtype) for n in names})
     optimizer = optax.adam(0.1)
     opt_state = prob.replicated(jax.tree.map(np.asarray, optimizer.init(u)))
-    lam = prob.replicated(  # as tuning.tune places them (split over the scenarios)
-        np.zeros((starts, prob.n_scenarios, prob.n_constraints), dtype),
-        PartitionSpec(None, "scenarios"),
-    )
+    lam = prob.zero_multipliers(starts)  # as tuning.tune places them
     t0 = time.perf_counter()
     sized, compiled = tuning.auto_chunk(prob, reparam, optimizer, u, opt_state, lam)
     step = tuning.make_tuning_step(sized, reparam, optimizer)

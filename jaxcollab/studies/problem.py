@@ -168,13 +168,19 @@ class Problem:
 
     def replicated(self, tree, spec=PartitionSpec()):
         """``tree`` (host values) on this problem's devices as jit arguments beside the
-        sharded scenarios: replicated, or split as ``spec`` says (the multipliers' (K, S,
-        C) along S, as the step returns them: another sharding is another compilation);
-        unchanged when not sharded."""
+        sharded scenarios: replicated, or split as ``spec`` says; unchanged when not
+        sharded."""
         if self.devices is None:
             return tree
         rep = NamedSharding(Mesh(np.asarray(self.devices), ("scenarios",)), spec)
         return jax.tree.map(lambda x: _put(x, rep), tree)
+
+    def zero_multipliers(self, starts):
+        """The augmented Lagrangian's multipliers at 0, (starts, S, C) in the problem's
+        dtype, placed as the tuning step returns them: split along S (placed otherwise,
+        the step's second call would compile it again)."""
+        lam = np.zeros((starts, self.n_scenarios, self.n_constraints), self.local.dtype)
+        return self.replicated(lam, PartitionSpec(None, "scenarios"))
 
     def resample(self, seed, count):
         """The same problem on ``count`` other scenarios of the same generator (held-out

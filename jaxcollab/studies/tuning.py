@@ -31,7 +31,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-from jax.sharding import PartitionSpec
 
 from jaxcollab import linalg
 from jaxcollab.params import ControllerParams, InvalidParams, validate
@@ -240,10 +239,7 @@ def tune(
     optimizer = optax.adam(optax.cosine_decay_schedule(learning_rate, steps, alpha=0.1))
     u = problem.replicated(u)
     opt_state = problem.replicated(jax.tree.map(np.asarray, optimizer.init(u)))
-    multipliers = problem.replicated(
-        np.zeros((K, problem.n_scenarios, problem.n_constraints), dtype),
-        PartitionSpec(None, "scenarios"),
-    )
+    multipliers = problem.zero_multipliers(K)
     compiled = None
     if chunk == "auto":
         problem, compiled = auto_chunk(
