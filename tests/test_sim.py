@@ -169,3 +169,23 @@ def test_the_scenario_generator_draws_the_same_scenarios_in_float32_and_float64(
     np.testing.assert_allclose(s64.target_yaw, s32.target_yaw, atol=1e-6)
     np.testing.assert_array_equal(l64, l32)
     assert not np.allclose(s32.target_pos[0], s32.target_pos[1])
+
+
+@pytest.mark.parametrize("p, block", [(0.5, 16), (0.25, 32), (1.0, 8)])
+def test_the_scenario_generator_stratifies_local_only_with_the_corners(p, block):
+    """Any ``block`` consecutive scenarios hold every corner with and without a far
+    target, a fraction ``p`` of them local work only (their local work fills the
+    horizon); a fraction that cannot be stratified is refused."""
+    from jaxcollab.sim import scenario_generator
+
+    spec = scenario_generator.ScenarioSpec(p_local_only=p)
+    n = 200
+    for seed, start in [(0, 0), (7, 5)]:
+        _, local = scenario_generator.batch(seed, start + block, n, 0.05, np.zeros(3), spec)
+        only = np.asarray(local).sum(axis=1)[start:] == n
+        corner = (start + np.arange(block)) % 8
+        assert only.mean() == p
+        pairs = {(int(c), bool(o)) for c, o in zip(corner, only)}
+        assert pairs == {(c, o) for c in range(8) for o in {True, p == 1.0}}
+    with pytest.raises(jc.InvalidStudy, match="p_local_only"):
+        scenario_generator.ScenarioSpec(p_local_only=0.3)

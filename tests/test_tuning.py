@@ -296,6 +296,27 @@ def test_one_definition_of_local_work(problem):
 
 
 @pytest.mark.once
+def test_the_generated_local_work_reaches_as_deep_as_sec_iv_c():
+    """The default generator's deepest local work (the far low corners, local work only,
+    the base kept still) brings the closed loop's m as low as Sec. IV-C's first 12 s do,
+    and not much lower: a threshold that keeps the generated local work still keeps
+    IV-C's still, and the paper's m_th does both (docs/tuning.md)."""
+    prob = tuning.reach_problem(
+        WEIGHTS, scenarios=16, duration=10.0, params=dict(m_th=0.0205), constraints=CONSTRAINTS
+    )
+    f = jax.jit(prob.metrics)
+    generated = f(prob.params)
+    op = tuning.operator_problem(prob, duration=12.0)
+    iv_c = f(prob.params, op.data)
+    assert float(jnp.max(generated.base_travel_local)) == 0.0 == float(iv_c.base_travel_local[0])
+    only = np.asarray(prob.local).sum(axis=1) == prob.local.shape[1]
+    deepest = float(np.min(np.asarray(generated.manipulability_min)[only]))
+    m_iv_c = float(iv_c.manipulability_min[0])
+    m_th = float(jc.ControllerParams.paper("operator").flat()["m_th"])
+    assert m_iv_c - 0.002 < deepest < m_iv_c < m_th + 0.001, (deepest, m_iv_c)
+
+
+@pytest.mark.once
 def test_cma_es_baseline_runs_on_the_same_problem_and_budget(problem):
     """The gradient-free baseline: same merit and coordinates, K x S rollouts a
     generation under one vmap; it starts infeasible, its best point is feasible."""

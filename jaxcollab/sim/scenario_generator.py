@@ -12,14 +12,13 @@ relative to its start, in the world frame, each reached by a quintic move:
    scenario alike (:func:`batch` cycles it through the 8 corners); the others are
    scaled toward the start by a fraction uniform in [``local_scale_min``, 1], each
    reached in half its share of the rest. Every scenario reaches the edge of the box
-   once, the same way, so 8 training scenarios reach every corner; whether the local
-   work lasts the whole horizon (local work only) is drawn, not stratified
-   (:func:`batch`). The
-   box reaches where the Sec. IV-C operator's local work does and a little beyond:
-   forward (the manipulability falls to m = 0.035 and sigma_m to 0.11 at the far
-   low corners; IV-C's local work reaches 0.040 and 0.13) and back toward the base
-   body (0.12 m from it; IV-C's 0.22 m).
-2. Then, unless the scenario is local work only (probability ``p_local_only``), a far
+   once, the same way. :func:`batch` stratifies the corner and whether the local work
+   lasts the whole horizon (local work only), so 16 scenarios hold every corner with
+   and without a far target. The box reaches as deep as the Sec. IV-C operator's local
+   work does: forward, the closed loop's smallest m at the far low corners is 0.040
+   (local work only, the base still), IV-C's first 12 s reach 0.0403 (measured in
+   docs/tuning.md); back toward the base body, 0.12 m from it (IV-C's 0.22 m).
+2. Then, unless the scenario is local work only (a fraction ``p_local_only``), a far
    target out of the arm's reach, so the base must carry the tool: forward or
    sideways (distance ``reach``, angle within ``reach_angle`` of the world x, the
    tool turned by up to ``far_yaw``) or, with probability ``p_back``, toward the base
@@ -57,13 +56,13 @@ def local_work(n, ts, t_end, dtype=None):
 class ScenarioSpec:
     """The distribution :func:`generate` draws from (every draw uniform)."""
 
-    local_box: tuple = ((-0.1, 0.32), (-0.1, 0.1), (-0.06, 0.06))  # [low, high] per axis [m]
+    local_box: tuple = ((-0.1, 0.29), (-0.1, 0.1), (-0.06, 0.06))  # [low, high] per axis [m]
     local_scale_min: float = 0.5  # smallest scale of the targets after the first
     local_yaw: float = 0.06  # turn of the tool at a corner during local work [rad]
     local_targets: int = 2  # targets of the local work
     corner_time: float = 0.1  # the first (corner) move's duration and hold, of the horizon
     local_fraction: tuple = (0.25, 0.3)  # of the horizon spent on local work first
-    p_local_only: float = 0.25  # probability that a scenario is local work only
+    p_local_only: float = 0.5  # fraction of scenarios that are local work only: 0 or 1/k
     reach: tuple = (0.6, 1.2)  # far target, forward or sideways [m]
     reach_angle: float = 1.0  # far target's angle either side of world x [rad]
     far_yaw: float = 0.6  # largest turn of the tool toward the far target [rad]
@@ -83,7 +82,7 @@ class ScenarioSpec:
             "local_targets": isinstance(self.local_targets, int) and self.local_targets >= 1,
             "local_fraction": 0 < self.local_fraction[0] <= self.local_fraction[1] < 1,
             "corner_time": 0 < 2 * self.corner_time < self.local_fraction[0],
-            "p_local_only": 0 <= self.p_local_only <= 1,
+            "p_local_only": self.p_local_only == 0 or _is_reciprocal(self.p_local_only),
             "p_back": 0 <= self.p_back <= 1,
             "reach": 0 <= self.reach[0] <= self.reach[1],
             "back": 0 <= self.back[0] <= self.back[1],
@@ -107,6 +106,21 @@ class ScenarioSpec:
         return cls(**{k: tup(v) for k, v in fields.items()})
 
 
+def _is_reciprocal(p):
+    """Whether ``p`` is 1/k for an integer k >= 1 (stratifiable: :func:`local_only`)."""
+    return 0 < p <= 1 and abs(1 / p - round(1 / p)) < 1e-9
+
+
+def local_only(i, p):
+    """Whether scenario ``i`` of a batch is local work only, for the fraction ``p``
+    (0 or 1/k): with its corner ``i % 8`` and block ``i // 8``, when
+    ``(i // 8 + i % 8) % k == 0``. Any 8 k consecutive scenarios hold every corner
+    with and without a far target, and a fraction ``p`` of each set of 8 is local only."""
+    if p == 0:
+        return jnp.zeros_like(i, bool)
+    return (i // 8 + i % 8) % round(1 / p) == 0
+
+
 def _path(t, switch, durations, targets):
     """Quintic moves: from ``switch[i]`` the target goes from ``targets[i-1]`` to
     ``targets[i]`` in ``durations[i]`` [s] (``targets[0]`` before ``switch[1]``)."""
@@ -124,10 +138,11 @@ def _uniform(key, shape=(), minval=0.0, maxval=1.0):
     return u.astype(jnp.result_type(float))
 
 
-def generate(key, n, ts, p_start, spec: ScenarioSpec = ScenarioSpec(), corner=None):
+def generate(key, n, ts, p_start, spec: ScenarioSpec = ScenarioSpec(), corner=None, only=None):
     """One scenario of ``n`` samples (a pure function of ``key``; ``vmap`` it).
-    ``corner`` (0-7, bits x, y, z: high if set) fixes the first target's corner
-    (:func:`batch` cycles it); ``None`` draws it.
+    ``corner`` (0-7, bits x, y, z: high if set) fixes the first target's corner and
+    ``only`` whether the scenario is local work only (:func:`batch` stratifies both);
+    ``None`` draws them (local only with probability ``p_local_only``).
 
     Returns ``(scenario, local)``: a :class:`jaxcollab.sim.Scenario` pulling the TCP
     from ``p_start`` (world, [m]) and the (n,) local-work weights (:func:`local_work`).
@@ -144,7 +159,7 @@ def generate(key, n, ts, p_start, spec: ScenarioSpec = ScenarioSpec(), corner=No
     scale = _uniform(k[0], (L, 1), minval=spec.local_scale_min).at[0].set(1.0)
     local = scale * corners
     f_local = _uniform(k[2], (), minval=spec.local_fraction[0], maxval=spec.local_fraction[1])
-    local_only = _uniform(k[3], ()) < spec.p_local_only
+    local_only = _uniform(k[3], ()) < spec.p_local_only if only is None else only
     angle = _uniform(k[4], (), minval=-spec.reach_angle, maxval=spec.reach_angle)
     dist = _uniform(k[5], (), minval=spec.reach[0], maxval=spec.reach[1])
     yaw = _uniform(k[9], (), minval=-spec.far_yaw, maxval=spec.far_yaw)
@@ -195,11 +210,11 @@ def generate(key, n, ts, p_start, spec: ScenarioSpec = ScenarioSpec(), corner=No
 def batch(seed, count, n, ts, p_start, spec: ScenarioSpec = ScenarioSpec()):
     """``count`` scenarios from ``seed``: ``(scenarios, local)`` with a leading axis.
     Different seeds give independent sets (training vs held-out). The first local
-    target's corner cycles through the box's 8 corners over the batch (stratified):
-    any 8 consecutive scenarios reach every corner of the local work. Whether a
-    scenario is local work only is drawn, not stratified: a small set may hold none
-    (seed 0's first 8 do not), and then no corner whose local work lasts the whole
-    horizon (docs/tuning.md, Measurements)."""
+    target's corner and whether the scenario is local work only are stratified
+    (:func:`local_only`): at the default ``p_local_only = 1/2``, any 16 consecutive
+    scenarios hold every corner of the local work, with and without a far target (a
+    drawn flag left seed 0's first 8 with none local only, and the tuned thresholds
+    moved the base in held-out local-only scenarios: docs/tuning.md)."""
     return _batch(seed, count, n, ts, jnp.asarray(p_start), spec)
 
 
@@ -207,5 +222,6 @@ def batch(seed, count, n, ts, p_start, spec: ScenarioSpec = ScenarioSpec()):
 def _batch(seed, count, n, ts, p_start, spec):
     """:func:`batch` as one program (op by op, it dispatched hundreds of small ones)."""
     keys = jax.random.split(jax.random.key(seed), count)
-    corners = jnp.arange(count) % 8
-    return jax.vmap(lambda key, c: generate(key, n, ts, p_start, spec, c))(keys, corners)
+    i = jnp.arange(count)
+    only = local_only(i, spec.p_local_only)
+    return jax.vmap(lambda key, c, o: generate(key, n, ts, p_start, spec, c, o))(keys, i % 8, only)
