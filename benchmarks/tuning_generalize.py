@@ -9,7 +9,8 @@ the paper's rules (issue 17, items 3 and 7).
         [--tuned mth_dth=FILE] [--json benchmarks/results/tuning_generalize.json]
 
 Writes ``benchmarks/results/tuning_generalize.json`` after every plant and set (a long
-run that stops keeps what it did). Per plant and set: each value set's objective, its
+run that stops keeps what it did; ``--resume`` goes on from it, skipping the sets it
+holds, where its studies, tuned values and sizes are the same). Per plant and set: each value set's objective, its
 terms, whether every scenario meets the constraints (the base still during local work,
 the margins), the first activation (IV-C: the base must wait for the end of the local
 work, 12 s), and the local work's extremes (how far the held-out scenarios' and IV-C's
@@ -93,6 +94,7 @@ def main():
         help="a study's tuned values from FILE (default: its OUT.params.json), e.g. from a GPU run",
     )
     ap.add_argument("--json", type=Path, default=RESULTS / "tuning_generalize.json")
+    ap.add_argument("--resume", action="store_true", help="go on from --json's sets")
     args = ap.parse_args()
     cfgs = {s.stem: study_file.override(study_file.load(s), args.set) for s in args.studies}
     for c in cfgs.values():
@@ -105,6 +107,7 @@ def main():
         "held_out": args.held_out,
         "held_out_plant": {k: int(v) for k, v in (t.split("=", 1) for t in args.held_out_plant)},
         "held_out_seed": int(first["tune"].get("held_out_seed", 1000)),
+        "set": args.set,
         "dtype": first["problem"].get("dtype", "float32"),
         "operator_local_work_end": OPERATOR_LOCAL_WORK_END,
         "tuned": {},
@@ -112,6 +115,14 @@ def main():
         "device": f"{jax.devices()[0].platform}:{jax.devices()[0].device_kind}",
         "machine": f"{platform.machine()}, jax {jax.__version__}",
     }
+    done = json.loads(args.json.read_text()) if args.resume and args.json.exists() else None
+    same = ("studies", "held_out", "held_out_plant", "held_out_seed", "set", "dtype", "device")
+    if done is not None and any(done.get(k) != out[k] for k in same):
+        differ = [k for k in same if done.get(k) != out[k]]
+        print(f"--resume: {args.json} is another run's ({differ} differ): starting afresh")
+        done = None
+    if done is not None:
+        out["plants"] = done["plants"]
     for plant in args.plants:
         cfg = dict(first, problem=dict(first["problem"], plant=plant))
         train = study_file.problem(cfg)
@@ -130,8 +141,14 @@ def main():
             "operator": tuning.operator_problem(train),
             "held_out": train.resample(out["held_out_seed"], n_held_out),
         }
+        if done is not None and done["tuned"] and done["tuned"] != out["tuned"]:
+            print(f"--resume: {args.json} holds other tuned values: starting afresh")
+            done, out["plants"] = None, {}
         result = out["plants"].setdefault(plant, {})
         for set_name, s in sets.items():
+            if done is not None and set_name in result:
+                print(f"== {plant}, {set_name}: kept from {args.json}")
+                continue
             start = time.perf_counter()
             ev = evaluation.compare({set_name: s}, values)[set_name]
             result[set_name] = {

@@ -111,6 +111,40 @@ def test_events():
     np.testing.assert_allclose([t_act, n_act], [n * TS, 0], atol=1e-6)
 
 
+@pytest.mark.parametrize("dip", [0.9995, 0.99])
+def test_base_share_during_local_work_bounds_an_activation_there(dip):
+    """The base's largest share over the local samples, read where the events read
+    ``a`` (vx, vy, wz; not wx): above ``events.A_ON`` an activation starts in the local
+    work, at or below it none does."""
+    from jaxcollab.studies import events
+
+    n = 1000
+    a = np.ones((n, 6))
+    a[200:300, 1] = dip  # vy, during the local work (the first 0.5 s)
+    a[100:150, 3] = 0.5  # wx: the base takes no share of it
+    a[700:800, 0] = 0.2  # vx, after the local work
+    traj = synthetic(n, a=a)
+    local = scenario_generator.local_work(n, TS, 0.5, DTYPE)
+    share = metrics.base_share(traj, local)
+    np.testing.assert_allclose(share, 1 - dip, **tol(f32=1e-6))
+    t_act, n_act, _ = metrics.events(traj, TS)
+    assert (float(t_act) < 0.5) == (float(share) > events.A_ON), (t_act, share)
+    assert int(n_act) == (2 if share > events.A_ON else 1)
+
+
+def test_the_studies_bound_the_base_share_at_an_activation():
+    """Every committed study holds the local work free of activations with the events'
+    own threshold (one fact: ``events.A_ON``)."""
+    import pathlib
+
+    from jaxcollab.studies import events, study_file
+
+    root = pathlib.Path(__file__).resolve().parent.parent / "tuning"
+    for path in sorted(root.glob("*.toml")):
+        bound = study_file.load(path)["constraints"]["base_share_local"]
+        assert bound == {"max": events.A_ON}, path
+
+
 @pytest.fixture(scope="module")
 def reach(lwr):
     """A real rollout: local work, then out of reach (the base takes over)."""

@@ -34,6 +34,7 @@ class Metrics(NamedTuple):
     base_travel: jax.Array  # path length of the base [m]
     base_turn: jax.Array  # total base rotation [rad]
     base_travel_local: jax.Array  # base path length while the operator works locally [m]
+    base_share_local: jax.Array  # largest base share 1 - a while the operator works locally [-]
     base_switches: jax.Array  # starts + stops of the base (smooth count) [-]
     tracking_rms: jax.Array  # RMS |v_tcp - v_asked| in the world [m/s]
     tracking_rms_angular: jax.Array  # RMS |w_tcp - w_asked| in the world [rad/s]
@@ -159,6 +160,16 @@ def base_jerk(traj: Trajectory, ts, hold=1, weight=None):
     return _rms(jerk, None if weight is None else weight[::hold][1:-1])
 
 
+def base_share(traj: Trajectory, weight):
+    """The base's largest share ``max_k w_k (1 - a_k)`` over the samples, with ``a`` merged
+    over the directions it takes over (vx, vy, wz; :func:`jaxcollab.studies.events.merged`).
+    Below ``events.A_ON`` no activation can start there: a bound of ``A_ON`` on the local
+    samples is "no activation during local work", the Sec. IV-C criterion, as a constraint
+    with a (sub)gradient."""
+    a, _ = event_defs.merged(traj.out.a, traj.out.diag.ramping)
+    return jnp.max(weight * (1 - a))
+
+
 def events(traj: Trajectory, ts):
     """First activation time [s] (the horizon if none), activations and deactivations,
     as ``jaxcollab.studies.events`` defines them (the experiments' events: onsets,
@@ -202,6 +213,7 @@ def evaluate(robot: Robot, traj: Trajectory, ts, local=None, target=None, hold=1
         base_travel=travel,
         base_turn=turn,
         base_travel_local=travel_local,
+        base_share_local=base_share(traj, local),
         base_switches=base_switches(traj),
         tracking_rms=_rms(dv),
         tracking_rms_angular=_rms(dw),
