@@ -10,10 +10,8 @@
 #   step        benchmarks/tuning_step.py: one tuning step, 4 x 4 and 1,024 x 8 (6 s)
 #   grid        tuning/grid_vs_gradient.py: the 32 x 32 grid and the gradient tuner
 #   generalize  benchmarks/tune_generalize.py: jaxcollab tune's study, 1,024 training scenarios
-#   heldout     benchmarks/tuning_generalize.py: the committed tuned values against the paper's
-#               on 256 held-out scenarios and IV-C, both plants, in the studies' float64;
-#               it resumes from benchmarks/results/tuning_generalize.json (copy a stopped
-#               call's file there and call again)
+#   heldout     benchmarks/tuning_generalize.py -> tuning_heldout.json (docs/gpu.md); it
+#               resumes from benchmarks/results/gpu/tuning_heldout.json where present
 #
 # First a preflight of a few seconds (imports, versions, JAX's first device a GPU:
 # a CPU fallback stops here instead of passing for a GPU result). The part's JSON files
@@ -102,8 +100,8 @@ generalize)
     run python3 benchmarks/tune_generalize.py "${GEN[@]}" "${F32[@]}" --out "$EXTRA/tuning_generalize" \
         --json "$OUT/tuning_generalize.json" ;;
 heldout)
-    [ "$SMOKE" = 1 ] || cp benchmarks/results/tuning_generalize.json "$OUT/" 2>/dev/null
-    run python3 benchmarks/tuning_generalize.py "${HELD[@]}" --resume --json "$OUT/tuning_generalize.json" ;;
+    [ "$SMOKE" = 1 ] || cp benchmarks/results/gpu/tuning_heldout.json "$OUT/" 2>/dev/null
+    run python3 benchmarks/tuning_generalize.py "${HELD[@]}" --resume --json "$OUT/tuning_heldout.json" ;;
 *)
     echo "unknown part $PART" | tee -a "$LOG"
     false ;;

@@ -163,6 +163,20 @@ def rollout_throughput():
     return lines + [""]
 
 
+def _earlier_study(scenarios, study="mth_dth.toml"):
+    """A note where a result ran on another number of training scenarios than the study
+    file holds now (a result of the study as it was then), else ""."""
+    import tomllib
+
+    now = tomllib.loads((HERE.parent / "tuning" / study).read_text())["problem"]["scenarios"]
+    if scenarios == now:
+        return ""
+    return (
+        f" **A result of an earlier study** ({scenarios} scenarios; the study file now "
+        f"trains on {now}, its generator changed too: docs/tuning.md, Measurements)."
+    )
+
+
 def tuning_step():
     runs = _both("tuning_step.json")
     if not runs:
@@ -234,6 +248,7 @@ def grid_vs_gradient():
             f"rollouts {r['rollout_ratio']:.3f} (targets: within {r['targets']['loss_gap']:.0%}, "
             f"≤ {r['targets']['rollout_ratio']:g}). On the paper's Algorithm 1: preset "
             f"{pr['preset']:.4f}, grid best {pr['grid_best']:.4f}, gradient best {pr['grad_best']:.4f}."
+            + _earlier_study(r["scenarios"])
         )
         if where == "GPU":
             gpu_s = r.get("grid_seconds_compiled") or r["grid_seconds"]
@@ -320,7 +335,8 @@ def tuner_comparison():
         f"{d['horizon_s']:g} s, {d.get('dtype', 'float32')}): the best feasible objective "
         "after the budget, "
         f"{d['budget_rollouts']} rollouts. A gradient rollout runs forward and backward.",
-        f"{d['device']}; {d['machine']}; load {d['load_average_1min_at_end']:.1f} at the end.",
+        f"{d['device']}; {d['machine']}; load {d['load_average_1min_at_end']:.1f} at the end."
+        + _earlier_study(d["scenarios"]),
         "",
         "| tuner | best feasible objective | rollouts | wall [s] |",
         "|---|---|---|---|",

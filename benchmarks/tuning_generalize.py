@@ -10,7 +10,8 @@ the paper's rules (issue 17, items 3 and 7).
 
 Writes ``benchmarks/results/tuning_generalize.json`` after every plant and set (a long
 run that stops keeps what it did; ``--resume`` goes on from it, skipping the sets it
-holds, where its studies, tuned values and sizes are the same). Per plant and set: each value set's objective, its
+holds, where its studies (their whole configs), tuned values and sizes are the same;
+it skips whole sets only). Per plant and set: each value set's objective, its
 terms, whether every scenario meets the constraints (the base still during local work,
 the margins), the first activation (IV-C: the base must wait for the end of the local
 work, 12 s), and the local work's extremes (how far the held-out scenarios' and IV-C's
@@ -108,6 +109,7 @@ def main():
         "held_out_plant": {k: int(v) for k, v in (t.split("=", 1) for t in args.held_out_plant)},
         "held_out_seed": int(first["tune"].get("held_out_seed", 1000)),
         "set": args.set,
+        "configs": cfgs,
         "dtype": first["problem"].get("dtype", "float32"),
         "operator_local_work_end": OPERATOR_LOCAL_WORK_END,
         "tuned": {},
@@ -116,7 +118,16 @@ def main():
         "machine": f"{platform.machine()}, jax {jax.__version__}",
     }
     done = json.loads(args.json.read_text()) if args.resume and args.json.exists() else None
-    same = ("studies", "held_out", "held_out_plant", "held_out_seed", "set", "dtype", "device")
+    same = (
+        "studies",
+        "configs",
+        "held_out",
+        "held_out_plant",
+        "held_out_seed",
+        "set",
+        "dtype",
+        "device",
+    )
     if done is not None and any(done.get(k) != out[k] for k in same):
         differ = [k for k in same if done.get(k) != out[k]]
         print(f"--resume: {args.json} is another run's ({differ} differ): starting afresh")

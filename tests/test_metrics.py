@@ -114,8 +114,9 @@ def test_events():
 @pytest.mark.parametrize("dip", [0.9995, 0.99])
 def test_base_share_during_local_work_bounds_an_activation_there(dip):
     """The base's largest share over the local samples, read where the events read
-    ``a`` (vx, vy, wz; not wx): above ``events.A_ON`` an activation starts in the local
-    work, at or below it none does."""
+    ``a`` (vx, vy, wz; not wx): a dip inside the local work past ``events.A_ON`` is an
+    activation there, one that stays within it is none (an ``a`` crossing the end of the
+    local work is the bound's known gap, docs/tuning.md)."""
     from jaxcollab.studies import events
 
     n = 1000

@@ -300,7 +300,7 @@ def test_the_generated_local_work_reaches_as_deep_as_sec_iv_c():
     """The default generator's deepest local work (the far low corners, local work only,
     the base kept still) brings the closed loop's m as low as Sec. IV-C's first 12 s do,
     and not much lower: a threshold that keeps the generated local work still keeps
-    IV-C's still, and the paper's m_th does both (docs/tuning.md)."""
+    IV-C's still; both lie within 0.001 of the paper's m_th (docs/tuning.md)."""
     prob = tuning.reach_problem(
         WEIGHTS, scenarios=16, duration=10.0, params=dict(m_th=0.0205), constraints=CONSTRAINTS
     )
@@ -313,7 +313,8 @@ def test_the_generated_local_work_reaches_as_deep_as_sec_iv_c():
     deepest = float(np.min(np.asarray(generated.manipulability_min)[only]))
     m_iv_c = float(iv_c.manipulability_min[0])
     m_th = float(jc.ControllerParams.paper("operator").flat()["m_th"])
-    assert m_iv_c - 0.002 < deepest < m_iv_c < m_th + 0.001, (deepest, m_iv_c)
+    assert m_iv_c - 0.002 < deepest < m_iv_c, (deepest, m_iv_c)
+    assert abs(deepest - m_th) < 0.001 and abs(m_iv_c - m_th) < 0.001, (deepest, m_iv_c, m_th)
 
 
 @pytest.mark.once

@@ -13,11 +13,9 @@ relative to its start, in the world frame, each reached by a quintic move:
    scaled toward the start by a fraction uniform in [``local_scale_min``, 1], each
    reached in half its share of the rest. Every scenario reaches the edge of the box
    once, the same way. :func:`batch` stratifies the corner and whether the local work
-   lasts the whole horizon (local work only), so 16 scenarios hold every corner with
-   and without a far target. The box reaches as deep as the Sec. IV-C operator's local
-   work does: forward, the closed loop's smallest m at the far low corners is 0.040
-   (local work only, the base still), IV-C's first 12 s reach 0.0403 (measured in
-   docs/tuning.md); back toward the base body, 0.12 m from it (IV-C's 0.22 m).
+   lasts the whole horizon (local work only; :func:`local_only`). The box reaches as
+   deep as the Sec. IV-C operator's local work does (docs/tuning.md, "Scenarios", gives
+   the measurements).
 2. Then, unless the scenario is local work only (a fraction ``p_local_only``), a far
    target out of the arm's reach, so the base must carry the tool: forward or
    sideways (distance ``reach``, angle within ``reach_angle`` of the world x, the
@@ -114,8 +112,10 @@ def _is_reciprocal(p):
 def local_only(i, p):
     """Whether scenario ``i`` of a batch is local work only, for the fraction ``p``
     (0 or 1/k): with its corner ``i % 8`` and block ``i // 8``, when
-    ``(i // 8 + i % 8) % k == 0``. Any 8 k consecutive scenarios hold every corner
-    with and without a far target, and a fraction ``p`` of each set of 8 is local only."""
+    ``(i // 8 + i % 8) % k == 0``. Any 8 k consecutive scenarios hold each corner once
+    local only and k - 1 times with a far target (the one statement of this fact), so a
+    fraction ``p`` of them is local only. The pattern is the same for every seed: held-out
+    sets differ from training ones in their draws, not in this mix."""
     if p == 0:
         return jnp.zeros_like(i, bool)
     return (i // 8 + i % 8) % round(1 / p) == 0
@@ -159,7 +159,7 @@ def generate(key, n, ts, p_start, spec: ScenarioSpec = ScenarioSpec(), corner=No
     scale = _uniform(k[0], (L, 1), minval=spec.local_scale_min).at[0].set(1.0)
     local = scale * corners
     f_local = _uniform(k[2], (), minval=spec.local_fraction[0], maxval=spec.local_fraction[1])
-    local_only = _uniform(k[3], ()) < spec.p_local_only if only is None else only
+    only = _uniform(k[3], ()) < spec.p_local_only if only is None else only
     angle = _uniform(k[4], (), minval=-spec.reach_angle, maxval=spec.reach_angle)
     dist = _uniform(k[5], (), minval=spec.reach[0], maxval=spec.reach[1])
     yaw = _uniform(k[9], (), minval=-spec.far_yaw, maxval=spec.far_yaw)
@@ -169,7 +169,7 @@ def generate(key, n, ts, p_start, spec: ScenarioSpec = ScenarioSpec(), corner=No
     far = jnp.where(_uniform(kb, ()) < spec.p_back, back, out)
     move = _uniform(km, (), minval=spec.move_time[0], maxval=spec.move_time[1]) * T
     # Local-only scenarios spread their targets over the whole horizon and stay there.
-    t_local = jnp.where(local_only, T, f_local * T)
+    t_local = jnp.where(only, T, f_local * T)
     # The corner first (reached in corner_time, held as long), then the other targets,
     # each reached in half its gap.
     t_corner = spec.corner_time * T
@@ -179,8 +179,8 @@ def generate(key, n, ts, p_start, spec: ScenarioSpec = ScenarioSpec(), corner=No
         [
             jnp.zeros((1, 4)),
             local,
-            jnp.where(local_only, last, far)[None],
-            jnp.where(local_only, last, spec.return_to * far)[None],
+            jnp.where(only, last, far)[None],
+            jnp.where(only, last, spec.return_to * far)[None],
         ]
     )
     switch = jnp.concatenate(
@@ -188,7 +188,7 @@ def generate(key, n, ts, p_start, spec: ScenarioSpec = ScenarioSpec(), corner=No
             jnp.zeros(1),
             jnp.zeros(1),
             2 * t_corner + jnp.arange(L - 1) * gap,
-            jnp.stack([t_local, jnp.where(local_only, T, spec.return_at * T)]),
+            jnp.stack([t_local, jnp.where(only, T, spec.return_at * T)]),
         ]
     )
     durations = jnp.concatenate(
@@ -211,10 +211,9 @@ def batch(seed, count, n, ts, p_start, spec: ScenarioSpec = ScenarioSpec()):
     """``count`` scenarios from ``seed``: ``(scenarios, local)`` with a leading axis.
     Different seeds give independent sets (training vs held-out). The first local
     target's corner and whether the scenario is local work only are stratified
-    (:func:`local_only`): at the default ``p_local_only = 1/2``, any 16 consecutive
-    scenarios hold every corner of the local work, with and without a far target (a
-    drawn flag left seed 0's first 8 with none local only, and the tuned thresholds
-    moved the base in held-out local-only scenarios: docs/tuning.md)."""
+    (:func:`local_only`; a drawn flag had left seed 0's first 8 with none local only,
+    and the tuned thresholds then moved the base in held-out local-only scenarios:
+    docs/tuning.md)."""
     return _batch(seed, count, n, ts, jnp.asarray(p_start), spec)
 
 

@@ -163,9 +163,11 @@ def base_jerk(traj: Trajectory, ts, hold=1, weight=None):
 def base_share(traj: Trajectory, weight):
     """The base's largest share ``max_k w_k (1 - a_k)`` over the samples, with ``a`` merged
     over the directions it takes over (vx, vy, wz; :func:`jaxcollab.studies.events.merged`).
-    Below ``events.A_ON`` no activation can start there: a bound of ``A_ON`` on the local
-    samples is "no activation during local work", the Sec. IV-C criterion, as a constraint
-    with a (sub)gradient."""
+    At or below ``events.A_ON`` no activation is confirmed during the local work: a bound
+    of ``A_ON`` on the local samples is Sec. IV-C's criterion as a constraint with a
+    (sub)gradient. Not quite the same: ``a`` that leaves 1 in the local work and passes
+    ``1 - A_ON`` only after it makes an activation dated at its onset, inside the local
+    work, within the bound."""
     a, _ = event_defs.merged(traj.out.a, traj.out.diag.ramping)
     return jnp.max(weight * (1 - a))
 
