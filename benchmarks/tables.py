@@ -9,6 +9,7 @@ the file and fails on any difference.
 """
 
 import json
+import tomllib
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -166,8 +167,6 @@ def rollout_throughput():
 def _earlier_study(scenarios, study="mth_dth.toml"):
     """A note where a result ran on another number of training scenarios than the study
     file holds now (a result of the study as it was then), else ""."""
-    import tomllib
-
     now = tomllib.loads((HERE.parent / "tuning" / study).read_text())["problem"]["scenarios"]
     if scenarios == now:
         return ""

@@ -173,9 +173,9 @@ def test_the_scenario_generator_draws_the_same_scenarios_in_float32_and_float64(
 
 @pytest.mark.parametrize("p, block", [(0.5, 16), (0.25, 32), (1.0, 8)])
 def test_the_scenario_generator_stratifies_local_only_with_the_corners(p, block):
-    """Any ``block`` consecutive scenarios hold every corner with and without a far
-    target, a fraction ``p`` of them local work only (their local work fills the
-    horizon); a fraction that cannot be stratified is refused."""
+    """Any ``block`` (8 / p) consecutive scenarios hold every corner local work only and,
+    for p < 1, with a far target too; a fraction p of them is local only (their local
+    work fills the horizon). A fraction that cannot be stratified is refused."""
     from jaxcollab.sim import scenario_generator
 
     spec = scenario_generator.ScenarioSpec(p_local_only=p)
