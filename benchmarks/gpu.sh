@@ -10,8 +10,6 @@
 #   step        benchmarks/tuning_step.py: one tuning step, 4 x 4 and 1,024 x 8 (6 s)
 #   grid        tuning/grid_vs_gradient.py: the 32 x 32 grid and the gradient tuner
 #   generalize  benchmarks/tune_generalize.py: jaxcollab tune's study, 1,024 training scenarios
-#   heldout     benchmarks/tuning_generalize.py -> tuning_heldout.json (docs/gpu.md); it
-#               resumes from benchmarks/results/gpu/tuning_heldout.json where present
 #
 # First a preflight of a few seconds (imports, versions, JAX's first device a GPU:
 # a CPU fallback stops here instead of passing for a GPU result). The part's JSON files
@@ -24,7 +22,7 @@
 #       tiny sizes, on the CPU: run it in a venv without the project, PYTHONPATH=.
 set -uo pipefail
 cd "$(dirname "$0")/.."
-PART=${1:?usage: OUT=DIR bash benchmarks/gpu.sh numerics|throughput|step|grid|generalize|heldout}
+PART=${1:?usage: OUT=DIR bash benchmarks/gpu.sh numerics|throughput|step|grid|generalize}
 OUT=${OUT:?set OUT to the folder the results go to}
 SMOKE=${GPU_SMOKE:-0}
 LIMIT=${GPU_PART_LIMIT:-$([ "$SMOKE" = 1 ] && echo 1800 || echo 470)}
@@ -61,14 +59,12 @@ if [ "$SMOKE" = 1 ]; then
     export CPU_GRID_WAIT=600
     GEN=(--set problem.scenarios=4 --set problem.duration=0.3 --set tune.steps=2
          --set tune.held_out=4 --set tune.operator=false)
-    HELD=(--held-out 4 --set problem.duration=0.3)
 else
     CHECK=()
     THROUGHPUT=(--batches 262144 --steps 500)
     STEP=(--calls 2)
     GRID=()
     GEN=(--set problem.scenarios=1024 --set tune.held_out=256)
-    HELD=(--held-out 256)
 fi
 # The GPU tunes in float32, for throughput (the study's float64 is the CPU's reference).
 F32=(--set problem.dtype=float32)
@@ -99,9 +95,6 @@ grid)
 generalize)
     run python3 benchmarks/tune_generalize.py "${GEN[@]}" "${F32[@]}" --out "$EXTRA/tuning_generalize" \
         --json "$OUT/tuning_generalize.json" ;;
-heldout)
-    [ "$SMOKE" = 1 ] || cp benchmarks/results/gpu/tuning_heldout.json "$OUT/" 2>/dev/null
-    run python3 benchmarks/tuning_generalize.py "${HELD[@]}" --resume --json "$OUT/tuning_heldout.json" ;;
 *)
     echo "unknown part $PART" | tee -a "$LOG"
     false ;;
