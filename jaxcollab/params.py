@@ -174,6 +174,11 @@ class ControllerParams:
         values.update(overrides)
         # Strong (not weak) dtypes: a later value of another precision must not recompile.
         dtype = jnp.dtype(dtype) if dtype is not None else jnp.result_type(float)
+        if jax.dtypes.canonicalize_dtype(dtype) != dtype:  # JAX would truncate it
+            raise InvalidParams(
+                f"dtype {dtype} is not available: JAX's float64 is off; set JAX_ENABLE_X64=1 "
+                "or call jax.config.update('jax_enable_x64', True) first"
+            )
         groups = {
             g: c(**{n: jnp.asarray(values[n], dtype) for n in bounds.fields(c)})
             for g, c in spec.items()

@@ -80,6 +80,19 @@ def test_validation_messages(overrides, message):
         jc.ControllerParams.paper("operator", **overrides)
 
 
+def test_a_float64_request_without_jax_float64_is_refused_not_truncated():
+    """Without JAX's float64, ``dtype=float64`` would give float32 leaves (JAX truncates
+    with a warning only); the parameters refuse it instead. With it, float64 leaves."""
+    if jax.config.jax_enable_x64:
+        p = jc.ControllerParams.paper("operator", dtype=jnp.float64)
+        assert all(v.dtype == jnp.float64 for v in p.flat().values())
+    else:
+        with pytest.raises(jc.InvalidParams, match="JAX's float64 is off"):
+            jc.ControllerParams.paper("operator", dtype=jnp.float64)
+    p = jc.ControllerParams.paper("operator", dtype=jnp.float32)
+    assert all(v.dtype == jnp.float32 for v in p.flat().values())
+
+
 def test_unknown_names():
     with pytest.raises(jc.InvalidParams, match=re.escape("unknown experiment 'fig9'")):
         jc.ControllerParams.paper("fig9")
