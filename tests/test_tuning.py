@@ -6,6 +6,7 @@ paper's rules are applied, and the TOML studies run end to end through the CLI."
 
 import dataclasses
 import json
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -17,6 +18,7 @@ from jaxcollab.studies import study_file, tuning
 
 from helpers import CLI_STUDY, DTYPE, X64
 
+TUNING = Path(__file__).resolve().parent.parent / "tuning"
 WEIGHTS = dict(tracking_transport=20.0, base_jerk_transport=0.5)
 CONSTRAINTS = dict(
     base_travel_local={"max": 0.001},
@@ -266,6 +268,38 @@ def test_study_config_errors(tmp_path):
     path.write_text("[problem]\n[loss]\ntracking_rms = 1.0\n[objective]\n")
     with pytest.raises(study_file.InvalidStudy, match=r"unknown section\(s\) \['objective'\]"):
         study_file.load(path)
+
+
+def test_a_study_extends_another_ones_problem_not_its_runs(tmp_path):
+    """``extends`` takes the base's [problem], [loss] and [constraints] where the file
+    has none, never its [sweep] or [tune]; a missing base or a cycle is named."""
+    (tmp_path / "base.toml").write_text(
+        "[problem]\nscenarios = 3\n[loss]\ntracking_rms = 1.0\n"
+        "[constraints]\nbase_travel = {max = 1}\n[sweep]\nout = 'base'\n"
+        "[tune]\nparams = ['m_th']\nstarts = {m_th = [0.05]}\nout = 'base'\n"
+    )
+    child = tmp_path / "sub" / "child.toml"
+    child.parent.mkdir()
+    child.write_text(
+        "extends = '../base.toml'\n[loss]\nbase_jerk_rms = 2.0\n"
+        "[tune]\nparams = ['d_th']\nstarts = {d_th = [0.1]}\nout = 'child'\n"
+    )
+    cfg = study_file.load(child)
+    assert cfg["problem"] == {"scenarios": 3}
+    assert cfg["constraints"] == {"base_travel": {"max": 1}}
+    assert cfg["loss"] == {"base_jerk_rms": 2.0}  # its own, whole
+    assert cfg["tune"]["out"] == "child" and "sweep" not in cfg
+    # The shipped six-threshold study is the two-threshold one's problem.
+    shipped = {n: study_file.load(TUNING / f"{n}.toml") for n in ("mth_dth", "thresholds")}
+    for section in study_file.SHARED_SECTIONS:
+        assert shipped["thresholds"][section] == shipped["mth_dth"][section]
+    child.write_text("extends = 'nowhere.toml'\n[loss]\ntracking_rms = 1.0\n")
+    with pytest.raises(study_file.InvalidStudy, match="nowhere.toml: cannot read the study"):
+        study_file.load(child)
+    (tmp_path / "base.toml").write_text("extends = 'sub/child.toml'\n")
+    child.write_text("extends = '../base.toml'\n")
+    with pytest.raises(study_file.InvalidStudy, match="which extends it back"):
+        study_file.load(child)
 
 
 def test_inadmissible_sweep_points_are_refused_on_the_host(problem):

@@ -54,11 +54,30 @@ SECTION_KEYS = {
     },
 }
 TOP_SECTIONS = {"problem", "loss", "constraints", "sweep", "tune"}
+#: What ``extends`` carries over: the problem, not the runs ([sweep], [tune] and their outs).
+SHARED_SECTIONS = ("problem", "loss", "constraints")
 
 
-def load(path):
-    """Read and check a study config; relative ``out`` paths stay as written."""
-    return check(read_file(path, tomllib.loads, "TOML", "the study", InvalidStudy), path)
+def load(path, _seen=()):
+    """Read and check a study config; relative ``out`` paths stay as written.
+
+    A top-level ``extends = "OTHER.toml"`` (relative to this file) takes OTHER's
+    [problem], [loss] and [constraints] where this file has none: the same problem,
+    this file's own [sweep] and [tune]."""
+    path = Path(path)
+    cfg = read_file(path, tomllib.loads, "TOML", "the study", InvalidStudy)
+    base = cfg.pop("extends", None)
+    if base is not None:
+        if not isinstance(base, str):
+            raise InvalidStudy(f"{path}: extends must be a study file's name, got {base!r}")
+        base = path.parent / base
+        if base.resolve() in _seen or base.resolve() == path.resolve():
+            raise InvalidStudy(f"{path}: extends {base}, which extends it back")
+        parent = load(base, (*_seen, path.resolve()))
+        for section in SHARED_SECTIONS:
+            if section in parent:
+                cfg.setdefault(section, parent[section])
+    return check(cfg, path)
 
 
 def check(cfg, path="the study"):
