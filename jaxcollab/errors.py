@@ -13,6 +13,9 @@ An environment that lacks something (a display, an OpenGL context) raises a subc
 
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
+
 
 class UsageError(ValueError):
     """Any misuse of jaxcollab: the message says what is wrong and what is allowed."""
@@ -85,3 +88,17 @@ def read_file(path, parse, fmt: str, what: str, error: type[UsageError]):
         return parse(text)
     except ValueError as e:
         raise error(f"{path}: cannot read {what}: not {fmt} ({e})") from None
+
+
+def available_dtype(dtype, error: type[UsageError], hint: str = ""):
+    """``dtype`` as JAX holds it (``None`` or Python's ``float``: JAX's default float). A
+    64-bit one with JAX's float64 off raises ``error``: JAX would truncate it silently."""
+    if dtype is None or dtype is float:
+        return jnp.dtype(jnp.result_type(float))
+    dtype = jnp.dtype(dtype)
+    if jax.dtypes.canonicalize_dtype(dtype) != dtype:
+        raise error(
+            f"dtype {dtype} needs JAX's float64 (64-bit types): set JAX_ENABLE_X64=1 or call "
+            f"jax.config.update('jax_enable_x64', True) first{hint}"
+        )
+    return dtype

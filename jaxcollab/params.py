@@ -17,7 +17,7 @@ import numpy as np
 
 from jaxcollab import bounds, constraints, presets
 from jaxcollab.bounds import Bound, group, leaf
-from jaxcollab.errors import InvalidConfig, InvalidParams, RulesMismatch, read_file
+from jaxcollab.errors import InvalidConfig, InvalidParams, RulesMismatch, available_dtype, read_file
 
 
 @group
@@ -155,7 +155,8 @@ class ControllerParams:
         Args:
             experiment: one of ``singularity``, ``manipulability``, ``distance``,
                 ``angular`` (Sec. IV-A) or ``operator`` (Sec. IV-C).
-            dtype: float dtype of the leaves (default: JAX's default float).
+            dtype: float dtype of the leaves (default: JAX's default float); float64
+                needs JAX's float64 (refused otherwise).
             constraints: the constraints whose thresholds to hold (instances or
                 built-in names, e.g. ``config.constraints``); default: the four
                 built-ins. Each leaf takes its default (its constraint's module), then
@@ -173,12 +174,7 @@ class ControllerParams:
             )
         values.update(overrides)
         # Strong (not weak) dtypes: a later value of another precision must not recompile.
-        dtype = jnp.dtype(dtype) if dtype is not None else jnp.result_type(float)
-        if jax.dtypes.canonicalize_dtype(dtype) != dtype:  # JAX would truncate it
-            raise InvalidParams(
-                f"dtype {dtype} is not available: JAX's float64 is off; set JAX_ENABLE_X64=1 "
-                "or call jax.config.update('jax_enable_x64', True) first"
-            )
+        dtype = available_dtype(dtype, InvalidParams)
         groups = {
             g: c(**{n: jnp.asarray(values[n], dtype) for n in bounds.fields(c)})
             for g, c in spec.items()

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcollab import geometry, kinematics, redundancy
-from jaxcollab.errors import InvalidConfig, InvalidSafetyParams
+from jaxcollab.errors import InvalidConfig, InvalidSafetyParams, available_dtype
 from jaxcollab.robot import Robot
 
 
@@ -68,6 +68,7 @@ class SafetyParams(NamedTuple):
             )
         if values["base_points"] is None:
             values["base_points"] = np.zeros((0, 3)) if robot is None else base_corners(robot)
+        dtype = available_dtype(dtype, InvalidSafetyParams)
         p = cls(**{k: jnp.asarray(values[k], dtype) for k in cls._fields})
         validate(p, robot)
         return p

@@ -82,13 +82,19 @@ def test_validation_messages(overrides, message):
 
 def test_a_float64_request_without_jax_float64_is_refused_not_truncated():
     """Without JAX's float64, ``dtype=float64`` would give float32 leaves (JAX truncates
-    with a warning only); the parameters refuse it instead. With it, float64 leaves."""
+    with a warning only); the parameters refuse it instead. With it, float64 leaves;
+    ``None`` and Python's ``float`` are JAX's default float either way."""
     if jax.config.jax_enable_x64:
         p = jc.ControllerParams.paper("operator", dtype=jnp.float64)
         assert all(v.dtype == jnp.float64 for v in p.flat().values())
     else:
-        with pytest.raises(jc.InvalidParams, match="JAX's float64 is off"):
+        with pytest.raises(jc.InvalidParams, match="dtype float64 needs JAX's float64"):
             jc.ControllerParams.paper("operator", dtype=jnp.float64)
+        with pytest.raises(jc.errors.InvalidSafetyParams, match="needs JAX's float64"):
+            jc.safety.SafetyParams.create(np.float64)
+    for default in (None, float):  # JAX's default float, whichever it is
+        p = jc.ControllerParams.paper("operator", dtype=default)
+        assert all(v.dtype == jnp.result_type(float) for v in p.flat().values())
     p = jc.ControllerParams.paper("operator", dtype=jnp.float32)
     assert all(v.dtype == jnp.float32 for v in p.flat().values())
 

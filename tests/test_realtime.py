@@ -112,5 +112,5 @@ def test_bad_inputs_refused_without_recompiling(setup):
 @pytest.mark.skipif(X64, reason="checks the error float64 gives when x64 is off (float32 pass)")
 def test_float64_needs_x64(setup):
     robot, params, config, state, _ = setup
-    with pytest.raises(ValueError, match="enable jax_enable_x64 for float64"):
+    with pytest.raises(ValueError, match="dtype float64 needs JAX's float64"):
         compiled_step.CompiledStep(robot, params, state, config, np.float64)

@@ -18,7 +18,7 @@ import numpy as np
 from jaxcollab import controller, hardware, kinematics, linalg
 from jaxcollab import safety as _safety
 from jaxcollab.config import ControllerConfig
-from jaxcollab.errors import InvalidConfig, InvalidInputs
+from jaxcollab.errors import InvalidConfig, InvalidInputs, available_dtype
 from jaxcollab.params import ControllerParams
 from jaxcollab.robot import Robot
 from jaxcollab.types import ControllerInputs, ControllerState
@@ -184,9 +184,7 @@ class CompiledStep:
         dtype=np.float64,
         safety="default",
     ):
-        self.dtype = np.dtype(dtype)
-        if self.dtype == np.float64 and not jax.config.jax_enable_x64:
-            raise InvalidConfig(f"{self.dtype} is not available: enable jax_enable_x64 for float64")
+        self.dtype = available_dtype(dtype, InvalidConfig)
         if isinstance(safety, str) and safety == "default":
             safety = _safety.SafetyParams.create(self.dtype, robot)
         if safety is not None:

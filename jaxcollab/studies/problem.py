@@ -20,7 +20,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from jaxcollab import kinematics, linalg, models, presets, sim
 from jaxcollab.config import ControllerConfig
 from jaxcollab.constraints import with_builtins
-from jaxcollab.errors import InvalidStudy
+from jaxcollab.errors import InvalidStudy, available_dtype
 from jaxcollab.params import ControllerParams
 from jaxcollab.robot import Robot, load_robot
 from jaxcollab.sim import operators, scenario_generator
@@ -336,12 +336,7 @@ def reach_problem(
             its solver fails.
     """
     robot = load_robot(model)
-    dtype = jnp.dtype(dtype) if dtype is not None else jnp.result_type(float)
-    if dtype == jnp.float64 and not jax.config.jax_enable_x64:
-        raise InvalidStudy(
-            "dtype float64 needs JAX's float64: set JAX_ENABLE_X64=1 or call "
-            "jax.config.update('jax_enable_x64', True) first (the CLI does for a float64 study)"
-        )
+    dtype = available_dtype(dtype, InvalidStudy, " (the CLI does for a float64 study)")
     plant = experiments.make_plant(plant, models.resolve(model), robot, dtype)
     robot = robot.astype(dtype)
     options = {"axis_distance": "ray", **(controller or {})}
