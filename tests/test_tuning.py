@@ -271,34 +271,42 @@ def test_study_config_errors(tmp_path):
 
 
 def test_a_study_extends_another_ones_problem_not_its_runs(tmp_path):
-    """``extends`` takes the base's [problem], [loss] and [constraints] where the file
-    has none, never its [sweep] or [tune]; a missing base or a cycle is named."""
+    """``extends`` takes the base's [problem], [loss] and [constraints], this file's keys
+    replacing theirs (``[problem.params]`` key by key), never its [sweep] or [tune]; a
+    bad value, a missing base and a cycle are named."""
     (tmp_path / "base.toml").write_text(
-        "[problem]\nscenarios = 3\n[loss]\ntracking_rms = 1.0\n"
-        "[constraints]\nbase_travel = {max = 1}\n[sweep]\nout = 'base'\n"
+        "[problem]\nscenarios = 3\n[problem.params]\nm_th = 0.05\nd_th = 0.1\n"
+        "[loss]\ntracking_rms = 1.0\n"
+        "[constraints]\nbase_travel = {max = 1}\nsigma_min = {min = 0.01}\n"
+        "[sweep]\nout = 'base'\n"
         "[tune]\nparams = ['m_th']\nstarts = {m_th = [0.05]}\nout = 'base'\n"
     )
     child = tmp_path / "sub" / "child.toml"
     child.parent.mkdir()
     child.write_text(
-        "extends = '../base.toml'\n[loss]\nbase_jerk_rms = 2.0\n"
-        "[tune]\nparams = ['d_th']\nstarts = {d_th = [0.1]}\nout = 'child'\n"
+        "extends = '../base.toml'\n[problem.params]\nd_th = 0.2\n[loss]\nbase_jerk_rms = 2.0\n"
+        "[constraints]\nbase_travel = {min = 0.5}\n"
     )
     cfg = study_file.load(child)
-    assert cfg["problem"] == {"scenarios": 3}
-    assert cfg["constraints"] == {"base_travel": {"max": 1}}
-    assert cfg["loss"] == {"base_jerk_rms": 2.0}  # its own, whole
-    assert cfg["tune"]["out"] == "child" and "sweep" not in cfg
+    assert cfg["problem"] == {"scenarios": 3, "params": {"m_th": 0.05, "d_th": 0.2}}
+    assert cfg["loss"] == {"tracking_rms": 1.0, "base_jerk_rms": 2.0}
+    assert cfg["constraints"] == {"base_travel": {"min": 0.5}, "sigma_min": {"min": 0.01}}
+    assert "sweep" not in cfg and "tune" not in cfg  # the base's runs are its own
     # The shipped six-threshold study is the two-threshold one's problem.
     shipped = {n: study_file.load(TUNING / f"{n}.toml") for n in ("mth_dth", "thresholds")}
     for section in study_file.SHARED_SECTIONS:
         assert shipped["thresholds"][section] == shipped["mth_dth"][section]
+    child.write_text("extends = 3\n")
+    with pytest.raises(study_file.InvalidStudy, match="extends must be a study file's name"):
+        study_file.load(child)
     child.write_text("extends = 'nowhere.toml'\n[loss]\ntracking_rms = 1.0\n")
-    with pytest.raises(study_file.InvalidStudy, match="nowhere.toml: cannot read the study"):
+    with pytest.raises(
+        study_file.InvalidStudy, match=r"child.toml: extends .*nowhere.toml: .*cannot read"
+    ):
         study_file.load(child)
     (tmp_path / "base.toml").write_text("extends = 'sub/child.toml'\n")
     child.write_text("extends = '../base.toml'\n")
-    with pytest.raises(study_file.InvalidStudy, match="which extends it back"):
+    with pytest.raises(study_file.InvalidStudy, match=r"cycle: .*child.toml -> .*base.toml -> "):
         study_file.load(child)
 
 

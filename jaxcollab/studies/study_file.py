@@ -4,7 +4,8 @@ A config has a ``[problem]`` (what is simulated: :func:`jaxcollab.studies.tuning
 arguments, with ``[problem.controller]`` options and ``[problem.params]`` overrides),
 a ``[loss]`` table of metric weights (the objective), a ``[constraints]`` table (what
 every scenario must meet), and ``[sweep]`` and/or ``[tune]`` sections; see
-``tuning/mth_dth.toml`` for every key. Errors in the file are reported by name.
+``tuning/mth_dth.toml`` for every key (and ``load`` for ``extends``). Errors in the
+file are reported by name.
 """
 
 import copy
@@ -58,26 +59,48 @@ TOP_SECTIONS = {"problem", "loss", "constraints", "sweep", "tune"}
 SHARED_SECTIONS = ("problem", "loss", "constraints")
 
 
-def load(path, _seen=()):
+def load(path):
     """Read and check a study config; relative ``out`` paths stay as written.
 
-    A top-level ``extends = "OTHER.toml"`` (relative to this file) takes OTHER's
-    [problem], [loss] and [constraints] where this file has none: the same problem,
-    this file's own [sweep] and [tune]."""
-    path = Path(path)
+    A top-level ``extends = "OTHER.toml"`` (relative to this file) starts from OTHER's
+    [problem], [loss] and [constraints], and this file's keys replace theirs: a
+    ``[problem.params]`` or ``[problem.generator]`` key only that value, a [loss] or
+    [constraints] entry that entry whole. [sweep] and [tune] are never taken: they are
+    this file's own."""
+    return check(_read(Path(path), ()), path)
+
+
+def _read(path, chain):
+    """The config at ``path`` with its ``extends`` resolved (``chain``: the files that
+    extend it, for the error on a cycle)."""
     cfg = read_file(path, tomllib.loads, "TOML", "the study", InvalidStudy)
     base = cfg.pop("extends", None)
-    if base is not None:
-        if not isinstance(base, str):
-            raise InvalidStudy(f"{path}: extends must be a study file's name, got {base!r}")
-        base = path.parent / base
-        if base.resolve() in _seen or base.resolve() == path.resolve():
-            raise InvalidStudy(f"{path}: extends {base}, which extends it back")
-        parent = load(base, (*_seen, path.resolve()))
-        for section in SHARED_SECTIONS:
-            if section in parent:
-                cfg.setdefault(section, parent[section])
-    return check(cfg, path)
+    if base is None:
+        return cfg
+    if not isinstance(base, str) or not base:
+        raise InvalidStudy(f"{path}: extends must be a study file's name, got {base!r}")
+    chain = (*chain, path.resolve())
+    base = (path.parent / base).resolve()
+    if base in chain:
+        cycle = " -> ".join(str(f) for f in (*chain[chain.index(base) :], base))
+        raise InvalidStudy(f"{path}: extends form a cycle: {cycle}")
+    try:
+        parent = _read(base, chain)
+    except InvalidStudy as e:
+        raise InvalidStudy(f"{path}: extends {base}: {e}") from None
+    for section in SHARED_SECTIONS:
+        if section in parent:
+            cfg[section] = _merged(parent[section], cfg.get(section, {}), section == "problem")
+    return cfg
+
+
+def _merged(base: dict, over: dict, deep: bool) -> dict:
+    """``base`` with ``over``'s keys; with ``deep``, sub-tables merged one level too."""
+    out = dict(base)
+    for k, v in over.items():
+        both = deep and isinstance(v, dict) and isinstance(base.get(k), dict)
+        out[k] = base[k] | v if both else v
+    return out
 
 
 def check(cfg, path="the study"):
