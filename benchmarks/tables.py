@@ -9,8 +9,9 @@ the file and fails on any difference.
 """
 
 import json
-import tomllib
 from pathlib import Path
+
+from jaxcollab.studies import study_file
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
@@ -167,7 +168,7 @@ def rollout_throughput():
 def _earlier_study(scenarios, study="mth_dth.toml"):
     """A note where a result ran on another number of training scenarios than the study
     file holds now (a result of the study as it was then), else ""."""
-    now = tomllib.loads((HERE.parent / "tuning" / study).read_text())["problem"]["scenarios"]
+    now = study_file.load(HERE.parent / "tuning" / study)["problem"]["scenarios"]
     if scenarios == now:
         return ""
     return (
@@ -333,7 +334,8 @@ def tuner_comparison():
         f"`{d['study']}` ({', '.join(d['params'])}; {d['scenarios']} scenarios of "
         f"{d['horizon_s']:g} s, {d.get('dtype', 'float32')}): the best feasible objective "
         "after the budget, "
-        f"{d['budget_rollouts']} rollouts. A gradient rollout runs forward and backward.",
+        f"{d['budget_rollouts']} rollouts (CMA-ES: the whole generations within it). A "
+        "gradient rollout runs forward and backward.",
         f"{d['device']}; {d['machine']}; load {d['load_average_1min_at_end']:.1f} at the end."
         + _earlier_study(d["scenarios"]),
         "",

@@ -4,8 +4,8 @@ DiffTune (Cheng et al., arXiv 2209.10021) reports that gradient tuning through t
 unrolled loop beats gradient-free auto-tuners with far fewer trials. Measured here on
 one study (default ``tuning/mth_dth.toml``): the gradient tuner (Adam on the augmented
 Lagrangian, K starts x N steps) and CMA-ES (``evosax``, same objective, constraints,
-coordinates and ``vmap``; population P x G generations with P G = K N, from the first
-start, several seeds) get the same number of rollouts; the best feasible objective
+coordinates and ``vmap``; population P x G generations, the most with P G <= K N, from
+the first start, several seeds) get the same rollout budget; the best feasible objective
 against rollouts for both goes to the JSON and a plot.
 
     PYTHONPATH=. python benchmarks/tuner_comparison.py [--config tuning/mth_dth.toml]
