@@ -138,9 +138,9 @@ def _experiment(args):
 
 
 def _sweep(args):
-    from jaxcollab.studies import study_file
+    from jaxcollab.studies import study_file, sweep
 
-    study_file.distributed(args.coordinator, args.num_processes, args.process_id)
+    sweep.distributed(args.coordinator, args.num_processes, args.process_id)
     cfg = study_file.override(study_file.load(args.config), args.set)
     study_file.use_dtype(cfg)
     path, meta, plots = study_file.run_sweep(cfg, args.out)
@@ -155,9 +155,9 @@ def _sweep(args):
 
 
 def _tune(args):
-    from jaxcollab.studies import study_file
+    from jaxcollab.studies import study_file, sweep
 
-    study_file.distributed(args.coordinator, args.num_processes, args.process_id)
+    sweep.distributed(args.coordinator, args.num_processes, args.process_id)
     cfg = study_file.override(study_file.load(args.config), args.set)
     study_file.use_dtype(cfg)
     out, summary = study_file.run_tune(cfg, args.out)

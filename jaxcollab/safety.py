@@ -60,7 +60,7 @@ class SafetyParams(NamedTuple):
     def create(cls, dtype=float, robot: Robot | None = None, **overrides) -> "SafetyParams":
         """The defaults of ``docs/safety.md``, with ``overrides``; validated. With
         ``robot``, ``base_points`` defaults to the corners of its base-attached boxes."""
-        values = dict(DEFAULTS) | overrides
+        dtype, values = available_dtype(dtype, InvalidSafetyParams), dict(DEFAULTS) | overrides
         unknown = set(values) - set(cls._fields)
         if unknown:
             raise InvalidSafetyParams(
@@ -68,7 +68,6 @@ class SafetyParams(NamedTuple):
             )
         if values["base_points"] is None:
             values["base_points"] = np.zeros((0, 3)) if robot is None else base_corners(robot)
-        dtype = available_dtype(dtype, InvalidSafetyParams)
         p = cls(**{k: jnp.asarray(values[k], dtype) for k in cls._fields})
         validate(p, robot)
         return p

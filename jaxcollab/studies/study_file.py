@@ -10,7 +10,6 @@ file are reported by name.
 
 import copy
 import json
-import os
 import time
 import tomllib
 from pathlib import Path
@@ -167,24 +166,6 @@ def override(cfg, settings):
                 raise InvalidStudy(f"--set {setting!r}: {t!r} is not a table")
         node[leaf] = value
     return check(cfg, "the study (with --set)")
-
-
-def distributed(coordinator=None, num_processes=None, process_id=None):
-    """Join a ``jax.distributed`` run (before anything runs on a device) when a
-    coordinator is given, here or as ``JAX_COORDINATOR_ADDRESS`` (with
-    ``JAX_NUM_PROCESSES`` and ``JAX_PROCESS_ID``; unset ones are left to JAX's cluster
-    detection, e.g. SLURM's). Returns whether this is a multi-process run."""
-    env = os.environ
-    coordinator = coordinator or env.get("JAX_COORDINATOR_ADDRESS")
-    if num_processes is None and env.get("JAX_NUM_PROCESSES"):
-        num_processes = int(env["JAX_NUM_PROCESSES"])
-    if process_id is None and env.get("JAX_PROCESS_ID"):
-        process_id = int(env["JAX_PROCESS_ID"])
-    if coordinator is None and num_processes is None and process_id is None:
-        return False
-    if not jax.distributed.is_initialized():
-        jax.distributed.initialize(coordinator, num_processes, process_id)
-    return jax.process_count() > 1
 
 
 def check_points(prob, points):

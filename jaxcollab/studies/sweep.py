@@ -1,8 +1,10 @@
 """Batched parameter sweeps: a grid or random samples of any parameter leaves, each
 point evaluated by one ``vmap``-ed, jitted function, in chunks of bounded memory,
-spread over all local devices with ``jax.sharding`` (the points axis of a ``Mesh``)."""
+spread over all local devices with ``jax.sharding`` (the points axis of a ``Mesh``), and
+over processes once :func:`distributed` has joined a ``jax.distributed`` run."""
 
 import json
+import os
 from pathlib import Path
 
 import jax
@@ -308,3 +310,21 @@ def heatmap(path, points, values, *, x, y, title="", label="", feasible=None):
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return Path(path)
+
+
+def distributed(coordinator=None, num_processes=None, process_id=None):
+    """Join a ``jax.distributed`` run (before anything runs on a device) when a
+    coordinator is given, here or as ``JAX_COORDINATOR_ADDRESS`` (with
+    ``JAX_NUM_PROCESSES`` and ``JAX_PROCESS_ID``; unset ones are left to JAX's cluster
+    detection, e.g. SLURM's). Returns whether this is a multi-process run."""
+    env = os.environ
+    coordinator = coordinator or env.get("JAX_COORDINATOR_ADDRESS")
+    if num_processes is None and env.get("JAX_NUM_PROCESSES"):
+        num_processes = int(env["JAX_NUM_PROCESSES"])
+    if process_id is None and env.get("JAX_PROCESS_ID"):
+        process_id = int(env["JAX_PROCESS_ID"])
+    if coordinator is None and num_processes is None and process_id is None:
+        return False
+    if not jax.distributed.is_initialized():
+        jax.distributed.initialize(coordinator, num_processes, process_id)
+    return jax.process_count() > 1
