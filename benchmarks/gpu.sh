@@ -66,7 +66,9 @@ else
     GRID=()
     GEN=(--set problem.scenarios=1024 --set tune.held_out=256)
 fi
-# The GPU tunes in float32, for throughput (the study's float64 is the CPU's reference).
+# The tuning study runs in float32 on the GPU, for throughput (the study's float64 is
+# the CPU's reference); the grid against the gradient runs in the study's own dtype, so
+# that it answers for the committed tune (tuning/mth_dth.summary.json).
 F32=(--set problem.dtype=float32)
 
 run() {  # the part's command under its time limit, logged
@@ -90,7 +92,7 @@ throughput)
 step)
     run python3 benchmarks/tuning_step.py "${STEP[@]}" --json "$OUT/tuning_step.json" ;;
 grid)
-    run python3 tuning/grid_vs_gradient.py "${GRID[@]}" "${F32[@]}" --json "$OUT/grid_vs_gradient.json" \
+    run python3 tuning/grid_vs_gradient.py "${GRID[@]}" --json "$OUT/grid_vs_gradient.json" \
         --grid-out "$EXTRA/grid_vs_gradient_grid" ;;
 generalize)
     run python3 benchmarks/tune_generalize.py "${GEN[@]}" "${F32[@]}" --out "$EXTRA/tuning_generalize" \
