@@ -45,7 +45,7 @@ class ControllerConfig:
         singular_values: each sample's linear algebra (``jaxcollab.dls.METHODS``):
             ``"jacobi"`` (plain jnp: fixed Jacobi sweeps on J J^T, unrolled Cholesky;
             fuses on GPU), ``"gram"`` or ``"svd"`` (LAPACK/cuSOLVER calls), ``"auto"``
-            (``"gram"`` on the CPU, ``"jacobi"`` elsewhere; docs/gpu.md).
+            (``"svd"`` on the CPU, ``"jacobi"`` elsewhere; docs/gpu.md).
         joint_limits: scale joint commands so no joint passes its position limit
             (``jaxcollab.safety.scale_to_joint_limits``, docs/safety.md).
         joint_limit_decel: the braking deceleration of that bound [rad/s^2], > 0.

@@ -15,7 +15,8 @@ from jaxcollab.params import DlsParams
 # "jacobi": plain jnp (Householder tridiagonal form and bisection for the values,
 # Jacobi for their derivative, unrolled Cholesky), fuses on GPU.
 # "gram" / "svd": LAPACK or cuSOLVER custom calls (syevd or gesdd, potrf, trsm).
-# "auto": "gram" on the CPU, "jacobi" elsewhere (the fastest of each: docs/gpu.md).
+# "auto": "svd" on the CPU (as fast as "gram" there, and accurate to round-off relative
+# to each value, not to sigma_max^2 / sigma_min: float32 needs it), "jacobi" elsewhere.
 METHODS = tuple(m.value for m in SingularValues)
 
 
@@ -31,7 +32,7 @@ def _per_platform(cpu, other, *args):
 
 def for_backend(method, backend=None):
     """``method`` with ``"auto"`` replaced by what it stands for on ``backend``
-    (default: JAX's default backend): ``"gram"`` on the CPU, ``"jacobi"`` elsewhere.
+    (default: JAX's default backend): ``"svd"`` on the CPU, ``"jacobi"`` elsewhere.
 
     For programs that run where they are traced (rollouts, tuning). ``"auto"`` itself
     keeps both branches under ``platform_dependent`` so that one trace lowers for any
@@ -40,7 +41,7 @@ def for_backend(method, backend=None):
     method = _check(method)
     if method != "auto":
         return method
-    return "gram" if (backend or jax.default_backend()) == "cpu" else "jacobi"
+    return "svd" if (backend or jax.default_backend()) == "cpu" else "jacobi"
 
 
 def singular_values(J, method="auto"):
@@ -48,8 +49,10 @@ def singular_values(J, method="auto"):
 
     ``"jacobi"`` and ``"gram"``: square roots of the eigenvalues of the smaller Gram
     matrix (``J J^T`` or ``J^T J``), by :func:`jaxcollab.linalg.eigvalsh` (plain jnp)
-    or LAPACK's ``syevd``; ``"svd"``: ``jnp.linalg.svd``. They agree up to round-off relative to
-    ``σ_max² / σ_min`` (~1e-7 relative in float32 for the smallest here). Gradients
+    or LAPACK's ``syevd``; ``"svd"``: ``jnp.linalg.svd``. They agree up to the Gram
+    methods' round-off, relative to ``σ_max² / σ_min``: in float32 about 1e-5 of the
+    smallest here, and of μ (Eq. 12), which then decides the sample of a deactivation;
+    ``"svd"``'s is relative to ``σ_max`` (``tests/test_dls.py``). Gradients
     exist everywhere (also at repeated values: only the values are differentiated);
     the smallest is non-smooth where the two smallest cross.
     """
@@ -57,7 +60,7 @@ def singular_values(J, method="auto"):
     if method == "auto":
         part = functools.partial
         return _per_platform(
-            part(singular_values, method="gram"), part(singular_values, method="jacobi"), J
+            part(singular_values, method="svd"), part(singular_values, method="jacobi"), J
         )
     if method == "svd":
         return jnp.linalg.svd(J, compute_uv=False)

@@ -80,3 +80,16 @@ def tcp_pose_world(robot: Robot, q, q_base):
     p_world_base, R_world_base = base_pose(robot, q_base)
     p_base_tcp, R_base_tcp = tcp_pose(robot, q)
     return p_world_base + R_world_base @ p_base_tcp, R_world_base @ R_base_tcp
+
+
+def tcp_twist_world(robot: Robot, q, q_base, qdot, q_base_dot):
+    """The TCP's world twist ``(v, w)`` (6,) under joint rates ``qdot`` and base pose
+    rates ``q_base_dot`` (x, y, yaw in the world), by forward-mode differentiation of
+    :func:`tcp_pose_world`: no difference of positions, so no cancellation."""
+    (_, R), (v, R_dot) = jax.jvp(
+        lambda a, b: tcp_pose_world(robot, a, b), (q, q_base), (qdot, q_base_dot)
+    )
+    W = R_dot @ R.T  # skew(w)
+    return jnp.concatenate(
+        [v, 0.5 * jnp.stack([W[2, 1] - W[1, 2], W[0, 2] - W[2, 0], W[1, 0] - W[0, 1]])]
+    )

@@ -41,7 +41,7 @@ class DeactivationStart(Option):
 class SingularValues(Option):
     """Each sample's linear algebra (docs/gpu.md)."""
 
-    AUTO = "auto"  # "gram" on the CPU, "jacobi" elsewhere
+    AUTO = "auto"  # "svd" on the CPU, "jacobi" elsewhere
     JACOBI = "jacobi"  # plain jnp (Householder, bisection, Jacobi; unrolled Cholesky)
     GRAM = "gram"  # LAPACK/cuSOLVER syevd on the smaller Gram matrix
     SVD = "svd"  # LAPACK/cuSOLVER gesdd

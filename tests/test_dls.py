@@ -76,6 +76,24 @@ def test_gram_singular_values_equal_svd(nj, method):
     assert np.all(np.isfinite(g))
 
 
+def test_auto_is_accurate_relative_to_each_singular_value():
+    """On the CPU "auto" resolves each singular value to round-off relative to
+    ``σ_max`` (``eps κ`` of the smallest), not to ``σ_max² / σ_min`` as the Gram
+    methods do (``eps κ²``: in float32 1e-3 here, enough to decide a deactivation's
+    sample): the reference is float64 SVD of the same (rounded) matrix, κ = 100."""
+    rng = np.random.default_rng(3)
+    sigma = np.geomspace(2.0, 0.02, 6)
+    eps, kappa = float(jnp.finfo(DTYPE).eps), sigma[0] / sigma[-1]
+    for _ in range(10):
+        U, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+        V, _ = np.linalg.qr(rng.normal(size=(7, 7)))
+        J = jnp.asarray((U * sigma) @ V[:6], DTYPE)
+        ref = np.linalg.svd(np.asarray(J, np.float64), compute_uv=False)
+        got = np.asarray(dls.singular_values(J, dls.for_backend("auto", "cpu")), np.float64)
+        assert np.max(np.abs(got / ref - 1)) < 10 * eps * kappa
+        assert abs(np.prod(got) / np.prod(ref) - 1) < 10 * eps * kappa  # μ, Eq. (12)
+
+
 @pytest.mark.parametrize("method", METHODS)
 def test_singular_value_and_operator_gradients_match_finite_differences(method):
     if DTYPE != jnp.float64:
@@ -99,7 +117,7 @@ def test_singular_value_and_operator_gradients_match_finite_differences(method):
 def test_auto_is_decided_for_the_backend_that_runs_it():
     """Rollouts decide "auto" when traced (one branch traced, not both); the CPU's is
     the LAPACK path, the GPU's the plain-jnp one; named methods pass unchanged."""
-    assert dls.for_backend("auto", "cpu") == "gram"
+    assert dls.for_backend("auto", "cpu") == "svd"
     assert dls.for_backend("auto", "gpu") == "jacobi"
     assert dls.for_backend("svd", "gpu") == "svd"
     assert dls.for_backend("auto") == dls.for_backend("auto", jax.default_backend())

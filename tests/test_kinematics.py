@@ -91,6 +91,34 @@ def test_matches_mujoco_c(name):
     assert worst < tol()["atol"]
 
 
+@pytest.mark.parametrize("name", sorted(MODELS_UNDER_TEST))
+def test_tcp_twist_matches_mujoco_c(name):
+    """The TCP's world twist from joint and base rates (what the simulated hand's
+    damper feels) equals MuJoCo C's site velocity (mj_objectVelocity, world axes)."""
+    mjcf, kw = MODELS_UNDER_TEST[name]
+    robot = jc.load_robot(mjcf, **kw)
+    text = str(mjcf).lstrip().startswith("<")
+    m = mujoco.MjModel.from_xml_string(mjcf) if text else mujoco.MjModel.from_xml_path(str(mjcf))
+    d = mujoco.MjData(m)
+    jid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)
+    arm, base = [jid(n) for n in robot.joint_names], [jid(n) for n in robot.base_joint_names]
+    site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.tcp_site)
+    twist = jax.jit(jc.kinematics.tcp_twist_world)
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        q, q_base = rng.uniform(-1, 1, robot.nj), rng.uniform(-2, 2, len(base))
+        qdot, q_base_dot = rng.normal(size=robot.nj), rng.normal(size=len(base))
+        d.qpos[:], d.qvel[:] = m.qpos0, 0
+        d.qpos[m.jnt_qposadr[arm]], d.qvel[m.jnt_dofadr[arm]] = q, qdot
+        d.qpos[m.jnt_qposadr[base]], d.qvel[m.jnt_dofadr[base]] = q_base, q_base_dot
+        mujoco.mj_forward(m, d)
+        ref = np.zeros(6)  # (angular, linear) at the site, world axes
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, site, ref, 0)
+        args = (jnp.asarray(x, DTYPE) for x in (q, q_base, qdot, q_base_dot))
+        got = twist(robot, *args)
+        np.testing.assert_allclose(got, np.r_[ref[3:], ref[:3]], **tol(f32=5e-5))
+
+
 def test_planar_2r_closed_forms():
     robot = jc.load_robot(PLANAR_2R, base_joints=())
     for q1, q2 in [(0.3, 0.0), (0.1, 0.7), (-1.0, 2.5), (0.5, -np.pi / 2)]:

@@ -34,8 +34,10 @@ class Plant(Protocol):
     """What a rollout steps: any object with these three methods (all traceable).
 
     A plant's state is any pytree. The rollout calls, per sample of ``ts`` seconds:
-    ``observe`` (the joints the controller measures), then ``apply`` (the commands
-    and the operator's wrench, for one sample). Implementations: :class:`KinematicPlant`
+    ``observe`` (the joints the controller measures) and ``rates`` (how fast they
+    moved over the last sample: the simulated hand's damper feels the TCP's velocity
+    from them), then ``apply`` (the commands and the operator's wrench, for one sample).
+    Implementations: :class:`KinematicPlant`
     and :class:`MjxPlant`; write your own (a delay line, a low-level joint servo, an
     identified model) with the same methods. A plant may carry a ``name``, what the
     experiments' summaries record (else its class name).
@@ -46,6 +48,10 @@ class Plant(Protocol):
 
     def observe(self, state) -> tuple[jax.Array, jax.Array]:
         """``(q, q_base)``: arm joints (nj,) and base pose (x, y, yaw) in the world."""
+
+    def rates(self, state) -> tuple[jax.Array, jax.Array]:
+        """``(qdot, q_base_dot)``: the arm's joint rates and the base pose's world
+        rates (x, y, yaw) over the last sample (zero at ``init``)."""
 
     def apply(self, state, qdot, xdot_base, wrench_world, ts):
         """The state ``ts`` [s] later under joint rates ``qdot`` (nj,), base twist
@@ -60,14 +66,18 @@ class KinematicPlant:
     name: ClassVar[str] = "kinematic"
 
     def init(self, robot, q0, q_base0):
-        return (q0, q_base0)
+        return (q0, q_base0, jnp.zeros_like(q0), jnp.zeros_like(q_base0))
 
     def observe(self, state):
-        return state
+        return state[:2]
+
+    def rates(self, state):
+        return state[2:]
 
     def apply(self, state, qdot, xdot_base, wrench_world, ts):
-        q, q_base = state
-        return (q + qdot * ts, q_base + base_twist_world(q_base, xdot_base) * ts)
+        q, q_base = state[:2]
+        q_base_dot = base_twist_world(q_base, xdot_base)
+        return (q + qdot * ts, q_base + q_base_dot * ts, qdot, q_base_dot)
 
 
 # [1/s] bandwidth of the arm's joint position loop around its velocity servos: an error
@@ -143,6 +153,12 @@ class MjxPlant:
     def observe(self, state):
         d = state.data
         return d.qpos[self.at.arm_qpos], d.qpos[self.at.base_qpos]
+
+    def rates(self, state):
+        """The joints' velocities, which the integrator advanced the positions by
+        over the last step (the base's slides and yaw hinge: world rates)."""
+        d = state.data
+        return d.qvel[self.at.arm_qvel], d.qvel[self.at.base_qvel]
 
     def arm_ctrl(self, q_ref, q, qdot):
         """The arm servos' velocity commands: ``qdot`` plus the position loop's share."""

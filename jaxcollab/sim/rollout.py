@@ -46,7 +46,9 @@ class Trajectory(NamedTuple):
     h_ext: jax.Array  # (n, 6) operator wrench at the TCP, tool frame
     p_tcp_world: jax.Array  # (n, 3) TCP position in the world
     base_cmd: jax.Array  # (n, 3) base twist (vx, vy, wz) in B actually applied (held)
-    twist_tcp_world: jax.Array  # (n, 6) TCP twist in the world over the previous sample
+    twist_tcp_world: (
+        jax.Array
+    )  # (n, 6) TCP twist in the world over the previous sample (the plant's rates)
 
 
 def hand_wrench(gains: HandGains, p, R, v, w, p_target, R_target):
@@ -86,6 +88,15 @@ def make_rollout(
     # "auto" decided here, for the backend that runs the rollout (dls.for_backend).
     config = dataclasses.replace(config, singular_values=dls.for_backend(config.singular_values))
     hold = max(1, int(round(base_period / config.ts)))
+    missing = [
+        m for m in ("init", "observe", "rates", "apply") if not callable(getattr(plant, m, None))
+    ]
+    if missing:
+        raise InvalidConfig(
+            f"the plant {type(plant).__name__} lacks {', '.join(missing)}: a plant has the "
+            "methods of jaxcollab.sim.plants.Plant (rates: the joints' rates over the last "
+            "sample, which the simulated hand feels)"
+        )
     if checkpoint is not None and not (isinstance(checkpoint, int) and checkpoint > 0):
         raise InvalidConfig(f"checkpoint must be a positive number of samples, got {checkpoint!r}")
     keep = (lambda sample: sample) if record is None else record
@@ -96,27 +107,28 @@ def make_rollout(
         q_base0 = jnp.asarray(q_base0, dtype)
         R_ref = kinematics.tcp_pose(robot, q0)[1]  # Eq. (17)'s reference: the TCP at start
         state = controller.initial_state(R_ref, config, dtype)
-        p0, R_tool0 = kinematics.tcp_pose_world(robot, q0, q_base0)
+        R_tool0 = kinematics.tcp_pose_world(robot, q0, q_base0)[1]
         plant_state = plant.init(robot, q0, q_base0)
 
         def tick(carry, x):
-            k, state, plant_state, base_cmd, p_prev, R_prev = carry
+            k, state, plant_state, base_cmd = carry
             sc, _ = x
             q, q_base = plant.observe(plant_state)
             p, R = kinematics.tcp_pose_world(robot, q, q_base)
-            v = (p - p_prev) / config.ts
-            w = spatial.rotation_vector(R @ R_prev.T) / config.ts
+            # The hand's damper feels the TCP's velocity from the plant's rates, not from
+            # positions 1 ms apart: those cancel to a few digits in float32 (docs/tuning.md).
+            twist = kinematics.tcp_twist_world(robot, q, q_base, *plant.rates(plant_state))
             R_target = spatial.rot_z(sc.target_yaw) @ R_tool0
-            h_world = hand_wrench(sc.hand, p, R, v, w, sc.target_pos, R_target)
+            h_world = hand_wrench(sc.hand, p, R, twist[:3], twist[3:], sc.target_pos, R_target)
             h_tool = jnp.concatenate([R.T @ h_world[:3], R.T @ h_world[3:]])
             inputs = ControllerInputs(q, h_tool, sc.xdot_ref_tool, sc.xdot_ref_base, q_base)
             state, out = controller.step(robot, params, state, inputs, config)
             base_cmd = jnp.where(k % hold == 0, out.xdot_base, base_cmd)  # zero-order hold
             plant_state = plant.apply(plant_state, out.qdot, base_cmd, h_world, config.ts)
-            sample = keep(Trajectory(out, q, q_base, h_tool, p, base_cmd, jnp.concatenate([v, w])))
-            return (k + 1, state, plant_state, base_cmd, p, R), sample
+            sample = keep(Trajectory(out, q, q_base, h_tool, p, base_cmd, twist))
+            return (k + 1, state, plant_state, base_cmd), sample
 
-        carry = (jnp.zeros((), jnp.int32), state, plant_state, jnp.zeros(3, dtype), p0, R_tool0)
+        carry = (jnp.zeros((), jnp.int32), state, plant_state, jnp.zeros(3, dtype))
         steps = jax.tree.map(lambda x: jnp.asarray(x, dtype), scenario)
         n = steps.xdot_ref_base.shape[0]
         per_step = steps._replace(
