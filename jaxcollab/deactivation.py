@@ -24,6 +24,11 @@ class DeactivationState(NamedTuple):
     lags: jax.Array  # int32: while a ramp runs, samples it lagged less those it led
 
 
+# Relative difference between the virtual and the real arm's values below which they
+# tie (no lead, no lag), in every dtype: 64 float32 ulps near 1 (docs/method.md §7).
+TIE = 64 * float(jnp.finfo(jnp.float32).eps)
+
+
 def init(k, dtype=None) -> DeactivationState:
     """Idle ramps for ``k`` constraints."""
     z, n = jnp.zeros((k, 6), dtype), jnp.zeros((k, 6), jnp.int32)
@@ -72,9 +77,10 @@ def update(
 
     The comparisons use the working dtype on the interpolator's outputs, which keep
     relative precision near 0 (see ``interpolation.quintic``), and treat differences
-    below ``64 eps max(a_v, a_r)`` as ties (float32: ~8e-6 near 1, where round-off
-    jitter would otherwise trigger and cancel ramps at random). They pass no
-    gradient (gradients flow through ``a_r``, ``a_start`` and the ramp's duration).
+    below :data:`TIE` ``max(a_v, a_r)`` as ties, in float32 and float64 alike (~8e-6
+    near 1: float32's round-off jitter would otherwise trigger and cancel ramps at
+    random, and a float64-only margin made float64 start ramps samples earlier than
+    float32). They pass no gradient (gradients flow through ``a_r``, ``a_start`` and the ramp's duration).
 
     ``order = (o_r, o_v)``, when given, is what is compared instead of ``(a_r, a_v)``:
     equal to the values except where a constraint is saturated at 0, where it says
@@ -90,7 +96,7 @@ def update(
     # Ties within round-off (relative, so tiny values near a locked constraint still
     # compare) are no change: float32 jitter near a = 1 must not trigger or cancel.
     o_r, o_v = (a_real, a_virt) if order is None else order
-    margin = 64 * jnp.finfo(dtype).eps * jnp.maximum(jnp.abs(o_v), jnp.abs(o_r))
+    margin = TIE * jnp.maximum(jnp.abs(o_v), jnp.abs(o_r))
     step = (o_v > o_r + margin).astype(jnp.int32) - (o_v < o_r - margin).astype(jnp.int32)
     leads = jnp.clip(state.leads + step, 0, jnp.where(running, confirm - 1, confirm))
     lags = jnp.where(running, jnp.clip(state.lags - step, 0, confirm), 0)

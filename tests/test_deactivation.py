@@ -131,6 +131,19 @@ def test_ramp_reaches_one_and_cancels():
     assert not np.any(ramping) and np.allclose(a, 0.2) and np.all(state.duration == 0)
 
 
+@pytest.mark.parametrize("a_r", [0.5, 1e-3])
+def test_ties_are_the_same_in_every_dtype(a_r):
+    """A lead of 4e-6 relative is a tie (no ramp), one of 2e-5 a lead (a ramp), in
+    float64 as in float32: one rule for both precisions, so float64 does not start a
+    ramp float32 cannot see (a float64 margin of its own eps triggers on the first)."""
+    p = DeactivationParams(T_deact=jnp.asarray(1.0, DTYPE))
+    real = jnp.full((1, 6), a_r, DTYPE)
+    for lead, ramps in ((4e-6, False), (2e-5, True)):
+        virt = jnp.full((1, 6), a_r * (1 + lead), DTYPE)
+        _, _, ramping = deactivation.update(p, deactivation.init(1, DTYPE), real, virt, 10, TS)
+        assert np.all(np.asarray(ramping) == ramps), (a_r, lead)
+
+
 def test_exact_times_after_hours_in_float32():
     """Integer sample counts: a ramp 10 h into a run is as exact as at t = 0."""
     p = DeactivationParams(T_deact=jnp.asarray(2.0, jnp.float32))

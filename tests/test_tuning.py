@@ -121,11 +121,6 @@ def test_rollout_gradient_matches_finite_differences(problem, compiled):
 
 
 @pytest.mark.skipif(not X64, reason="float64 is the reference; the float64 pass runs both")
-@pytest.mark.xfail(
-    strict=True,
-    reason="open (issue 17 item 6): since the merge of the Eq. (21) confirmation and the "
-    "float32 generator draws, float32 autodiff is 28 % off float64 here (305 vs 426, 136 vs 164)",
-)
 def test_float32_gradient_agrees_with_float64(problem, compiled):
     """What a GPU tunes in: float32 autodiff through the closed loop within 1e-2
     (relative, each component) of float64's, on the study's objective and penalty."""
