@@ -64,7 +64,7 @@ def signals(op):
     d = t.out.diag
     chain = {
         "p_tcp_world [m]": t.p_tcp_world,
-        "hand's TCP velocity (difference of positions) [m/s]": t.twist_tcp_world[:, :3],
+        "hand's TCP velocity (the plant's rates) [m/s]": t.twist_tcp_world[:, :3],
         "hand's force [N]": t.h_ext[:, :3],
         "xdot, Eq. 2 [m/s]": d.xdot[:, :3],
         "sigma_m, Eq. 9": d.sigma_m,
@@ -105,6 +105,17 @@ def main(argv=None):
             "second_difference_rms": signals(op),
         }
     result["paper"] = paper
+    o32, o64 = (result["dtypes"][d]["objective"] for d in ("float32", "float64"))
+    rel = {
+        name: {prog: o32[name][prog]["loss"] / o64[name][prog]["loss"] - 1 for prog in o32[name]}
+        for name in o32
+    }
+    better = lambda o: all(o["tuned"][p]["loss"] < o["paper"][p]["loss"] for p in o["tuned"])
+    result["float32_vs_float64"] = {  # issue 17: 1 % in the objective, the same verdict
+        "relative": rel,
+        "within_1pct": all(abs(x) < 0.01 for r in rel.values() for x in r.values()),
+        "tuned_better": {"float32": better(o32), "float64": better(o64)},
+    }
     write_json(RESULTS / "float32_noise.json", result)
     print(machine())
     print(f"IV-C objective (paper {paper}, tuned {tuned}):")
@@ -115,6 +126,9 @@ def main(argv=None):
             print(
                 f"{dtype:8s} {prog:12s} {o['paper'][prog]['loss']:8.4f} {o['tuned'][prog]['loss']:8.4f}"
             )
+    c = result["float32_vs_float64"]
+    print(f"float32 / float64 - 1: {c['relative']}; within 1 %: {c['within_1pct']}; "
+          f"tuned better: {c['tuned_better']}")  # fmt: skip
     print("1 kHz second differences (RMS outside local work), paper's values:")
     r32, r64 = (result["dtypes"][d]["second_difference_rms"] for d in ("float32", "float64"))
     print(f"{'signal':55s} {'float32':>10s} {'float64':>10s} {'ratio':>6s}")
