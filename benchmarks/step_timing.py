@@ -2,7 +2,8 @@
 
 Side by side in one run: a jitted ``jaxcollab.step`` called from Python (median, p99
 over many calls) and the same step inside ``lax.scan`` (per step), in float64 and
-float32, for each ``singular_values`` method (``auto`` is ``gram`` on the CPU); our
+float32, for each ``singular_values`` method (``auto`` is ``svd`` on the CPU; it
+was ``gram`` when the committed ``step_timing.json`` was measured); our
 pure-JAX kinematics against MJX's (``mjx.kinematics`` + ``com_pos`` + ``jac``) for the
 same TCP Jacobian. Prints a table and writes ``{"device", "machine", "records",
 "complete"}``, rewritten after every record.

@@ -89,9 +89,10 @@ def test_auto_is_accurate_relative_to_each_singular_value():
         V, _ = np.linalg.qr(rng.normal(size=(7, 7)))
         J = jnp.asarray((U * sigma) @ V[:6], DTYPE)
         ref = np.linalg.svd(np.asarray(J, np.float64), compute_uv=False)
-        got = np.asarray(dls.singular_values(J, dls.for_backend("auto", "cpu")), np.float64)
-        assert np.max(np.abs(got / ref - 1)) < 10 * eps * kappa
-        assert abs(np.prod(got) / np.prod(ref) - 1) < 10 * eps * kappa  # μ, Eq. (12)
+        for method in (dls.for_backend("auto", "cpu"), "auto"):  # rollouts', jc.step's
+            got = np.asarray(jax.jit(dls.singular_values, static_argnums=1)(J, method), float)
+            assert np.max(np.abs(got / ref - 1)) < 10 * eps * kappa, method
+            assert abs(np.prod(got) / np.prod(ref) - 1) < 10 * eps * kappa  # μ, Eq. (12)
 
 
 @pytest.mark.parametrize("method", METHODS)

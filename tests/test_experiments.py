@@ -273,7 +273,7 @@ def test_each_name_stands_for_its_plant():
         ("mujoco", "unknown plant 'mujoco'; the names are 'kinematic', 'mjx'"),
         (
             3,
-            "plant must be a sim.Plant (an object with init, observe and apply) or a name "
+            "plant must be a sim.Plant (an object with init, observe, rates and apply) or a name "
             "('kinematic', 'mjx'), got type int",
         ),
     ],

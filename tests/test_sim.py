@@ -39,9 +39,9 @@ def test_vmap_over_params_scenarios_and_states_equals_loop(setup):
     for i in range(3):
         one = rollout(params.replace(m_th=m_th[i]), scen[i], q0[i], qb0[i])
         other = jax.tree.map(lambda x: x[i], batched)
-        # Finite differences of the TCP position over Ts: round-off ~ 2 ulp(|p| ~ 4 m) / Ts.
+        # The TCP's twist from the plant's rates: round-off relative to the rates.
         np.testing.assert_allclose(
-            one.twist_tcp_world, other.twist_tcp_world, atol=1e-9 if X64 else 1e-3
+            one.twist_tcp_world, other.twist_tcp_world, atol=1e-9 if X64 else 1e-5
         )
         one, other = one._replace(twist_tcp_world=None), other._replace(twist_tcp_world=None)
         # float32: the batched and the single program round differently, and the closed

@@ -89,11 +89,14 @@ def deactivation_update(state, a_r, a_v, t, T_deact, ts=1e-3, a_last=None, order
     when it reaches `confirm`. Running, n_lag counts lags less leads and cancels the
     ramp at `confirm`, and n_lead stops one short of it, so that a ramp that ends while
     the virtual arm leads is followed at once by the next. Each restarts from 0 when it
-    acts; n_lag is 0 while idle. confirm = 1 is the paper's rule.
+    acts; n_lag is 0 while idle. confirm = 1 is the paper's rule. Differences below
+    64 float32 ulps relative (``max(|o_v|, |o_r|)``) are ties, in every precision
+    (docs/method.md §7: the resolution chosen for round-off).
     """
     t_start, t_end, a_start, n_lead, n_lag = state
     o_r, o_v = (a_r, a_v) if order is None else order
-    step = 1 if o_v > o_r else (-1 if o_v < o_r else 0)  # +1: leads away from the constraint
+    margin = 64 * float(np.finfo(np.float32).eps) * max(abs(o_v), abs(o_r))
+    step = 1 if o_v > o_r + margin else (-1 if o_v < o_r - margin else 0)  # +1: leads away
     n_lead = max(n_lead + step, 0)
     if t_end > t_start and t <= t_end + 0.5 * ts:  # ramp running
         n_lead, n_lag = min(n_lead, confirm - 1), max(n_lag - step, 0)

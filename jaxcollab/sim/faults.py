@@ -159,6 +159,8 @@ def make_sweep(
         )
         # The operator's hand and the sensor.
         p, R = kinematics.tcp_pose_world(robot, c.q, c.qb)
+        # Positions 1 ms apart (not the rates, as sim.rollout's hand): here the hand is a
+        # disturbance, and its float32 jitter part of what the safety layer must take.
         v = (p - c.p_prev) / ts
         w = spatial.rotation_vector(R @ c.R_prev.T) / ts
         R_target = spatial.rot_z(sc.target_yaw) @ tool0

@@ -31,7 +31,7 @@ def base_twist_world(q_base, xdot_base):
 
 @runtime_checkable
 class Plant(Protocol):
-    """What a rollout steps: any object with these three methods (all traceable).
+    """What a rollout steps: any object with these four methods (all traceable).
 
     A plant's state is any pytree. The rollout calls, per sample of ``ts`` seconds:
     ``observe`` (the joints the controller measures) and ``rates`` (how fast they
@@ -156,7 +156,8 @@ class MjxPlant:
 
     def rates(self, state):
         """The joints' velocities, which the integrator advanced the positions by
-        over the last step (the base's slides and yaw hinge: world rates)."""
+        over the last step (the base's slides and yaw hinge: world rates). One
+        ``mjx.step`` per sample: the rollout's ``ts`` is the model's timestep."""
         d = state.data
         return d.qvel[self.at.arm_qvel], d.qvel[self.at.base_qvel]
 

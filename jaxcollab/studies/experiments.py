@@ -61,7 +61,7 @@ def make_plant(plant, model=MODEL, robot=None, dtype=None):
         raise InvalidConfig(f"unknown plant {plant!r}; the names are {names}")
     if not isinstance(plant, sim.Plant):
         raise InvalidConfig(
-            f"plant must be a sim.Plant (an object with init, observe and apply) or a "
+            f"plant must be a sim.Plant (an object with init, observe, rates and apply) or a "
             f"name ({names}), got type {type(plant).__name__}"
         )
     return plant

@@ -119,7 +119,7 @@ def base_switches(traj: Trajectory, v_moving=V_MOVING):
 
 
 def tcp_twist_error(robot: Robot, traj: Trajectory):
-    """Per sample, the TCP's world twist over the next sample (finite differences,
+    """Per sample, the TCP's world twist over the next sample (from the plant's rates,
     recorded by the rollout) minus the twist the operator asks for, ``R_world_base xdot``
     (Eq. 2 in B). Shapes (n-1, 3) x2."""
     R_wb = jax.vmap(lambda qb: kinematics.base_pose(robot, qb)[1])(traj.q_base[:-1])
