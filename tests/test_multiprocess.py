@@ -33,7 +33,11 @@ def _free_port():
 
 
 def _env(**extra):
-    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_")}
+    # JAX's variables are the test's to set, all but the run's compilation cache
+    # (tests/conftest.py): process 0 writes it and reads it back (process 1's keys are
+    # its own and it writes none), its tune its sweep's program, a warm cache all of them.
+    keep = {"JAX_COMPILATION_CACHE_DIR"}
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_") or k in keep}
     env |= {
         "JAX_PLATFORMS": "cpu",
         # JAX's float64 off: for a float64 study the CLI turns it on (study_file.use_dtype).
@@ -86,7 +90,11 @@ def _results(sweep_out, tune_out):
 @pytest.mark.once  # dtype-independent plumbing: the float64 pass runs it
 def test_cli_sweep_and_tune_here_and_on_two_processes(tmp_path, capsys):
     study = tmp_path / "study.toml"
-    study.write_text(CLI_STUDY.format(dtype=jnp.dtype(DTYPE).name))
+    # The flatness report's scans: the sweep grid's ends, four points, which on the four
+    # devices there is one call of one point per device: the sweep's own program, which
+    # process 0's tune then reads from the compilation cache (compiled once, not twice).
+    scan = "[tune.scan]\nm_th = [0.05, 0.1]\nd_th = [0.15, 0.3]\n"
+    study.write_text(CLI_STUDY.format(dtype=jnp.dtype(DTYPE).name) + scan)
     # Two processes, started first, run meanwhile: process 0 by flags, process 1 by
     # JAX's environment variables (both ways work). Their study skips the held-out
     # evaluation, which the comparison does not read (CPU time the CI shares).
