@@ -2,8 +2,8 @@
 on one device, with every file and figure they must write; and on JAX's multi-process
 runtime, two processes on localhost (``jax.distributed``, a coordinator on 127.0.0.1,
 gloo collectives on CPU) of two CPU devices each. Over those four devices the sweep's
-points are split (its results bitwise this process's: every call has one shape per
-device) and so are the tuner's scenarios (its results this process's to round-off: the
+points are split (its results this process's, bitwise when optimized, to 1e-10
+under the float64 pass's unoptimized code: every call has one shape per device) and so are the tuner's scenarios (its results this process's to round-off: the
 reductions' order differs). The two processes start with JAX's float64 off: for the
 float64 pass's study the CLI turns it on (``study_file.use_dtype``), or they fail."""
 
@@ -42,7 +42,7 @@ def _env(**extra):
         "JAX_PLATFORMS": "cpu",
         # JAX's float64 off: for a float64 study the CLI turns it on (study_file.use_dtype).
         "JAX_ENABLE_X64": "0",
-        # The user's flags (an ISA cap, say) as here, so that the sweeps compare bitwise.
+        # The user's flags (an ISA cap, say) as here, so that the sweeps compare alike.
         "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=2",
         "JAX_LOG_COMPILES": "1",  # the tuning step must compile once (counted below)
     }
@@ -129,7 +129,10 @@ def test_cli_sweep_and_tune_here_and_on_two_processes(tmp_path, capsys):
     for k in multi:
         assert np.all(np.isfinite(here[k])), k  # (NaN would compare equal to NaN)
         if k.startswith("sweep/"):  # each point on one device, in calls of one shape
-            np.testing.assert_array_equal(multi[k], here[k], err_msg=k)
+            # Bitwise when optimized; this pass's unoptimized code (docs/testing.md)
+            # compiles the hand's twist (a jvp) apart in the sharded program: 1e-12 in the
+            # 1 kHz jerks, 2e-13 elsewhere.
+            np.testing.assert_allclose(multi[k], here[k], rtol=1e-10, atol=0, err_msg=k)
         else:  # the scenarios on one device here, four there: the sums' order differs
             np.testing.assert_allclose(multi[k], here[k], rtol=1e-9 if X64 else 1e-4, err_msg=k)
     summary = lambda out: json.loads((tmp_path / f"{out}.summary.json").read_text())
