@@ -46,9 +46,7 @@ class Trajectory(NamedTuple):
     h_ext: jax.Array  # (n, 6) operator wrench at the TCP, tool frame
     p_tcp_world: jax.Array  # (n, 3) TCP position in the world
     base_cmd: jax.Array  # (n, 3) base twist (vx, vy, wz) in B actually applied (held)
-    twist_tcp_world: (
-        jax.Array
-    )  # (n, 6) TCP twist in the world over the previous sample (the plant's rates)
+    twist_tcp_world: jax.Array  # (n, 6) TCP world twist over the last sample (plant's rates)
 
 
 def hand_wrench(gains: HandGains, p, R, v, w, p_target, R_target):
