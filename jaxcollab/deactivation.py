@@ -80,7 +80,8 @@ def update(
     below :data:`TIE` ``max(a_v, a_r)`` as ties, in float32 and float64 alike (~8e-6
     near 1: float32's round-off jitter would otherwise trigger and cancel ramps at
     random, and a float64-only margin made float64 start ramps samples earlier than
-    float32). They pass no gradient (gradients flow through ``a_r``, ``a_start`` and the ramp's duration).
+    float32). They pass no gradient (gradients flow through ``a_r``, ``a_start`` and
+    the ramp's duration).
 
     ``order = (o_r, o_v)``, when given, is what is compared instead of ``(a_r, a_v)``:
     equal to the values except where a constraint is saturated at 0, where it says
