@@ -12,11 +12,10 @@ from jaxcollab.params import DlsParams
 
 # How each sample's small linear algebra (the singular values of J and the Cholesky
 # solve of Eq. 8) is computed; ``ControllerConfig.singular_values`` picks one.
-# "jacobi": plain jnp (Householder tridiagonal form and bisection for the values,
-# Jacobi for their derivative, unrolled Cholesky), fuses on GPU.
+# "jacobi": plain jnp (one-sided Jacobi SVD of J, unrolled Cholesky), fuses on GPU.
 # "gram" / "svd": LAPACK or cuSOLVER custom calls (syevd or gesdd, potrf, trsm).
-# "auto": "svd" on the CPU (as fast as "gram" there, and accurate to round-off relative
-# to each value, not to sigma_max^2 / sigma_min: float32 needs it), "jacobi" elsewhere.
+# "auto": "svd" on the CPU, "jacobi" elsewhere. Both are accurate to round-off relative
+# to each value; "gram" is relative to sigma_max^2 / sigma_min, too coarse in float32.
 METHODS = tuple(m.value for m in SingularValues)
 
 
@@ -47,12 +46,12 @@ def for_backend(method, backend=None):
 def singular_values(J, method="auto"):
     """The ``min(6, nj)`` singular values of ``J``, descending (see :data:`METHODS`).
 
-    ``"jacobi"`` and ``"gram"``: square roots of the eigenvalues of the smaller Gram
-    matrix (``J J^T`` or ``J^T J``), by :func:`jaxcollab.linalg.eigvalsh` (plain jnp)
-    or LAPACK's ``syevd``; ``"svd"``: ``jnp.linalg.svd``. They agree up to the Gram
-    methods' round-off, relative to ``σ_max² / σ_min``: in float32 about 1e-5 of the
-    smallest here, and of μ (Eq. 12), which then decides the sample of a deactivation;
-    ``"svd"``'s is relative to ``σ_max`` (``tests/test_dls.py``). Gradients
+    ``"jacobi"``: the one-sided Jacobi SVD in plain jnp (:func:`jaxcollab.linalg.svdvals`);
+    ``"svd"``: ``jnp.linalg.svd``; ``"gram"``: square roots of the eigenvalues of the
+    smaller Gram matrix (``J J^T`` or ``J^T J``) by LAPACK's ``syevd``. They agree up
+    to the Gram method's round-off, relative to ``σ_max² / σ_min``: in float32 about
+    1e-5 of the smallest here, and of μ (Eq. 12), which then decides the sample of a
+    deactivation; the SVDs' is relative to ``σ_max`` (``tests/test_dls.py``). Gradients
     exist everywhere (also at repeated values: only the values are differentiated);
     the smallest is non-smooth where the two smallest cross.
     """
@@ -64,8 +63,10 @@ def singular_values(J, method="auto"):
         )
     if method == "svd":
         return jnp.linalg.svd(J, compute_uv=False)
+    if method == "jacobi":
+        return linalg.svdvals(J)
     G = J @ J.T if J.shape[1] >= 6 else J.T @ J
-    w = linalg.eigvalsh(G) if method == "jacobi" else jnp.linalg.eigvalsh(G)[::-1]
+    w = jnp.linalg.eigvalsh(G)[::-1]
     positive = w > 0
     return jnp.where(positive, jnp.sqrt(jnp.where(positive, w, 1)), 0)
 

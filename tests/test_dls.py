@@ -77,10 +77,11 @@ def test_gram_singular_values_equal_svd(nj, method):
 
 
 def test_auto_is_accurate_relative_to_each_singular_value():
-    """On the CPU "auto" resolves each singular value to round-off relative to
-    ``σ_max`` (``eps κ`` of the smallest), not to ``σ_max² / σ_min`` as the Gram
-    methods do (``eps κ²``: in float32 1e-3 here, enough to decide a deactivation's
-    sample): the reference is float64 SVD of the same (rounded) matrix, κ = 100."""
+    """"auto" resolves each singular value to round-off relative to ``σ_max`` (``eps κ``
+    of the smallest) on the CPU and on the GPU ("jacobi"), not to ``σ_max² / σ_min``
+    as the Gram method does (``eps κ²``: in float32 1e-3 here, enough to decide a
+    deactivation's sample): the reference is float64 SVD of the same (rounded) matrix,
+    κ = 100."""
     rng = np.random.default_rng(3)
     sigma = np.geomspace(2.0, 0.02, 6)
     eps, kappa = float(jnp.finfo(DTYPE).eps), sigma[0] / sigma[-1]
@@ -89,7 +90,7 @@ def test_auto_is_accurate_relative_to_each_singular_value():
         V, _ = np.linalg.qr(rng.normal(size=(7, 7)))
         J = jnp.asarray((U * sigma) @ V[:6], DTYPE)
         ref = np.linalg.svd(np.asarray(J, np.float64), compute_uv=False)
-        for method in (dls.for_backend("auto", "cpu"), "auto"):  # rollouts', jc.step's
+        for method in ("svd", "jacobi", "auto"):  # rollouts' CPU, GPU; jc.step's
             got = np.asarray(jax.jit(dls.singular_values, static_argnums=1)(J, method), float)
             assert np.max(np.abs(got / ref - 1)) < 10 * eps * kappa, method
             assert abs(np.prod(got) / np.prod(ref) - 1) < 10 * eps * kappa  # μ, Eq. (12)

@@ -14,82 +14,78 @@ from jaxcollab import dls, linalg
 
 from helpers import DTYPE, X64, tol
 
-# Eigenvalue error relative to |A|_F: LAPACK's own is a few ulps of the norm.
-EIG_TOL = 1e-14 if X64 else 2e-6
+# Singular-value error relative to sigma_max: LAPACK's own is a few ulps.
+SV_TOL = 1e-14 if X64 else 2e-6
 
 
-def gram_matrices(seed, n=6):
-    """J J^T of random, near-singular, rank-deficient and repeated n x (n + 1) J."""
+def jacobians(seed, m=6, n=7):
+    """Random, evenly spread (κ = 100), near-singular, rank-deficient and repeated-value
+    m x n matrices."""
     rng = np.random.default_rng(seed)
-    J = rng.normal(size=(n, n + 1)) * rng.uniform(0.1, 2.0)
+    J = rng.normal(size=(m, n)) * rng.uniform(0.1, 2.0)
+    k = min(m, n)
+    U, _ = np.linalg.qr(rng.normal(size=(m, m)))
+    V, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    spread = (U[:, :k] * np.geomspace(2.0, 0.02, k)) @ V[:k]
     near = J.copy()
     near[-1] = near[0] * (1 + 1e-7)  # two nearly equal rows: sigma_min ~ 1e-7
-    scale = np.array([1, 1, 1, 1e-3, 1e-3, 0.0, 0.5])[:n]
-    deficient = scale[:, None] * rng.normal(size=(n, n + 1))
-    repeated = np.eye(n, n + 1)  # all eigenvalues 1
-    return [M @ M.T for M in (J, near, deficient, repeated)]
+    scale = np.array([1, 1, 1, 1e-3, 1e-3, 0.0, 0.5])[:m]
+    deficient = scale[:, None] * rng.normal(size=(m, n))
+    repeated = np.eye(m, n)  # all values 1
+    return [J, spread, near, deficient, repeated]
 
 
-@pytest.mark.parametrize("n", [1, 2, 3, 5, 6, 7])
+@pytest.mark.parametrize("shape", [(6, 7), (6, 6), (6, 5), (6, 3), (6, 1), (1, 7), (7, 6)])
 @pytest.mark.parametrize("seed", range(5))
-def test_eigenvalues_match_numpy(n, seed):
-    for G in gram_matrices(seed, n):
-        got = jax.jit(linalg.eigvalsh)(jnp.asarray(G, DTYPE))
-        want = np.linalg.eigvalsh(G)[::-1]
+def test_singular_values_match_lapack(shape, seed):
+    for J in jacobians(seed, *shape):
+        got = jax.jit(linalg.svdvals)(jnp.asarray(J, DTYPE))
+        want = np.linalg.svd(J, compute_uv=False)
+        assert got.shape == want.shape
         assert np.all(np.diff(np.asarray(got)) <= 0), "not descending"
-        np.testing.assert_allclose(got, want, rtol=0, atol=EIG_TOL * np.linalg.norm(G))
+        np.testing.assert_allclose(got, want, rtol=0, atol=SV_TOL * want[0])
 
 
-def test_tridiagonal_form_keeps_the_eigenvalues():
-    """Householder's T is similar to A: its eigenvalues (LAPACK's) are A's, and the
-    bisection finds T's, unrolled or looped alike."""
-    for G in gram_matrices(2):
-        a, b = linalg.tridiagonal(jnp.asarray(G, DTYPE))
-        T = np.diag(np.asarray(a, float)) + np.diag(np.asarray(b, float), 1)
-        T = T + np.diag(np.asarray(b, float), -1)
-        want = np.linalg.eigvalsh(G)
-        np.testing.assert_allclose(np.linalg.eigvalsh(T), want, atol=EIG_TOL * np.linalg.norm(G))
-        got = jax.jit(linalg.tridiagonal_eigvalsh)(a, b)
-        np.testing.assert_allclose(got, want, rtol=0, atol=EIG_TOL * np.linalg.norm(G))
-
-
-def test_eigenvalue_derivative_keeps_the_primal():
-    """Under differentiation the values are the bisection's (the Jacobi eigenvectors
-    give only the tangents), so a loss and its gradient see the same numbers."""
-    G = jnp.asarray(gram_matrices(1)[0], DTYPE)
-    w, _ = jax.jvp(linalg.eigvalsh, (G,), (jnp.eye(6, dtype=DTYPE),))
-    np.testing.assert_array_equal(w, linalg.eigvalsh(G))
+def test_singular_value_derivative_keeps_the_primal():
+    """Under differentiation the values are the primal's, so a loss and its gradient
+    see the same numbers."""
+    J = jnp.asarray(jacobians(1)[0], DTYPE)
+    w, _ = jax.jvp(linalg.svdvals, (J,), (jnp.ones_like(J),))
+    np.testing.assert_array_equal(w, linalg.svdvals(J))
 
 
 def test_jacobi_sweeps_reach_round_off():
-    """The fixed number of sweeps is enough: the off-diagonal part is round-off, and
-    one sweep fewer than the default is already (so the default has a margin)."""
+    """The fixed number of sweeps is enough: the columns are orthogonal to round-off,
+    and with one sweep fewer than the default already (so the default has a margin)."""
+    sweeps = linalg.JACOBI_SWEEPS[jnp.dtype(DTYPE).name] - 1
     for seed in range(10):
-        for G in gram_matrices(seed):
-            A = jnp.asarray(G, DTYPE)
-            w, V = linalg.jacobi_eigh(A, linalg.JACOBI_SWEEPS - 1)
-            D = V.T @ A @ V
-            off = np.asarray(D - jnp.diag(jnp.diagonal(D)))
-            assert np.linalg.norm(off) <= 50 * EIG_TOL * np.linalg.norm(G)
-            np.testing.assert_allclose(V.T @ V, np.eye(6), atol=50 * EIG_TOL)
+        for J in jacobians(seed):
+            W, V = linalg._one_sided_jacobi(jnp.asarray(J.T, DTYPE), sweeps)
+            W = np.asarray(W, float)
+            norms = np.linalg.norm(W, axis=0)
+            off = W.T @ W - np.diag(norms**2)
+            assert np.max(np.abs(off)) <= 10 * SV_TOL * np.linalg.norm(J) ** 2
+            np.testing.assert_allclose(V.T @ V, np.eye(6), atol=10 * SV_TOL)
+            np.testing.assert_allclose(J.T @ np.asarray(V, float), W, atol=10 * SV_TOL * np.linalg.norm(J))
 
 
-def test_jacobi_eigenvalue_gradient_matches_finite_differences():
+def test_singular_value_gradient_matches_finite_differences():
     if not X64:
         pytest.skip(
             "finite differences need float64 (a float32 central difference is round-off: eps / h ~ 1e-3 at h = 1e-4); the float64 pass runs it"
         )
     rng = np.random.default_rng(3)
-    G = gram_matrices(3)[0]
-    dG = rng.normal(size=G.shape)
-    dG = dG + dG.T
-    f = lambda G: linalg.eigvalsh(G) @ jnp.arange(1.0, 7.0)  # distinct weights
-    _, jvp = jax.jvp(f, (jnp.asarray(G),), (jnp.asarray(dG),))
-    h = 1e-6
-    fd = (f(jnp.asarray(G + h * dG)) - f(jnp.asarray(G - h * dG))) / (2 * h)
-    np.testing.assert_allclose(jvp, fd, rtol=1e-6)
-    g = jax.grad(f)(jnp.asarray(gram_matrices(0)[-1]))  # repeated eigenvalues: finite
-    assert np.all(np.isfinite(g))
+    f = lambda J: linalg.svdvals(J) @ jnp.arange(1.0, 7.0)  # distinct weights
+    for J in jacobians(3)[:2] + [rng.normal(size=(7, 6))]:  # smooth: distinct, nonzero values
+        dJ = rng.normal(size=J.shape)
+        _, jvp = jax.jvp(f, (jnp.asarray(J),), (jnp.asarray(dJ),))
+        h = 1e-6
+        fd = (f(jnp.asarray(J + h * dJ)) - f(jnp.asarray(J - h * dJ))) / (2 * h)
+        np.testing.assert_allclose(jvp, fd, rtol=1e-6)
+        g = jax.grad(f)(jnp.asarray(J))  # reverse mode: the same derivative
+        np.testing.assert_allclose(jnp.sum(g * dJ), jvp, rtol=1e-9)
+    for J in (jacobians(0)[-1], np.zeros((6, 7))):  # repeated values, all zero: finite
+        assert np.all(np.isfinite(jax.grad(f)(jnp.asarray(J))))
 
 
 def test_sorting_network_sorts_every_zero_one_input():
@@ -157,11 +153,12 @@ def test_step_makes_no_library_calls(method, platform):
     assert found == [], f"{method} on {platform}: {found}"
 
 
-def test_bisection_is_unrolled_on_gpu_and_a_loop_on_cpu():
-    """No loop inside the GPU step (a loop's every halving would be launched on its
-    own); on the CPU, the loop (the step compiles several times faster)."""
+def test_gpu_step_has_no_loop():
+    """No loop inside the GPU step: a loop's every iteration would be launched on its
+    own. The check itself sees the loop of a LAPACK-free program that has one."""
     assert "stablehlo.while" not in step_module("jacobi", "cuda")
-    assert "stablehlo.while" in step_module("jacobi", "cpu")
+    looped = jax.jit(lambda x: jax.lax.fori_loop(0, 3, lambda _, y: 2 * y, x))
+    assert "stablehlo.while" in export.export(looped, platforms=["cuda"])(1.0).mlir_module()
 
 
 def test_library_call_check_sees_lapack_and_cusolver():
