@@ -77,7 +77,7 @@ def test_gram_singular_values_equal_svd(nj, method):
 
 
 def test_auto_is_accurate_relative_to_each_singular_value():
-    """"auto" resolves each singular value to round-off relative to ``σ_max`` (``eps κ``
+    """``"auto"`` resolves each singular value to round-off relative to ``σ_max`` (``eps κ``
     of the smallest) on the CPU and on the GPU ("jacobi"), not to ``σ_max² / σ_min``
     as the Gram method does (``eps κ²``: in float32 1e-3 here, enough to decide a
     deactivation's sample): the reference is float64 SVD of the same (rounded) matrix,

@@ -66,7 +66,9 @@ def test_jacobi_sweeps_reach_round_off():
             off = W.T @ W - np.diag(norms**2)
             assert np.max(np.abs(off)) <= 10 * SV_TOL * np.linalg.norm(J) ** 2
             np.testing.assert_allclose(V.T @ V, np.eye(6), atol=10 * SV_TOL)
-            np.testing.assert_allclose(J.T @ np.asarray(V, float), W, atol=10 * SV_TOL * np.linalg.norm(J))
+            np.testing.assert_allclose(
+                J.T @ np.asarray(V, float), W, atol=10 * SV_TOL * np.linalg.norm(J)
+            )
 
 
 def test_singular_value_gradient_matches_finite_differences():
