@@ -85,7 +85,7 @@ numerics)
     run python3 benchmarks/gpu_check.py "${CHECK[@]}" --work "$EXTRA/work" --json "$OUT/gpu_check.json" ;;
 throughput)
     run python3 benchmarks/rollout_throughput.py "${THROUGHPUT[@]}" \
-        --runs mjx_physics,mjx,kinematic,mjx:gram,mjx:jacobi-loop \
+        --runs mjx_physics,mjx,kinematic,mjx:gram,mjx:svd \
         --budget-s "${GPU_THROUGHPUT_BUDGET:-$((LIMIT / 2))}" \
         --hlo "$EXTRA/hlo" \
         --json "$OUT/rollout_throughput.json" ;;

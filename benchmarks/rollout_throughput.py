@@ -7,8 +7,7 @@ rollouts; and the baseline a user would otherwise write (``--baseline``): a Pyth
 of MuJoCo C ``mj_step`` and the jitted ``jaxcollab.step``, one environment at a time.
 
 A run is ``PLANT[:METHOD]`` (``--runs``): PLANT in mjx_physics, kinematic, mjx; METHOD a
-``singular_values`` method (default auto), or ``jacobi-loop``: jacobi with bisection's
-halvings as a loop (``linalg.BISECTION_UNROLL = False``; GPUs unroll them by default).
+``singular_values`` method (default auto).
 Each record: ``{"plant", "method", "batch", "steps", "dtype", "device", "steps_per_s",
 "seconds", "compile_s"}``, closed-loop MJX ones with ``ratio_to_physics`` (over
 ``mjx_physics`` at the same batch in this run); the file (``{"device", "machine",
@@ -166,10 +165,7 @@ def main():
             continue
         plant_name, _, method = spec.partition(":")
         method = method or "auto"
-        linalg.BISECTION_UNROLL = False if method == "jacobi-loop" else None
-        config = jc.ControllerConfig.paper(
-            "operator", singular_values="jacobi" if method == "jacobi-loop" else method
-        )
+        config = jc.ControllerConfig.paper("operator", singular_values=method)
         plant = (
             sim.KinematicPlant()
             if plant_name == "kinematic"
@@ -215,7 +211,6 @@ def main():
                 f"({seconds:.3f} s run, {compile_s:.1f} s compile{ratio})",
                 flush=True,
             )
-    linalg.BISECTION_UNROLL = None
     results.done()
 
 

@@ -146,7 +146,6 @@ def rollout_throughput():
         "Controller (all four constraints, virtual arm) + plant steps per second, float32,",
         "vmapped over parameters and initial states; `mjx_physics` is `mjx.step` alone on the",
         "same model; the ratio is closed-loop MJX over it at the same batch, in the same run.",
-        "Method `jacobi-loop`: jacobi with bisection's halvings as a loop (GPUs unroll them).",
         "",
     ]
     for where, r in runs:
