@@ -2,8 +2,9 @@
 objective and its terms for the paper's and the tuned values in float32 and float64,
 each in two programs that compute the same thing (one evaluator call, and a sweep of
 4 copies of the point), and the 1 kHz second differences of the signals from the TCP's
-position to the base's command in both precisions (the paper's values). Writes
-``benchmarks/results/float32_noise.json``.
+position to the base's command in both precisions (the paper's values); and the
+objective in float32 with the GPU's singular values (``"jacobi"``, the plain-jnp
+one-sided Jacobi SVD) run here. Writes ``benchmarks/results/float32_noise.json``.
 
     python benchmarks/float32_noise.py [--study tuning/mth_dth.toml]
 """
@@ -23,11 +24,13 @@ from _common import RESULTS, machine, write_json
 jax.config.update("jax_enable_x64", True)
 
 
-def problems(study, dtype):
+def problems(study, dtype, singular_values=None):
     from jaxcollab.studies import study_file, tuning
 
     cfg = study_file.load(study)
     cfg["problem"]["dtype"] = dtype
+    if singular_values:
+        cfg["problem"].setdefault("controller", {})["singular_values"] = singular_values
     return tuning.operator_problem(study_file.problem(cfg))
 
 
@@ -105,30 +108,35 @@ def main(argv=None):
             "second_difference_rms": signals(op),
         }
     result["paper"] = paper
+    gpu = objectives(problems(study, "float32", "jacobi"), {"paper": paper, "tuned": tuned})
+    result["float32_gpu_method"] = {"singular_values": "jacobi", "objective": gpu}
     o32, o64 = (result["dtypes"][d]["objective"] for d in ("float32", "float64"))
-    rel = {
-        name: {prog: o32[name][prog]["loss"] / o64[name][prog]["loss"] - 1 for prog in o32[name]}
-        for name in o32
-    }
     better = lambda o: all(o["tuned"][p]["loss"] < o["paper"][p]["loss"] for p in o["tuned"])
-    result["float32_vs_float64"] = {  # issue 17: 1 % in the objective, the same verdict
-        "relative": rel,
-        "within_1pct": all(abs(x) < 0.01 for r in rel.values() for x in r.values()),
-        "tuned_better": {"float32": better(o32), "float64": better(o64)},
-    }
+    result["float32_vs_float64"] = {}  # issue 17: 1 % in the objective, the same verdict
+    for key, o in (("float32", o32), ("float32_gpu_method", gpu)):
+        rel = {
+            name: {prog: o[name][prog]["loss"] / o64[name][prog]["loss"] - 1 for prog in o[name]}
+            for name in o
+        }
+        result["float32_vs_float64"][key] = {
+            "relative": rel,
+            "within_1pct": all(abs(x) < 0.01 for r in rel.values() for x in r.values()),
+            "tuned_better": better(o),
+        }
+    result["float32_vs_float64"]["tuned_better_float64"] = better(o64)
     write_json(RESULTS / "float32_noise.json", result)
     print(machine())
     print(f"IV-C objective (paper {paper}, tuned {tuned}):")
-    print(f"{'dtype':8s} {'program':12s} {'paper':>8s} {'tuned':>8s}")
-    for dtype, r in result["dtypes"].items():
+    print(f"{'dtype':16s} {'program':12s} {'paper':>8s} {'tuned':>8s}")
+    rows = {d: r["objective"] for d, r in result["dtypes"].items()}
+    rows["float32, jacobi"] = gpu
+    for dtype, o in rows.items():
         for prog in ("evaluator", "sweep of 4"):
-            o = r["objective"]
             print(
-                f"{dtype:8s} {prog:12s} {o['paper'][prog]['loss']:8.4f} {o['tuned'][prog]['loss']:8.4f}"
+                f"{dtype:16s} {prog:12s} {o['paper'][prog]['loss']:8.4f} {o['tuned'][prog]['loss']:8.4f}"
             )
-    c = result["float32_vs_float64"]
-    print(f"float32 / float64 - 1: {c['relative']}; within 1 %: {c['within_1pct']}; "
-          f"tuned better: {c['tuned_better']}")  # fmt: skip
+    for key, c in result["float32_vs_float64"].items():
+        print(f"{key}: {c}")
     print("1 kHz second differences (RMS outside local work), paper's values:")
     r32, r64 = (result["dtypes"][d]["second_difference_rms"] for d in ("float32", "float64"))
     print(f"{'signal':55s} {'float32':>10s} {'float64':>10s} {'ratio':>6s}")
