@@ -43,7 +43,7 @@ class ControllerConfig:
             so the base pivots about the TCP (extension, docs/method.md §3).
         limit_velocities: scale joint and base commands uniformly to their limits.
         singular_values: each sample's linear algebra (``jaxcollab.dls.METHODS``):
-            ``"jacobi"`` (plain jnp: fixed Jacobi sweeps on J J^T, unrolled Cholesky;
+            ``"jacobi"`` (plain jnp: one-sided Jacobi SVD of J, unrolled Cholesky;
             fuses on GPU), ``"gram"`` or ``"svd"`` (LAPACK/cuSOLVER calls), ``"auto"``
             (``"svd"`` on the CPU, ``"jacobi"`` elsewhere; docs/gpu.md).
         joint_limits: scale joint commands so no joint passes its position limit

@@ -71,22 +71,25 @@ def _sort_descending(w):
     return jnp.stack(x) if x else w
 
 
-def _one_sided_jacobi(X, sweeps=None):
-    """``W = X V`` with orthogonal columns, and the orthogonal ``V`` (n, n), for ``X``
-    (m, n), ``m >= n``: Hestenes' one-sided Jacobi. Each sweep rotates every pair of
-    columns (p, q) once, in round-robin order, by the plane rotation that makes them
-    orthogonal (Golub & Van Loan §8.6.3; Demmel & Veselić 1992), :data:`JACOBI_SWEEPS`
-    times by default: the disjoint pairs of
-    a round at once, as element-wise operations and fixed permutations (no matmul, no
-    loop). The columns' norms and inner products are recomputed from the columns every
-    round, never from ``X^T X``, so each singular value is accurate relative to itself
-    times the conditioning of ``X`` with its columns scaled, not to ``σ_max² / σ_min``."""
-    n = X.shape[-1]
-    V = jnp.eye(n, dtype=X.dtype)
+def _one_sided_jacobi(X, sweeps=None, vectors=True):
+    """``W = X V`` with orthogonal columns, and the orthogonal ``V`` (n, n) (``None``
+    unless ``vectors``), for ``X`` (m, n), ``m >= n``: Hestenes' one-sided Jacobi. Each
+    sweep rotates every pair of columns (p, q) once, in round-robin order, by the plane
+    rotation that makes them orthogonal (Golub & Van Loan §8.6.3; Demmel & Veselić
+    1992), :data:`JACOBI_SWEEPS` times by default: the disjoint pairs of a round at
+    once, as element-wise operations and fixed permutations (no matmul, no loop). The
+    columns' norms and inner products are recomputed from the columns every round,
+    never from ``X^T X``, so each singular value is accurate to ``ε σ_max``, not to
+    ``ε σ_max² / σ_min``. ``V`` is rotated as rows stacked under ``X``: kept apart, its
+    chain of rotations (no reduction between them) fuses into one expression that XLA's
+    CPU compiler takes minutes on from three sweeps."""
+    m, n = X.shape
+    A = jnp.concatenate([X, jnp.eye(n, dtype=X.dtype)]) if vectors else X
     tiny = jnp.finfo(X.dtype).tiny
-    for _ in range(JACOBI_SWEEPS[X.dtype.name] if sweeps is None else sweeps):
+    for _ in range(JACOBI_SWEEPS.get(X.dtype.name, 7) if sweeps is None else sweeps):
         for partner, first in _rounds(n):
-            X_pi = X[:, partner]  # column i is column partner[i] (static indices)
+            A_pi = A[:, partner]  # column i is column partner[i] (static indices)
+            X, X_pi = A[:m], A_pi[:m]
             gamma = jnp.sum(X * X_pi, axis=0)  # x_p . x_q, per index
             norm2, norm2_pi = jnp.sum(X * X, axis=0), jnp.sum(X_pi * X_pi, axis=0)
             app, aqq = jnp.where(first, norm2, norm2_pi), jnp.where(first, norm2_pi, norm2)
@@ -96,9 +99,8 @@ def _one_sided_jacobi(X, sweeps=None):
             t = jnp.where(small, 0, t).astype(X.dtype)
             c = 1 / jnp.sqrt(1 + t * t)
             s = jnp.where(first, -t * c, t * c)  # x_p <- c x_p - s x_q; x_q <- s x_p + c x_q
-            X = X * c[None, :] + X_pi * s[None, :]
-            V = V * c[None, :] + V[:, partner] * s[None, :]
-    return X, V
+            A = A * c[None, :] + A_pi * s[None, :]
+    return (A[:m], A[m:]) if vectors else (A, None)
 
 
 def _as_tall(J):
@@ -106,9 +108,17 @@ def _as_tall(J):
     return J.T if J.shape[0] < J.shape[1] else J
 
 
+def _scaled_jacobi(J, vectors=True):
+    """``scale``, and :func:`_one_sided_jacobi` of ``_as_tall(J) / scale`` (``scale``:
+    the largest ``|J_ij|``, 1 for ``J = 0``; no squared norm over- or underflows)."""
+    scale = jnp.max(jnp.abs(J))
+    scale = jnp.where(scale > 0, scale, 1)
+    return (scale, *_one_sided_jacobi(_as_tall(J) / scale, vectors=vectors))
+
+
 def _svdvals_primal(J):
-    W, _ = _one_sided_jacobi(_as_tall(J))
-    return _sort_descending(jnp.sqrt(jnp.sum(W * W, axis=0)))
+    scale, W, _ = _scaled_jacobi(J, vectors=False)
+    return _sort_descending(scale * jnp.sqrt(jnp.sum(W * W, axis=0)))
 
 
 @jax.custom_jvp
@@ -116,8 +126,9 @@ def svdvals(J):
     """The ``min(m, n)`` singular values of ``J`` (m, n), descending, by the one-sided
     Jacobi SVD (:func:`_one_sided_jacobi` on ``J`` or ``J^T``): the columns' norms.
 
-    Matches ``numpy.linalg.svd`` to round-off relative to each value (at ``κ = 100``,
-    ``tests/test_dls.py``), as LAPACK's SVD and unlike the eigenvalues of ``J J^T``.
+    ``J`` is 2-D. Matches ``numpy.linalg.svd`` to ``ε σ_max``, so each value to ``ε κ``
+    relative (``tests/test_dls.py``, κ = 100), as LAPACK's SVD; the eigenvalues of
+    ``J J^T`` are only accurate to ``ε σ_max² / σ_min``.
     The derivative is ``dσ_i = u_i^T dJ v_i``, as ``jnp.linalg.svd``'s, from the same
     sweeps' ``V``; finite at repeated values, 0 at a zero value.
     """
@@ -127,14 +138,13 @@ def svdvals(J):
 @svdvals.defjvp
 def _svdvals_jvp(primals, tangents):
     (J,), (dJ,) = primals, tangents
-    W, V = _one_sided_jacobi(_as_tall(J))
-    sigma = jnp.sqrt(jnp.sum(W * W, axis=0))
-    # W = X V, so σ_i dσ_i = w_i^T dX v_i (X = J or J^T alike)
-    dX = _as_tall(dJ)
-    wdxv = jnp.einsum("ri,rk,ki->i", W, dX, V, precision=jax.lax.Precision.HIGHEST)
-    positive = sigma > 0
-    dsigma = jnp.where(positive, wdxv / jnp.where(positive, sigma, 1), 0)
-    return _sort_descending(sigma), dsigma[jnp.argsort(-sigma)]
+    scale, W, V = _scaled_jacobi(J)
+    norms = jnp.sqrt(jnp.sum(W * W, axis=0))
+    # W = X V / scale, so dσ_i = u_i^T dX v_i with u_i = w_i / |w_i| (X = J or J^T alike)
+    wdxv = jnp.einsum("ri,rk,ki->i", W, _as_tall(dJ), V, precision=jax.lax.Precision.HIGHEST)
+    positive = norms > 0
+    dsigma = jnp.where(positive, wdxv / jnp.where(positive, norms, 1), 0)
+    return _sort_descending(scale * norms), dsigma[jnp.argsort(-norms)]
 
 
 def cholesky(A):

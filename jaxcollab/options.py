@@ -42,7 +42,7 @@ class SingularValues(Option):
     """Each sample's linear algebra (docs/gpu.md)."""
 
     AUTO = "auto"  # "svd" on the CPU, "jacobi" elsewhere
-    JACOBI = "jacobi"  # plain jnp (Householder, bisection, Jacobi; unrolled Cholesky)
+    JACOBI = "jacobi"  # plain jnp (one-sided Jacobi SVD of J; unrolled Cholesky)
     GRAM = "gram"  # LAPACK/cuSOLVER syevd on the smaller Gram matrix
     SVD = "svd"  # LAPACK/cuSOLVER gesdd
 

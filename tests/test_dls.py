@@ -64,7 +64,7 @@ def test_singular_values_gradient_finite_at_repeated_values(method):
 
 @pytest.mark.parametrize("method", ["gram", "jacobi", "auto"])
 @pytest.mark.parametrize("nj", [2, 6, 7])
-def test_gram_singular_values_equal_svd(nj, method):
+def test_singular_values_equal_svd(nj, method):
     rng = np.random.default_rng(nj)
     for _ in range(10):
         J = jnp.asarray(rng.normal(size=(6, nj)), DTYPE)

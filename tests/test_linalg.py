@@ -55,16 +55,20 @@ def test_singular_value_derivative_keeps_the_primal():
 
 
 def test_jacobi_sweeps_reach_round_off():
-    """The fixed number of sweeps is enough: the columns are orthogonal to round-off,
-    and with one sweep fewer than the default already (so the default has a margin)."""
+    """The fixed number of sweeps is enough: the columns are orthogonal to round-off
+    (the cosine between any two that are not themselves round-off), and with one sweep
+    fewer than the default already (so the default has a margin); V stays orthogonal."""
+    eps = float(jnp.finfo(DTYPE).eps)
     sweeps = linalg.JACOBI_SWEEPS[jnp.dtype(DTYPE).name] - 1
-    for seed in range(10):
+    jacobi = jax.jit(linalg._one_sided_jacobi, static_argnums=1)
+    for seed in range(60):  # in float64 one sweep fewer still fails 9 of these 60
         for J in jacobians(seed):
-            W, V = linalg._one_sided_jacobi(jnp.asarray(J.T, DTYPE), sweeps)
+            W, V = jacobi(jnp.asarray(J.T, DTYPE), sweeps)
             W = np.asarray(W, float)
             norms = np.linalg.norm(W, axis=0)
-            off = W.T @ W - np.diag(norms**2)
-            assert np.max(np.abs(off)) <= 10 * SV_TOL * np.linalg.norm(J) ** 2
+            real = norms > 1e3 * eps * np.linalg.norm(J)
+            cos = (W.T @ W)[np.ix_(real, real)] / np.outer(norms[real], norms[real])
+            assert np.max(np.abs(cos - np.eye(real.sum()))) <= 10 * eps
             np.testing.assert_allclose(V.T @ V, np.eye(6), atol=10 * SV_TOL)
             np.testing.assert_allclose(
                 J.T @ np.asarray(V, float), W, atol=10 * SV_TOL * np.linalg.norm(J)
@@ -78,16 +82,18 @@ def test_singular_value_gradient_matches_finite_differences():
         )
     rng = np.random.default_rng(3)
     f = lambda J: linalg.svdvals(J) @ jnp.arange(1.0, 7.0)  # distinct weights
+    grad = jax.jit(jax.grad(f))  # compiled, as tuning runs it
     for J in jacobians(3)[:2] + [rng.normal(size=(7, 6))]:  # smooth: distinct, nonzero values
         dJ = rng.normal(size=J.shape)
         _, jvp = jax.jvp(f, (jnp.asarray(J),), (jnp.asarray(dJ),))
         h = 1e-6
         fd = (f(jnp.asarray(J + h * dJ)) - f(jnp.asarray(J - h * dJ))) / (2 * h)
         np.testing.assert_allclose(jvp, fd, rtol=1e-6)
-        g = jax.grad(f)(jnp.asarray(J))  # reverse mode: the same derivative
+        g = grad(jnp.asarray(J))  # reverse mode: the same derivative
         np.testing.assert_allclose(jnp.sum(g * dJ), jvp, rtol=1e-9)
-    for J in (jacobians(0)[-1], np.zeros((6, 7))):  # repeated values, all zero: finite
-        assert np.all(np.isfinite(jax.grad(f)(jnp.asarray(J))))
+    total = lambda J: jnp.sum(linalg.svdvals(J))  # the nuclear norm: d/dJ = U V^T
+    np.testing.assert_allclose(jax.grad(total)(jnp.eye(6, 7)), np.eye(6, 7), atol=1e-12)
+    np.testing.assert_array_equal(grad(jnp.zeros((6, 7))), 0)  # a zero value: 0
 
 
 def test_sorting_network_sorts_every_zero_one_input():
