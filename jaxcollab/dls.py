@@ -14,8 +14,8 @@ from jaxcollab.params import DlsParams
 # solve of Eq. 8) is computed; ``ControllerConfig.singular_values`` picks one.
 # "jacobi": plain jnp (one-sided Jacobi SVD of J, unrolled Cholesky), fuses on GPU.
 # "gram" / "svd": LAPACK or cuSOLVER custom calls (syevd or gesdd, potrf, trsm).
-# "auto": "svd" on the CPU, "jacobi" elsewhere. Both are accurate to round-off relative
-# to each value; "gram" is relative to sigma_max^2 / sigma_min, too coarse in float32.
+# "auto": "svd" on the CPU, "jacobi" elsewhere. Both SVDs are accurate to eps sigma_max
+# (eps kappa of each value); "gram" to eps sigma_max^2 / sigma_min, too coarse in float32.
 METHODS = tuple(m.value for m in SingularValues)
 
 

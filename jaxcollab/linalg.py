@@ -86,7 +86,9 @@ def _one_sided_jacobi(X, sweeps=None, vectors=True):
     m, n = X.shape
     A = jnp.concatenate([X, jnp.eye(n, dtype=X.dtype)]) if vectors else X
     tiny = jnp.finfo(X.dtype).tiny
-    for _ in range(JACOBI_SWEEPS.get(X.dtype.name, 7) if sweeps is None else sweeps):
+    for _ in range(
+        JACOBI_SWEEPS.get(X.dtype.name, JACOBI_SWEEPS["float64"]) if sweeps is None else sweeps
+    ):
         for partner, first in _rounds(n):
             A_pi = A[:, partner]  # column i is column partner[i] (static indices)
             X, X_pi = A[:m], A_pi[:m]
