@@ -31,7 +31,9 @@ def rollout(robot, params, config, q0, twists, q_base=None):
 
 
 def out_at(tree, i):
-    return jax.tree.map(lambda x: np.asarray(x[i], float), tree)
+    # Sliced on the host: a device array keeps its host copy, and slicing it there
+    # costs nothing, where slicing it on the device dispatches an op per leaf.
+    return jax.tree.map(lambda x: np.asarray(np.asarray(x)[i], float), tree)
 
 
 def extend_then_retract(n, v, t_reverse, axis=0, ts=1e-3):

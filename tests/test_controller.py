@@ -86,7 +86,7 @@ def test_rollout_matches_reference(lwr_objects, case):
     ref = reference_for(LWR, lwr, params, config, q0)
     seen = set()
     for i in range(n):
-        want = ref.step(np.asarray(inputs.q[i]), xdot_ref_base=twists[i], base_pose=q_base)
+        want = ref.step(np.asarray(inputs.q)[i], xdot_ref_base=twists[i], base_pose=q_base)
         got = out_at(outs, i)
         for key in ("qdot", "xdot_base", "a"):
             np.testing.assert_allclose(

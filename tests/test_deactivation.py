@@ -48,6 +48,8 @@ def test_state_machine_matches_reference(start, confirm):
         )
         ramped += int(np.sum(ramping))
         cancelled += int(np.sum(was & (np.asarray(state.duration) == 0)))
+        # On the host once a sample (indexing a device array 12 times is slow).
+        a, n_start, duration = map(np.asarray, (a, state.n_start, state.duration))
         for c in range(k):
             for j in range(6):
                 want, ref[c][j] = reference.deactivation_update(
@@ -64,7 +66,7 @@ def test_state_machine_matches_reference(start, confirm):
                 np.testing.assert_allclose(
                     a[c, j], want, atol=1e-9 if DTYPE == jnp.float64 else 1e-5
                 )
-                t_end = float(state.n_start[c, j]) * TS + float(state.duration[c, j])
+                t_end = float(n_start[c, j]) * TS + float(duration[c, j])
                 np.testing.assert_allclose(t_end, ref[c][j][1], atol=1e-6)
     # The ramps ran and were cancelled, so the comparison above covered both.
     assert ramped > n and cancelled > 10

@@ -68,6 +68,7 @@ def test_lwr4_is_the_paper_robot():
     )
 
 
+@pytest.mark.once  # an import-time flag in a subprocess: dtype-independent
 def test_import_turns_off_cpu_fusion_emitters():
     """Importing jaxcollab first sets the XLA flag that keeps MJX fast on CPU."""
     import os

@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 
 # Run in `python -I` (no PYTHONPATH, no user site, no script folder) from a copy of the
@@ -33,6 +35,7 @@ print(json.dumps({"package": jc.__file__, "models": str(models.root()), "loaded"
 """
 
 
+@pytest.mark.once  # imports and model files: dtype-independent
 def test_imports_and_loads_every_model_from_a_bare_checkout(tmp_path):
     for folder in ("jaxcollab", "models"):
         shutil.copytree(

@@ -6,6 +6,8 @@ import pytest
 
 from jaxcollab.realtime import protocol
 
+pytestmark = pytest.mark.once  # NumPy bytes and float64 fields: no JAX dtype in it
+
 N = 16  # a state of the 7-joint robot: q (7), q_base (3), h_ext (6)
 EPOCH = 0xABCD1234
 

@@ -88,21 +88,26 @@ def test_mjx_plant_matches_mujoco_c(setup):
     d.qpos[plant.at.arm_qpos] = np.asarray(robot.q_home)
     mujoco.mj_forward(m, d)
     state = jc.init(robot, params, robot.q_home, config)
-    step = jax.jit(jc.step, static_argnames="config")
+
+    @jax.jit  # one call a sample: the controller and the base's world twist
+    def control(state, q, qb, xdot_ref_base):
+        inputs = jc.ControllerInputs.create(q, xdot_ref_base=xdot_ref_base, q_base=qb)
+        state, out = jc.step(robot, params, state, inputs, config)
+        return state, out.qdot, sim.base_twist_world(qb, out.xdot_base)
+
     q_c = np.zeros((n, robot.nj))
     q_ref = np.asarray(robot.q_home, float).copy()
     assert plant.position_gain > 0, "the joint position loop is on"
     for k in range(n):
         q, qb = d.qpos[plant.at.arm_qpos].copy(), d.qpos[plant.at.base_qpos].copy()
         q_c[k] = q
-        inputs = jc.ControllerInputs.create(
-            jnp.asarray(q, DTYPE), xdot_ref_base=scenario.xdot_ref_base[k], q_base=qb
+        state, qdot, base = control(
+            state, jnp.asarray(q, DTYPE), jnp.asarray(qb, DTYPE), scenario.xdot_ref_base[k]
         )
-        state, out = step(robot, params, state, inputs, config)
-        qdot = np.asarray(out.qdot, float)
+        qdot = np.asarray(qdot, float)
         d.ctrl[plant.at.arm_act] = qdot + plant.position_gain * (q_ref - q)
         q_ref = np.clip(q_ref + qdot * config.ts, robot.q_lo, robot.q_hi)
-        d.ctrl[plant.at.base_act] = np.asarray(sim.base_twist_world(jnp.asarray(qb), out.xdot_base))
+        d.ctrl[plant.at.base_act] = np.asarray(base)
         mujoco.mj_step(m, d)
     assert float(np.min(np.asarray(traj.out.a[:, 0]))) < 0.99, "the constraint is exercised"
     # Documented tolerance: MJX and C MuJoCo agree to round-off per step (float64); the
