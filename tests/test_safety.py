@@ -24,12 +24,16 @@ EPS = float(jnp.finfo(DTYPE).eps)
 def test_bounds_brake_and_never_pass_the_limit():
     """A joint driven at full speed toward its limit (kinematic plant) brakes on the
     curve sqrt(2 a d), never passes the limit, and ends on it."""
-    lo, hi, a, ts = -1.0, 1.0, 5.0, 1e-3
-    q, v, qs = jnp.asarray(0.0, DTYPE), 2.0, []
-    for _ in range(3000):
+    lo, hi, a, ts, v = -1.0, 1.0, 5.0, 1e-3, 2.0
+
+    @jax.jit  # compiled, as the hardware tick runs it
+    def tick(q):
         lo_b, hi_b = safety.joint_velocity_bounds(q, lo, hi, 1.0, a, ts)
-        qdot = jnp.clip(v, lo_b, hi_b)
-        q = q + qdot * ts
+        return q + jnp.clip(v, lo_b, hi_b) * ts
+
+    q, qs = jnp.asarray(0.0, DTYPE), []
+    for _ in range(3000):
+        q = tick(q)
         qs.append(float(q))
     qs = np.array(qs)
     assert qs.max() <= hi * (1 + 4 * EPS)
