@@ -48,7 +48,7 @@ def test_state_machine_matches_reference(start, confirm):
         )
         ramped += int(np.sum(ramping))
         cancelled += int(np.sum(was & (np.asarray(state.duration) == 0)))
-        # On the host once a sample (indexing a device array 12 times is slow).
+        # To the host once a sample: 36 indexings of device arrays a sample were slow.
         a, n_start, duration = map(np.asarray, (a, state.n_start, state.duration))
         for c in range(k):
             for j in range(6):

@@ -95,7 +95,6 @@ def test_mjx_plant_matches_mujoco_c(setup):
         state, out = jc.step(robot, params, state, inputs, config)
         return state, out.qdot, sim.base_twist_world(qb, out.xdot_base)
 
-    xdot_ref_base = np.asarray(scenario.xdot_ref_base)  # sliced on the host
     q_c = np.zeros((n, robot.nj))
     q_ref = np.asarray(robot.q_home, float).copy()
     assert plant.position_gain > 0, "the joint position loop is on"
@@ -103,7 +102,7 @@ def test_mjx_plant_matches_mujoco_c(setup):
         q, qb = d.qpos[plant.at.arm_qpos].copy(), d.qpos[plant.at.base_qpos].copy()
         q_c[k] = q
         state, qdot, base = control(
-            state, jnp.asarray(q, DTYPE), jnp.asarray(qb, DTYPE), xdot_ref_base[k]
+            state, jnp.asarray(q, DTYPE), jnp.asarray(qb, DTYPE), scenario.xdot_ref_base[k]
         )
         qdot = np.asarray(qdot, float)
         d.ctrl[plant.at.arm_act] = qdot + plant.position_gain * (q_ref - q)
