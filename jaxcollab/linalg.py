@@ -146,7 +146,8 @@ def _svdvals_jvp(primals, tangents):
     wdxv = jnp.einsum("ri,rk,ki->i", W, _as_tall(dJ), V, precision=jax.lax.Precision.HIGHEST)
     positive = norms > 0
     dsigma = jnp.where(positive, wdxv / jnp.where(positive, norms, 1), 0)
-    return _sort_descending(scale * norms), dsigma[jnp.argsort(-norms)]
+    order = jnp.argsort(-norms)  # one order for the values and their tangents
+    return (scale * norms)[order], dsigma[order]
 
 
 def cholesky(A):
